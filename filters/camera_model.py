@@ -69,12 +69,16 @@ class TsaiIntrinsics:
         p = np.asarray(pixels, dtype=np.float64)
         return (p[..., 0] - self.cx) * self.dpx / self.sx, (p[..., 1] - self.cy) * self.dpy
 
-    def undistort(self, xd: NDArray[np.float64], yd: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def undistort(
+        self, xd: NDArray[np.float64], yd: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Distorted → undistorted sensor coordinates (closed form)."""
         factor = 1.0 + self.kappa1 * (xd * xd + yd * yd)
         return xd * factor, yd * factor
 
-    def distort(self, xu: NDArray[np.float64], yu: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def distort(
+        self, xu: NDArray[np.float64], yu: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Undistorted → distorted: solve ``κ1·Rd³ + Rd − Ru = 0`` for the radius by Newton's
         method (Willson solves the same cubic in closed form). Where the cubic has no positive
         root (strong negative κ1, far off-axis), the result is NaN."""

@@ -47,9 +47,7 @@ def relative(pose_from: ArrayLike, pose_to: ArrayLike) -> NDArray[np.float64]:
     return out
 
 
-def odometry_to_rot_trans_rot(
-    pose_before: ArrayLike, pose_after: ArrayLike
-) -> tuple[float, float, float]:
+def odometry_to_rot_trans_rot(pose_before: ArrayLike, pose_after: ArrayLike) -> tuple[float, float, float]:
     """Decompose an odometry increment into (rot1, trans, rot2) (Probabilistic Robotics, 5.4).
 
     A pure rotation has rot1 = 0 and rot2 = the whole turn, so that no heading is invented
@@ -59,9 +57,6 @@ def odometry_to_rot_trans_rot(
     b = np.asarray(pose_after, dtype=np.float64)
     dx, dy = b[0] - a[0], b[1] - a[1]
     trans = float(np.hypot(dx, dy))
-    if trans < 1e-9:
-        rot1 = 0.0
-    else:
-        rot1 = float(wrap_angle(np.arctan2(dy, dx) - a[2]))
+    rot1 = 0.0 if trans < 1e-09 else float(wrap_angle(np.arctan2(dy, dx) - a[2]))
     rot2 = float(wrap_angle(b[2] - a[2] - rot1))
     return rot1, trans, rot2

@@ -165,9 +165,7 @@ class OccupancyGrid:
         out[inside] = self.distance[rc[inside][:, 0], rc[inside][:, 1]]
         return out
 
-    def sample_free_poses(
-        self, rng: np.random.Generator, n: int, clearance: float = 0.0
-    ) -> NDArray[np.float64]:
+    def sample_free_poses(self, rng: np.random.Generator, n: int, clearance: float = 0.0) -> NDArray[np.float64]:
         """``n`` poses uniform over free cells whose centre is at least ``clearance`` m from any
         blocked cell, uniform within the cell and in heading."""
         if n < 0:
@@ -264,7 +262,9 @@ def load_map(path: str | Path) -> OccupancyGrid:
     if image.dtype != np.uint8:
         raise MapFileError(f"{yaml_path}: field 'image': {image_path} must be 8-bit, got {image.dtype}")
 
-    data = pixels_to_occupancy(image, mode=mode, negate=bool(negate), occupied_thresh=occupied_thresh, free_thresh=free_thresh)
+    data = pixels_to_occupancy(
+        image, mode=mode, negate=bool(negate), occupied_thresh=occupied_thresh, free_thresh=free_thresh
+    )
     return OccupancyGrid(
         data=np.flipud(data),
         resolution=resolution,
