@@ -1,0 +1,560 @@
+"""Ray casting on an occupancy grid: exact grid traversal, a brute-force reference, and the
+particle filter's precomputed expected-range table.
+
+Who uses what
+-------------
+* :func:`cast_rays` — exact Amanatides–Woo traversal (compiled with numba). The simulator's laser
+  uses it for the *true* ranges, and :class:`RangeTable` uses it to fill its table.
+* :func:`cast_rays_reference` — a deliberately naive, independent pure-numpy sampler. Only tests
+  and benchmarks use it, to check :func:`cast_rays` and to say how much faster it is.
+* :class:`RangeTable` — the filter's expected-range backend: ranges precomputed from every free
+  cell's centre for ``n_headings`` headings, looked up in a compiled kernel.
+
+Why a table and not ray marching in the filter
+----------------------------------------------
+The filter's targets are 2,000 particles × 60 beams in about 1 ms, and 100,000 × 60 at 10 Hz or
+better on one shared core: 1.2e8 and 6e7 expected ranges per second. Exact traversal costs one
+step per cell crossed — an 8 m beam on a 5 cm grid crosses up to 160 cells — and measures about
+5e6 rays/s on one core here (``train/bench_laser.py``, built-in office): 25 ms for the first
+target, 1.3 s for the second. A table lookup costs one read per beam whatever the range, and the
+60 beams of a particle read one table row (one cell, 720 bytes) that stays in cache: measured
+0.5–0.8 ms and 30–70 ms. The price is build time and memory (office: about 4 s on two threads and
+77 MiB), paid once per map and cached, and an error set by the cell and heading quantisation,
+which a face correction (see :func:`lookup_range_one`) keeps to a median of about 0.05 cell.
+
+Grid convention: ``blocked[row, col]``, row 0 at ``origin[1]``; a cell covers
+``[origin + col·res, origin + (col+1)·res) × [origin + row·res, …)``. Outside the map counts as
+blocked, so every ray ends at the latest on the map's border.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import threading
+import time
+from typing import Any, ClassVar
+
+import numba
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "RANGE_LEVELS",
+    "RangeTable",
+    "cast_ray_one",
+    "cast_rays",
+    "cast_rays_reference",
+    "lookup_range_one",
+    "lookup_ranges_kernel",
+]
+
+DEFAULT_MEMORY_BUDGET_BYTES = 1 << 30
+"""Largest table :class:`RangeTable` builds unless told otherwise (1 GiB)."""
+
+_TWO_PI = 2.0 * math.pi
+
+
+# ====================================================================== exact traversal
+@numba.njit(cache=True, inline="always")
+def _cast_ray_with_face(
+    blocked: NDArray[np.bool_],
+    resolution: float,
+    origin_x: float,
+    origin_y: float,
+    x: float,
+    y: float,
+    angle: float,
+    max_range: float,
+) -> tuple[float, int]:
+    """Amanatides–Woo traversal: (distance, face). ``face`` says which cell face the ray hit:
+    0 a vertical one (constant x), 1 a horizontal one (constant y), -1 none (start blocked or off
+    the map, max range, or non-finite input)."""
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(angle)):
+        return math.nan, -1
+    height, width = blocked.shape
+    gx = (x - origin_x) / resolution
+    gy = (y - origin_y) / resolution
+    if not (0.0 <= gx < width and 0.0 <= gy < height):
+        return 0.0, -1
+    col = math.floor(gx)
+    row = math.floor(gy)
+    if blocked[row, col]:
+        return 0.0, -1
+    dx = math.cos(angle)
+    dy = math.sin(angle)
+    # t is the distance along the ray in cell units; t_next_* the distance to the next vertical /
+    # horizontal cell boundary, t_delta_* the distance between two of them.
+    if dx > 0.0:
+        step_col, t_next_x, t_delta_x = 1, (col + 1.0 - gx) / dx, 1.0 / dx
+    elif dx < 0.0:
+        step_col, t_next_x, t_delta_x = -1, (gx - col) / -dx, -1.0 / dx
+    else:
+        step_col, t_next_x, t_delta_x = 0, math.inf, math.inf
+    if dy > 0.0:
+        step_row, t_next_y, t_delta_y = 1, (row + 1.0 - gy) / dy, 1.0 / dy
+    elif dy < 0.0:
+        step_row, t_next_y, t_delta_y = -1, (gy - row) / -dy, -1.0 / dy
+    else:
+        step_row, t_next_y, t_delta_y = 0, math.inf, math.inf
+    t_limit = max_range / resolution
+    while True:
+        if t_next_x < t_next_y:
+            t = t_next_x
+            col += step_col
+            t_next_x += t_delta_x
+            face = 0
+        else:
+            t = t_next_y
+            row += step_row
+            t_next_y += t_delta_y
+            face = 1
+        if t >= t_limit:
+            return max_range, -1
+        if col < 0 or col >= width or row < 0 or row >= height or blocked[row, col]:
+            return min(t * resolution, max_range), face
+
+
+@numba.njit(cache=True, inline="always")
+def cast_ray_one(
+    blocked: NDArray[np.bool_],
+    resolution: float,
+    origin_x: float,
+    origin_y: float,
+    x: float,
+    y: float,
+    angle: float,
+    max_range: float,
+) -> float:
+    """Distance from (x, y) along ``angle`` to the first blocked cell's boundary (Amanatides–Woo).
+
+    A numba function, callable from other compiled kernels. Returns 0 if the start is blocked or
+    off the map, ``max_range`` if nothing is hit before it, NaN for a non-finite input. Where the
+    ray passes exactly through a cell corner it steps in y first (a measure-zero case).
+    """
+    return _cast_ray_with_face(blocked, resolution, origin_x, origin_y, x, y, angle, max_range)[0]
+
+
+@numba.njit(cache=True)
+def _cast_rays_serial(blocked, resolution, origin_x, origin_y, xs, ys, angles, max_range, out):
+    for i in range(xs.shape[0]):
+        out[i] = cast_ray_one(blocked, resolution, origin_x, origin_y, xs[i], ys[i], angles[i], max_range)
+
+
+@numba.njit(cache=True, parallel=True)
+def _cast_rays_parallel(blocked, resolution, origin_x, origin_y, xs, ys, angles, max_range, out):
+    for i in numba.prange(xs.shape[0]):
+        out[i] = cast_ray_one(blocked, resolution, origin_x, origin_y, xs[i], ys[i], angles[i], max_range)
+
+
+def _check_grid_args(
+    blocked: ArrayLike, resolution: float, origin: tuple[float, float], max_range: float
+) -> NDArray[np.bool_]:
+    grid = np.ascontiguousarray(blocked, dtype=np.bool_)
+    if grid.ndim != 2 or grid.size == 0:
+        raise ValueError(f"blocked must be a non-empty 2-D array, got shape {grid.shape}")
+    if not (math.isfinite(resolution) and resolution > 0):
+        raise ValueError(f"resolution must be a positive number, got {resolution!r}")
+    if len(origin) < 2 or not all(math.isfinite(float(v)) for v in origin[:2]):
+        raise ValueError(f"origin must be a finite (x, y), got {origin!r}")
+    if not (math.isfinite(max_range) and max_range > 0):
+        raise ValueError(f"max_range must be a positive number, got {max_range!r}")
+    return grid
+
+
+def _ray_arrays(xs: ArrayLike, ys: ArrayLike, angles: ArrayLike) -> tuple[NDArray[np.float64], ...]:
+    bx, by, ba = np.broadcast_arrays(
+        np.asarray(xs, dtype=np.float64), np.asarray(ys, dtype=np.float64), np.asarray(angles, dtype=np.float64)
+    )
+    return tuple(np.ascontiguousarray(a).reshape(-1) for a in (bx, by, ba))
+
+
+def cast_rays(
+    blocked: NDArray[np.bool_],
+    resolution: float,
+    origin: tuple[float, float],
+    xs: ArrayLike,
+    ys: ArrayLike,
+    angles: ArrayLike,
+    max_range: float,
+    *,
+    parallel: bool = False,
+) -> NDArray[np.float64]:
+    """Exact distances (m) from each start (xs[i], ys[i]) along angles[i] to the first blocked
+    cell's boundary, capped at ``max_range``.
+
+    ``xs``, ``ys``, ``angles`` broadcast against each other (e.g. one start, many angles); the
+    result is flat, shape (M,). 0 where the start is blocked or off the map; NaN for non-finite
+    inputs. ``parallel=True`` spreads the rays over numba's threads (worth it for 1e5+ rays).
+    """
+    grid = _check_grid_args(blocked, resolution, origin, max_range)
+    x, y, a = _ray_arrays(xs, ys, angles)
+    out = np.empty(x.shape[0], dtype=np.float64)
+    kernel = _cast_rays_parallel if parallel else _cast_rays_serial
+    kernel(grid, float(resolution), float(origin[0]), float(origin[1]), x, y, a, float(max_range), out)
+    return out
+
+
+# ====================================================================== brute-force reference
+def cast_rays_reference(
+    blocked: NDArray[np.bool_],
+    resolution: float,
+    origin: tuple[float, float],
+    xs: ArrayLike,
+    ys: ArrayLike,
+    angles: ArrayLike,
+    max_range: float,
+    step_fraction: float = 1.0 / 50.0,
+) -> NDArray[np.float64]:
+    """The same quantity as :func:`cast_rays`, by brute force: sample each ray every
+    ``step_fraction × resolution`` metres and report the first sample that falls in a blocked
+    (or off-map) cell. Shares no code with :func:`cast_rays`, so the two check each other.
+
+    Error: the result overshoots by less than one step; a ray that clips a cell's corner by less
+    than a step misses that cell. Slow by design — tests and benchmarks only.
+    """
+    grid = _check_grid_args(blocked, resolution, origin, max_range)
+    x, y, a = _ray_arrays(xs, ys, angles)
+    height, width = grid.shape
+    step = resolution * step_fraction
+    t = np.arange(0.0, max_range + step, step)
+    out = np.empty(x.shape[0], dtype=np.float64)
+    chunk = max(1, 2_000_000 // t.size)
+    for start in range(0, x.shape[0], chunk):
+        sl = slice(start, start + chunk)
+        px = x[sl, None] + t[None, :] * np.cos(a[sl, None])
+        py = y[sl, None] + t[None, :] * np.sin(a[sl, None])
+        col = np.floor((px - origin[0]) / resolution)
+        row = np.floor((py - origin[1]) / resolution)
+        inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
+        hit = ~inside
+        hit[inside] = grid[row[inside].astype(np.intp), col[inside].astype(np.intp)]
+        any_hit = hit.any(axis=1)
+        first = np.argmax(hit, axis=1)
+        out[sl] = np.where(any_hit, np.minimum(t[first], max_range), max_range)
+    finite = np.isfinite(x) & np.isfinite(y) & np.isfinite(a)
+    out[~finite] = np.nan
+    return out
+
+
+# ====================================================================== the expected-range table
+RANGE_LEVELS = 32767
+"""Ranges are stored in 15 bits: ``max_range`` is level 32767 (0.24 mm steps at 8 m)."""
+
+
+@numba.njit(cache=True, parallel=True)
+def _build_table(
+    blocked: NDArray[np.bool_],
+    resolution: float,
+    origin_x: float,
+    origin_y: float,
+    rows: NDArray[np.int64],
+    cols: NDArray[np.int64],
+    heading_angles: NDArray[np.float64],
+    max_range: float,
+    table: NDArray[np.uint16],
+) -> None:
+    """Fill ``table[i, k]`` with ``level << 1 | face`` for the ray from free cell i's centre at
+    ``heading_angles[k]`` (level = range / quantum; face 1 = the ray hit a horizontal face)."""
+    inv_quantum = RANGE_LEVELS / max_range
+    for i in numba.prange(rows.shape[0]):
+        x = origin_x + (cols[i] + 0.5) * resolution
+        y = origin_y + (rows[i] + 0.5) * resolution
+        for k in range(heading_angles.shape[0]):
+            r, face = _cast_ray_with_face(blocked, resolution, origin_x, origin_y, x, y, heading_angles[k], max_range)
+            level = min(int(r * inv_quantum + 0.5), RANGE_LEVELS)
+            table[i, k] = (level << 1) | (1 if face == 1 else 0)
+
+
+@numba.njit(cache=True, inline="always")
+def _heading_bin(bin_position: float, n_headings: int) -> int:
+    """Nearest heading bin of ``bin_position`` (heading in bins, +0.5 already added), in
+    [0, n_headings); avoids the integer division of ``%`` for headings within one turn."""
+    k = math.floor(bin_position)
+    if k < 0:
+        k += n_headings
+    elif k >= n_headings:
+        k -= n_headings
+    if k < 0 or k >= n_headings:
+        k %= n_headings
+    return k
+
+
+@numba.njit(cache=True, inline="always")
+def _decode(code: int, offset_x: float, offset_y: float, inv_direction: NDArray[np.float64], k: int,
+            quantum: float, max_range: float) -> float:
+    """Range from a table code, shifted from the cell centre by (offset_x, offset_y) along the
+    stored ray's hit face (branch-free: the face bit selects the offset and 1/cos or 1/sin)."""
+    level = code >> 1
+    if level >= RANGE_LEVELS:
+        return max_range
+    face = code & 1
+    r = level * quantum - (offset_x + face * (offset_y - offset_x)) * inv_direction[k, face]
+    return min(max(r, 0.0), max_range)
+
+
+@numba.njit(cache=True, inline="always")
+def lookup_range_one(
+    table: NDArray[np.uint16],
+    cell_index: NDArray[np.int32],
+    inv_direction: NDArray[np.float64],
+    origin_x: float,
+    origin_y: float,
+    resolution: float,
+    max_range: float,
+    x: float,
+    y: float,
+    heading: float,
+) -> float:
+    """Expected range (m) of one beam from (x, y) along world ``heading``, from the table.
+
+    A numba function meant to be called inside the filter's own fused kernel (e.g. expected range
+    and beam-model likelihood in one loop, without an (N, B) intermediate). Arguments are
+    :meth:`RangeTable.kernel_args` followed by the beam. 0 for a blocked or off-map position,
+    NaN for a non-finite heading. (:func:`lookup_ranges_kernel` does the same, with the cell
+    lookup hoisted out of the beam loop.)
+
+    The stored ray starts at the cell centre; the ray from (x, y) is that ray shifted by the
+    offset from the centre. The table records which axis-aligned face the stored ray hit, so the
+    range is moved to where the shifted ray meets that face's line — exact while both rays hit
+    the same face; it cuts the median error about tenfold (see the tests).
+    """
+    gx = (x - origin_x) / resolution
+    gy = (y - origin_y) / resolution
+    height, width = cell_index.shape
+    if not (0.0 <= gx < width and 0.0 <= gy < height):
+        return 0.0
+    col = int(gx)
+    row = int(gy)
+    index = cell_index[row, col]
+    if index < 0:
+        return 0.0
+    if not math.isfinite(heading):
+        return math.nan
+    n_headings = table.shape[1]
+    k = _heading_bin(heading * (n_headings / (2.0 * math.pi)) + 0.5, n_headings)
+    return _decode(
+        np.int64(table[index, k]), (gx - col - 0.5) * resolution, (gy - row - 0.5) * resolution,
+        inv_direction, k, max_range / RANGE_LEVELS, max_range,
+    )
+
+
+@numba.njit(cache=True)
+def lookup_ranges_kernel(
+    table: NDArray[np.uint16],
+    cell_index: NDArray[np.int32],
+    inv_direction: NDArray[np.float64],
+    origin_x: float,
+    origin_y: float,
+    resolution: float,
+    max_range: float,
+    poses: NDArray[np.float64],
+    beam_angles: NDArray[np.float64],
+    out: NDArray[np.float64],
+) -> None:
+    """``out[n, b]`` = expected range for particle ``poses[n]`` (laser at the pose) and beam
+    ``beam_angles[b]`` (robot frame); the compiled body of :meth:`RangeTable.ranges`. Same
+    values as :func:`lookup_range_one`, the cell found once per particle."""
+    height, width = cell_index.shape
+    n_headings = table.shape[1]
+    bins_per_radian = n_headings / (2.0 * math.pi)
+    quantum = max_range / RANGE_LEVELS
+    for n in range(poses.shape[0]):
+        gx = (poses[n, 0] - origin_x) / resolution
+        gy = (poses[n, 1] - origin_y) / resolution
+        theta = poses[n, 2]
+        index = -1
+        col = 0
+        row = 0
+        if 0.0 <= gx < width and 0.0 <= gy < height:
+            col = int(gx)
+            row = int(gy)
+            index = cell_index[row, col]
+        if index < 0 or not math.isfinite(theta):
+            fill = 0.0 if index < 0 else math.nan
+            for b in range(beam_angles.shape[0]):
+                out[n, b] = fill
+            continue
+        offset_x = (gx - col - 0.5) * resolution
+        offset_y = (gy - row - 0.5) * resolution
+        base = theta * bins_per_radian + 0.5
+        for b in range(beam_angles.shape[0]):
+            k = _heading_bin(base + beam_angles[b] * bins_per_radian, n_headings)
+            out[n, b] = _decode(
+                np.int64(table[index, k]), offset_x, offset_y, inv_direction, k, quantum, max_range
+            )
+
+
+def _check_n_headings(n_headings: object) -> int:
+    if isinstance(n_headings, bool) or not isinstance(n_headings, (int, np.integer)) or n_headings < 4:
+        raise ValueError(f"n_headings must be an integer >= 4, got {n_headings!r}")
+    return int(n_headings)
+
+
+def _check_budget(name: str, shape: tuple[int, int], n_free: int, n_headings: int, memory_budget_bytes: int) -> None:
+    estimated = RangeTable.estimate_nbytes(shape, n_free, n_headings)
+    if estimated > memory_budget_bytes:
+        per_heading = n_free * 2
+        fitting = (memory_budget_bytes - (estimated - n_free * n_headings * 2)) // max(per_heading, 1)
+        raise ValueError(
+            f"RangeTable for map {name!r} ({shape[1]}×{shape[0]} cells, {n_free:,} free) would need "
+            f"{estimated / 2**20:,.1f} MiB with n_headings={n_headings}, over the memory budget of "
+            f"{memory_budget_bytes / 2**20:,.1f} MiB: use fewer heading bins (at most {max(int(fitting), 0)} fit) "
+            f"or raise memory_budget_bytes"
+        )
+
+
+class RangeTable:
+    """Precomputed expected ranges over (free cell, heading bin), for the particle filter.
+
+    ``table[i, k]`` (uint16, read-only) encodes the ray from the centre of free cell ``i`` at
+    heading ``2π·k / n_headings``: ``level << 1 | face``, the range being ``level × quantum`` with
+    ``quantum = max_range / 32767`` (0.24 mm at 8 m; level 32767 means max range, no hit) and
+    ``face`` 1 if the ray ended on a horizontal cell face, 0 on a vertical one.
+    ``cell_index[row, col]`` (int32, read-only) maps a cell to its table row, -1 for blocked cells.
+
+    A query takes the cell containing the pose and the nearest heading bin, and shifts the stored
+    range to the pose's offset from the cell centre (see :func:`lookup_range_one`). What remains
+    is where the shifted ray would hit something else (an obstacle's edge, a grazing wall, and the
+    heading bin): measured in ``tests/test_raycast.py`` and ``train/bench_laser.py``.
+
+    Build one per map with :meth:`for_grid`, which caches by map content and parameters; the
+    arrays are never written after the build (``flags.writeable = False``), so a cached table
+    cannot be corrupted by a caller.
+    """
+
+    _cache: ClassVar[dict[tuple[Any, ...], RangeTable]] = {}
+    _cache_lock: ClassVar[threading.Lock] = threading.Lock()
+
+    def __init__(
+        self,
+        blocked: NDArray[np.bool_],
+        resolution: float,
+        origin: tuple[float, float],
+        max_range: float,
+        n_headings: int = 360,
+        *,
+        memory_budget_bytes: int = DEFAULT_MEMORY_BUDGET_BYTES,
+        name: str = "map",
+    ) -> None:
+        grid = _check_grid_args(blocked, resolution, origin, max_range)
+        n_headings = _check_n_headings(n_headings)
+        free_rows, free_cols = np.nonzero(~grid)
+        _check_budget(name, grid.shape, int(free_rows.size), n_headings, memory_budget_bytes)
+        self.name = name
+        self.resolution = float(resolution)
+        self.origin = (float(origin[0]), float(origin[1]))
+        self.max_range = float(max_range)
+        self.n_headings = n_headings
+        self.quantum = self.max_range / RANGE_LEVELS
+        heading_angles = np.arange(n_headings) * (_TWO_PI / n_headings)
+        # 1/cos and 1/sin of each bin heading (0 where the ray is parallel to that face, which
+        # it then cannot hit): the lookup's face correction multiplies instead of dividing.
+        direction = np.stack([np.cos(heading_angles), np.sin(heading_angles)], axis=1)
+        inv_direction = np.zeros_like(direction)
+        np.divide(1.0, direction, out=inv_direction, where=np.abs(direction) > 1e-9)
+        inv_direction.flags.writeable = False
+        self.inv_direction: NDArray[np.float64] = inv_direction
+        started = time.perf_counter()
+        cell_index = np.full(grid.shape, -1, dtype=np.int32)
+        cell_index[free_rows, free_cols] = np.arange(free_rows.size, dtype=np.int32)
+        table = np.empty((free_rows.size, n_headings), dtype=np.uint16)
+        _build_table(
+            grid, self.resolution, self.origin[0], self.origin[1],
+            free_rows.astype(np.int64), free_cols.astype(np.int64),
+            heading_angles, self.max_range, table,
+        )
+        self.build_seconds = time.perf_counter() - started
+        table.flags.writeable = False
+        cell_index.flags.writeable = False
+        self.table: NDArray[np.uint16] = table
+        self.cell_index: NDArray[np.int32] = cell_index
+
+    # ------------------------------------------------------------------ construction, cache
+    @staticmethod
+    def estimate_nbytes(shape: tuple[int, int], n_free: int, n_headings: int) -> int:
+        """Bytes of the table (uint16 per free cell and heading) plus the cell index (int32)."""
+        return n_free * n_headings * 2 + shape[0] * shape[1] * 4 + n_headings * 16
+
+    @classmethod
+    def for_grid(
+        cls,
+        grid: Any,
+        max_range: float,
+        n_headings: int = 360,
+        *,
+        memory_budget_bytes: int = DEFAULT_MEMORY_BUDGET_BYTES,
+    ) -> RangeTable:
+        """The table for an :class:`~filters.maps.OccupancyGrid` (anything with ``blocked``,
+        ``resolution``, ``origin``), built once per map content and parameters and shared.
+
+        The key hashes the blocked cells' bytes, so two grids loaded from the same file share a
+        table and an edited map gets its own.
+        """
+        blocked = np.ascontiguousarray(grid.blocked, dtype=np.bool_)
+        name = getattr(grid, "name", "map")
+        n_headings = _check_n_headings(n_headings)
+        # The budget is checked even for a cached table, so the answer never depends on history.
+        _check_budget(name, blocked.shape, int(blocked.size - np.count_nonzero(blocked)), int(n_headings),
+                      memory_budget_bytes)
+        digest = hashlib.blake2b(blocked.tobytes(), digest_size=16).hexdigest()
+        key = (
+            digest, blocked.shape, float(grid.resolution), float(grid.origin[0]), float(grid.origin[1]),
+            float(max_range), int(n_headings),
+        )
+        with cls._cache_lock:
+            cached = cls._cache.get(key)
+        if cached is not None:
+            return cached
+        table = cls(
+            blocked, grid.resolution, grid.origin, max_range, n_headings,
+            memory_budget_bytes=memory_budget_bytes, name=name,
+        )
+        with cls._cache_lock:
+            return cls._cache.setdefault(key, table)
+
+    @classmethod
+    def clear_cache(cls) -> None:
+        """Forget every cached table (they are freed once no filter holds them)."""
+        with cls._cache_lock:
+            cls._cache.clear()
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def nbytes(self) -> int:
+        """Memory held by the table and the cell index."""
+        return int(self.table.nbytes + self.cell_index.nbytes + self.inv_direction.nbytes)
+
+    def kernel_args(self) -> tuple[Any, ...]:
+        """The leading arguments of :func:`lookup_range_one` and :func:`lookup_ranges_kernel`:
+        ``(table, cell_index, inv_direction, origin_x, origin_y, resolution, max_range)``."""
+        return (
+            self.table, self.cell_index, self.inv_direction,
+            self.origin[0], self.origin[1], self.resolution, self.max_range,
+        )
+
+    def ranges(
+        self, poses: ArrayLike, beam_angles: ArrayLike, out: NDArray[np.float64] | None = None
+    ) -> NDArray[np.float64]:
+        """(N, B) expected ranges for particles ``poses`` (N, 3), laser at the pose, beams at
+        ``beam_angles`` (B,) in the robot frame. Particles in blocked or off-map cells get 0.
+
+        ``out`` (float64, C-contiguous, (N, B)) lets the filter reuse its buffer.
+        """
+        p = np.ascontiguousarray(poses, dtype=np.float64)
+        if p.ndim != 2 or p.shape[1] != 3:
+            raise ValueError(f"poses must have shape (N, 3), got {p.shape}")
+        beams = np.ascontiguousarray(beam_angles, dtype=np.float64).reshape(-1)
+        shape = (p.shape[0], beams.shape[0])
+        if out is None:
+            out = np.empty(shape, dtype=np.float64)
+        elif out.shape != shape or out.dtype != np.float64 or not out.flags.c_contiguous:
+            raise ValueError(f"out must be a C-contiguous float64 array of shape {shape}")
+        lookup_ranges_kernel(*self.kernel_args(), p, beams, out)
+        return out
+
+    def __repr__(self) -> str:
+        return (
+            f"RangeTable({self.name!r}, {self.table.shape[0]:,} free cells × {self.n_headings} headings, "
+            f"max_range={self.max_range} m, {self.nbytes / 2**20:.1f} MiB, built in {self.build_seconds:.2f} s)"
+        )
