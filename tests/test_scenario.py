@@ -1,0 +1,237 @@
+"""Scenario files: the round trip, automatic scenarios for maps that have none, and bad input."""
+
+from __future__ import annotations
+
+import copy
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from coopmcl_env.world.office import OFFICE_DIR, OFFICE_SCENARIO_PATH
+from coopmcl_env.world.scenario import (
+    ROBOT_RADIUS,
+    ScenarioError,
+    is_drivable,
+    load_scenario,
+    save_scenario,
+    scenario_for_map,
+    scenario_path_for_map,
+)
+
+MAPS = Path(__file__).resolve().parents[1] / "coopmcl_env" / "data" / "maps"
+REAL_MAPS = {
+    "lse-arena": MAPS / "lse-arena" / "lse_arena.yaml",
+    "willow-garage-office": MAPS / "willow-garage-office" / "willow-2010-02-18-0.10.yaml",
+    "nav2-turtlebot3-world": MAPS / "nav2-turtlebot3-world" / "turtlebot3_world.yaml",
+}
+
+
+# ---------------------------------------------------------------------- round trip
+def test_office_scenario_round_trip(tmp_path):
+    office = load_scenario(OFFICE_SCENARIO_PATH)
+    saved = save_scenario(office, tmp_path / "elsewhere" / "copy.scenario.yaml")
+    back = load_scenario(saved)
+    assert back == office
+    assert back.map_path == office.map_path  # the relative map reference was rewritten
+    assert yaml.safe_load(saved.read_text())["map"].endswith("office/office.yaml")
+    # writing what was read gives the same file again
+    assert save_scenario(back, tmp_path / "elsewhere" / "again.scenario.yaml").read_text() == saved.read_text()
+
+
+def test_office_scenario_content():
+    office = load_scenario(OFFICE_SCENARIO_PATH)
+    assert office.places["A"] == (2.0, 6.0, 0.0)
+    assert office.path_points("paper").shape == (3, 2)
+    assert office.camera("cam1").intrinsics.cx == 162.3
+    with pytest.raises(KeyError, match="cam9"):
+        office.camera("cam9")
+    with pytest.raises(KeyError, match="nowhere"):
+        office.path_points("nowhere")
+
+
+def test_paths_may_list_inline_waypoints(tmp_path):
+    document = _office_document()
+    document["paths"]["detour"] = ["A", [5.0, 6.3], "B"]
+    back = load_scenario(_write(tmp_path, document))
+    assert back.paths["detour"] == ("A", (5.0, 6.3), "B")
+    assert np.array_equal(back.path_points("detour"), [[2.0, 6.0], [5.0, 6.3], [8.0, 6.0]])
+
+
+# ---------------------------------------------------------------------- automatic scenarios
+@pytest.fixture(scope="module")
+def auto_scenarios():
+    return {(name, seed): scenario_for_map(path, seed) for name, path in REAL_MAPS.items() for seed in (0, 1)}
+
+
+@pytest.mark.parametrize("name", sorted(REAL_MAPS))
+def test_auto_cameras_see_free_floor_without_overlap(auto_scenarios, name):
+    for seed in (0, 1):
+        scenario = auto_scenarios[(name, seed)]
+        grid = scenario.grid
+        assert 1 <= len(scenario.cameras) <= 2
+        assert [c.id for c in scenario.cameras] == [f"cam{k + 1}" for k in range(len(scenario.cameras))]
+        for camera in scenario.cameras:
+            assert 2.5 <= camera.position[2] <= 3.0
+            assert 0.0 < camera.pitch < math.pi / 2
+            # on a wall: the floor position is free and a blocked cell is next to it
+            assert not grid.is_blocked(np.asarray(camera.position[:2]))
+            assert grid.clearance(np.asarray(camera.position[:2])) <= 1.5 * grid.resolution
+            mask = scenario.visible_masks[camera.id]
+            assert mask.sum() * grid.resolution**2 >= 1.0
+            assert np.all(grid.free[mask])
+        if len(scenario.cameras) == 2:
+            assert not np.any(scenario.visible_masks["cam1"] & scenario.visible_masks["cam2"])
+
+
+@pytest.mark.parametrize("name", sorted(REAL_MAPS))
+def test_auto_places_are_free_and_the_path_is_drivable(auto_scenarios, name):
+    for seed in (0, 1):
+        scenario = auto_scenarios[(name, seed)]
+        grid = scenario.grid
+        xy = np.array([scenario.places[k][:2] for k in "ABC"])
+        assert not grid.is_blocked(xy).any()
+        assert np.all(grid.clearance(xy) >= ROBOT_RADIUS + math.sqrt(2) * grid.resolution)
+        assert is_drivable(grid, scenario.path_points("paper"))
+        b = grid.world_to_cell(xy[1])
+        assert scenario.visible_masks["cam1"][b[0], b[1]], "B lies in camera 1's view, as in the paper"
+
+
+@pytest.mark.parametrize("name", sorted(REAL_MAPS))
+def test_auto_scenarios_are_deterministic_per_seed_and_differ_between_seeds(auto_scenarios, name):
+    again = scenario_for_map(REAL_MAPS[name], 0)
+    assert again == auto_scenarios[(name, 0)]
+    assert auto_scenarios[(name, 0)].cameras != auto_scenarios[(name, 1)].cameras
+
+
+@pytest.mark.parametrize("name", sorted(REAL_MAPS))
+def test_auto_scenario_round_trip(auto_scenarios, name, tmp_path):
+    scenario = auto_scenarios[(name, 1)]
+    assert load_scenario(save_scenario(scenario, tmp_path / "auto.scenario.yaml")) == scenario
+
+
+def test_a_map_with_its_own_scenario_file_uses_it(tmp_path):
+    for suffix in (".yaml", ".pgm"):
+        shutil.copy(REAL_MAPS["lse-arena"].with_suffix(suffix), tmp_path)
+    map_path = tmp_path / "lse_arena.yaml"
+    generated = scenario_for_map(map_path, seed=5)
+    own = scenario_path_for_map(map_path)
+    assert own == tmp_path / "lse_arena.scenario.yaml"
+    save_scenario(generated, own)
+    assert scenario_for_map(map_path, seed=99) == generated  # the file wins; the seed is ignored
+
+
+# ---------------------------------------------------------------------- bad input
+def _office_document() -> dict:
+    document = yaml.safe_load(OFFICE_SCENARIO_PATH.read_text())
+    document["map"] = str(OFFICE_DIR / "office.yaml")
+    return document
+
+
+def _write(tmp_path: Path, document) -> Path:
+    path = tmp_path / "bad.scenario.yaml"
+    path.write_text(document if isinstance(document, str) else yaml.safe_dump(document, sort_keys=False))
+    return path
+
+
+def _set(document: dict, dotted: str, value) -> dict:
+    document = copy.deepcopy(document)
+    *parents, last = dotted.split(".")
+    node = document
+    for key in parents:
+        node = node[int(key)] if isinstance(node, list) else node[key]
+    if isinstance(node, list):
+        node[int(last)] = value
+    else:
+        node[last] = value
+    return document
+
+
+def _drop(document: dict, dotted: str) -> dict:
+    document = copy.deepcopy(document)
+    *parents, last = dotted.split(".")
+    node = document
+    for key in parents:
+        node = node[int(key)] if isinstance(node, list) else node[key]
+    del node[last]
+    return document
+
+
+BAD_CASES = {
+    "unknown top-level key": (lambda d: _set(d, "camras", []), "'camras'"),
+    "unknown camera key": (lambda d: _set(d, "cameras.0.fov", 60), "'cameras[0].fov'"),
+    "unknown intrinsics key": (lambda d: _set(d, "cameras.1.intrinsics.k2", 0.0), "'cameras[1].intrinsics.k2'"),
+    "unknown place key": (lambda d: _set(d, "places.A.z", 0.0), "'places.A.z'"),
+    "unknown person key": (lambda d: _set(d, "people.0.name", "bob"), "'people[0].name'"),
+    "missing places": (lambda d: _drop(d, "places"), "'places'"),
+    "missing camera yaw": (lambda d: _drop(d, "cameras.0.yaw_deg"), "'cameras[0].yaw_deg'"),
+    "unknown place in a path": (lambda d: _set(d, "paths.paper", ["A", "Q", "C"]), "'paths.paper[1]'"),
+    "path of one place": (lambda d: _set(d, "paths.paper", ["A"]), "'paths.paper'"),
+    "place in a wall": (lambda d: _set(d, "places.B", {"x": 8.0, "y": 7.05, "theta_deg": 0}), "'places.B'"),
+    "place outside the map": (lambda d: _set(d, "places.C", {"x": 30.0, "y": 6.0}), "'places.C'"),
+    "waypoint in a wall": (lambda d: _set(d, "paths.paper", ["A", [8.0, 4.95], "C"]), "'paths.paper[1]'"),
+    "camera sees no floor": (lambda d: _set(d, "cameras.0.pitch_deg", -30.0), "'cameras[0]'"),
+    "camera outside the map": (lambda d: _set(d, "cameras.0.position", [40.0, 6.9, 2.8]), "'cameras[0].position'"),
+    "camera below the floor": (lambda d: _set(d, "cameras.0.position", [6.15, 6.98, -1.0]), "'cameras[0].position'"),
+    "malformed yaw": (lambda d: _set(d, "cameras.0.yaw_deg", "east"), "'cameras[0].yaw_deg'"),
+    "boolean as a number": (lambda d: _set(d, "places.A.x", True), "'places.A.x'"),
+    "infinite number": (lambda d: _set(d, "places.A.y", float("inf")), "'places.A.y'"),
+    "position of two numbers": (lambda d: _set(d, "cameras.1.position", [1.0, 2.0]), "'cameras[1].position'"),
+    "zero frame rate": (lambda d: _set(d, "cameras.0.rate_hz", 0), "'cameras[0].rate_hz'"),
+    "negative latency": (lambda d: _set(d, "cameras.0.latency_s", -0.1), "'cameras[0].latency_s'"),
+    "negative focal length": (lambda d: _set(d, "cameras.0.intrinsics.f", -3.0), "'cameras[0].intrinsics'"),
+    "fractional image width": (lambda d: _set(d, "cameras.0.intrinsics.width", 320.5), "'cameras[0].intrinsics.width'"),
+    "duplicate camera id": (lambda d: _set(d, "cameras.1.id", "cam1"), "'cameras[1].id'"),
+    "person waypoint in a wall": (
+        lambda d: _set(d, "people.0.route", [[0.8, 5.4], [8.0, 7.05]]),
+        "'people[0].route[1]'",
+    ),
+    "person route through a wall": (
+        lambda d: _set(d, "people.0.route", [[0.8, 5.4], [2.2, 2.5]]),
+        "'people[0].route'",
+    ),
+    "negative speed": (lambda d: _set(d, "people.0.speed", -1.0), "'people[0].speed'"),
+    "unknown walking mode": (lambda d: _set(d, "people.0.mode", "random"), "'people[0].mode'"),
+    "bad colour": (lambda d: _set(d, "people.1.colour", [300, 0, 0]), "'people[1].colour'"),
+    "marker-coloured shirt": (lambda d: _set(d, "people.1.colour", [255, 0, 255]), "'people[1]'"),
+    "occluder of an unknown camera": (lambda d: _set(d, "occluders.0.camera", "cam7"), "'occluders[0].camera'"),
+    "occluder outside its camera's view": (
+        lambda d: _set(d, "occluders.0.position", [2.0, 6.0]),
+        "'occluders[0].position'",
+    ),
+    "cameras not a list": (lambda d: _set(d, "cameras", {"id": "cam1"}), "'cameras'"),
+    "map that does not exist": (lambda d: _set(d, "map", "no-such-map.yaml"), "'map'"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_CASES))
+def test_bad_scenario_input_names_the_file_and_the_field(tmp_path, case):
+    mutate, field = BAD_CASES[case]
+    path = _write(tmp_path, mutate(_office_document()))
+    with pytest.raises(ScenarioError) as error:
+        load_scenario(path)
+    message = str(error.value)
+    assert str(path) in message and field in message, message
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("map: [unclosed\n", "not valid YAML"),
+        ("- just\n- a list\n", "must be a mapping"),
+        ("places: {A: {x: 1, y: 1}}\n", "'map' is missing"),
+    ],
+)
+def test_unreadable_scenario_files(tmp_path, text, needle):
+    path = _write(tmp_path, text)
+    with pytest.raises(ScenarioError, match=needle) as error:
+        load_scenario(path)
+    assert str(path) in str(error.value)
+
+
+def test_missing_scenario_file(tmp_path):
+    with pytest.raises(ScenarioError, match="not found"):
+        load_scenario(tmp_path / "absent.scenario.yaml")
