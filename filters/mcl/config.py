@@ -1,0 +1,212 @@
+"""The filter's configuration: one frozen dataclass, validated once at construction.
+
+Every field is checked in ``__post_init__`` and a bad value raises ``ValueError`` naming the
+field, so a typo cannot silently change the filter (HighwayEnv users' most common complaint).
+``MCLConfig.from_dict`` refuses unknown keys and suggests the closest valid one.
+
+Defaults follow the paper where it says something (400 particles), otherwise ROS amcl / nav2
+where they are sound (α = 0.2, σ_hit = 0.2 m, λ_short = 0.1 /m, KLD ε = 0.05, δ = 0.01, bins
+0.5 m × 0.5 m × 10°, α_slow = 0.001, α_fast = 0.1), and a normalised beam mixture otherwise
+(amcl's default weights sum to 1.1; ours must sum to 1).
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import numbers
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+LASER_MODELS = ("beam", "likelihood_field")
+
+
+@dataclass(frozen=True)
+class MCLConfig:
+    """Parameters of :class:`filters.mcl.filter.CoopMCL`.
+
+    Particles
+        ``n_particles``: set size without KLD-sampling (the paper's 400);
+        ``init_clearance``: global initialisation draws poses in free cells at least this far (m)
+        from any blocked cell.
+    Motion (odometry model, variance form, Probabilistic Robotics Table 5.6)
+        ``alpha1`` (rot ← rot), ``alpha2`` (rot ← trans), ``alpha3`` (trans ← trans),
+        ``alpha4`` (trans ← rot).
+    Laser
+        ``laser_model``: ``"beam"`` (beam_range_finder_model on a ray-cast table) or
+        ``"likelihood_field"``; ``laser_beams``: beams used, subsampled evenly from the scan;
+        ``scan_beams``: the length every scan must have (``None``: fixed by the first scan);
+        ``z_hit``, ``z_short``, ``z_max``, ``z_rand``: mixture weights (sum 1); ``sigma_hit`` (m);
+        ``lambda_short`` (1/m); ``max_range_bin``: width (m) of the uniform bin at the maximum
+        range that stands for the point mass; ``laser_effective_beams``: the beams are treated as
+        this many independent ones, i.e. the scan log-likelihood is multiplied by
+        τ = min(1, laser_effective_beams / laser_beams) (``math.inf``: plain product);
+        ``range_quantum``: spacing (m) of the per-scan table of log p(z | z*) over z*, linearly
+        interpolated; ``likelihood_field_max_distance``: distances to obstacles are capped here
+        (m); ``laser_pose``: the laser's (x, y, θ) in the robot frame; ``range_table_headings``:
+        heading bins of the expected-range table.
+    Cameras
+        ``detection_epsilon``: weight of the uniform part mixed into the positive-detection
+        likelihood; ``odometry_history``: seconds of odometry kept to apply late detections.
+    Resampling
+        ``resample_threshold``: resample when N_eff < threshold · N; ``kld_sampling``,
+        ``kld_min_particles``, ``kld_max_particles``, ``kld_epsilon``, ``kld_delta``,
+        ``kld_bin_xy`` (m), ``kld_bin_theta`` (rad); ``recovery`` (augmented MCL),
+        ``alpha_slow``, ``alpha_fast``, ``recovery_max_fraction``: the injected share of one
+        resampling is min(1 − w_fast/w_slow, this) — uncapped, a belief that has just found the
+        kidnapped robot again (its likelihood still below the long-term average, which decays
+        over ~1/α_slow updates) would be replaced wholesale at every step and never settle.
+    Entropy
+        ``entropy_bin_xy`` (m), ``entropy_bin_theta`` (rad): the histogram the entropy uses.
+    """
+
+    # particles
+    n_particles: int = 400
+    init_clearance: float = 0.0
+    # motion
+    alpha1: float = 0.2
+    alpha2: float = 0.2
+    alpha3: float = 0.2
+    alpha4: float = 0.2
+    # laser
+    laser_model: str = "beam"
+    laser_beams: int = 60
+    scan_beams: int | None = None
+    z_hit: float = 0.8
+    z_short: float = 0.05
+    z_max: float = 0.05
+    z_rand: float = 0.1
+    sigma_hit: float = 0.2
+    lambda_short: float = 0.1
+    max_range_bin: float = 0.05
+    laser_effective_beams: float = 10.0
+    range_quantum: float = 0.02
+    likelihood_field_max_distance: float = 2.0
+    laser_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    range_table_headings: int = 360
+    # cameras
+    detection_epsilon: float = 0.05
+    odometry_history: float = 2.0
+    # resampling
+    resample_threshold: float = 0.5
+    kld_sampling: bool = False
+    kld_min_particles: int = 100
+    kld_max_particles: int = 5000
+    kld_epsilon: float = 0.05
+    kld_delta: float = 0.01
+    kld_bin_xy: float = 0.5
+    kld_bin_theta: float = math.radians(10.0)
+    recovery: bool = True
+    alpha_slow: float = 0.001
+    alpha_fast: float = 0.1
+    recovery_max_fraction: float = 0.1
+    # entropy
+    entropy_bin_xy: float = 0.25
+    entropy_bin_theta: float = math.radians(15.0)
+
+    def __post_init__(self) -> None:
+        _integer(self, "n_particles", minimum=1)
+        _number(self, "init_clearance", minimum=0.0)
+        for name in ("alpha1", "alpha2", "alpha3", "alpha4"):
+            _number(self, name, minimum=0.0)
+        if self.laser_model not in LASER_MODELS:
+            raise ValueError(f"MCLConfig.laser_model must be one of {LASER_MODELS}, got {self.laser_model!r}")
+        _integer(self, "laser_beams", minimum=1)
+        if self.scan_beams is not None:
+            _integer(self, "scan_beams", minimum=1)
+        for name in ("z_hit", "z_short", "z_max", "z_rand"):
+            _number(self, name, minimum=0.0, maximum=1.0)
+        total = self.z_hit + self.z_short + self.z_max + self.z_rand
+        if abs(total - 1.0) > 1e-6:
+            raise ValueError(
+                f"MCLConfig.z_hit + z_short + z_max + z_rand must sum to 1 (a normalised mixture), got {total:.6g}"
+            )
+        _number(self, "sigma_hit", minimum=0.0, strict=True)
+        _number(self, "lambda_short", minimum=0.0, strict=True)
+        _number(self, "max_range_bin", minimum=0.0, strict=True)
+        ebeams = self.laser_effective_beams
+        if isinstance(ebeams, bool) or not isinstance(ebeams, numbers.Real) or math.isnan(ebeams) or ebeams <= 0:
+            raise ValueError(f"MCLConfig.laser_effective_beams must be a positive number or inf, got {ebeams!r}")
+        _number(self, "range_quantum", minimum=0.0, strict=True)
+        _number(self, "likelihood_field_max_distance", minimum=0.0, strict=True)
+        pose = self.laser_pose
+        if not (isinstance(pose, (tuple, list)) and len(pose) == 3 and all(_is_finite_number(v) for v in pose)):
+            raise ValueError(f"MCLConfig.laser_pose must be a finite (x, y, theta), got {pose!r}")
+        object.__setattr__(self, "laser_pose", tuple(float(v) for v in pose))
+        _integer(self, "range_table_headings", minimum=4)
+        _number(self, "detection_epsilon", minimum=0.0, maximum=1.0)
+        if self.detection_epsilon <= 0.0:
+            raise ValueError("MCLConfig.detection_epsilon must be > 0, so that one false detection cannot annihilate "
+                             f"the belief; got {self.detection_epsilon!r}")
+        _number(self, "odometry_history", minimum=0.0, strict=True)
+        _number(self, "resample_threshold", minimum=0.0, maximum=1.0)
+        _boolean(self, "kld_sampling")
+        _integer(self, "kld_min_particles", minimum=1)
+        _integer(self, "kld_max_particles", minimum=1)
+        if self.kld_max_particles < self.kld_min_particles:
+            raise ValueError(
+                f"MCLConfig.kld_max_particles ({self.kld_max_particles}) must be >= kld_min_particles "
+                f"({self.kld_min_particles})"
+            )
+        _number(self, "kld_epsilon", minimum=0.0, strict=True)
+        _number(self, "kld_delta", minimum=0.0, maximum=1.0, strict=True)
+        if self.kld_delta >= 1.0:
+            raise ValueError(f"MCLConfig.kld_delta must be in (0, 1), got {self.kld_delta!r}")
+        _number(self, "kld_bin_xy", minimum=0.0, strict=True)
+        _number(self, "kld_bin_theta", minimum=0.0, strict=True)
+        _boolean(self, "recovery")
+        _number(self, "alpha_slow", minimum=0.0, maximum=1.0, strict=True)
+        _number(self, "alpha_fast", minimum=0.0, maximum=1.0, strict=True)
+        if self.recovery and self.alpha_fast <= self.alpha_slow:
+            raise ValueError(
+                f"MCLConfig.alpha_fast ({self.alpha_fast}) must exceed alpha_slow ({self.alpha_slow}) for recovery"
+            )
+        _number(self, "recovery_max_fraction", minimum=0.0, maximum=1.0)
+        _number(self, "entropy_bin_xy", minimum=0.0, strict=True)
+        _number(self, "entropy_bin_theta", minimum=0.0, strict=True)
+
+    @property
+    def laser_tempering(self) -> float:
+        """The exponent τ on the product of the beam likelihoods (see the class docstring)."""
+        return min(1.0, self.laser_effective_beams / self.laser_beams)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> MCLConfig:
+        """Build from a plain dict (e.g. an env's ``config["filter"]``); unknown keys are refused."""
+        known = {f.name for f in fields(cls)}
+        for key in values:
+            if key not in known:
+                close = difflib.get_close_matches(key, sorted(known), n=1)
+                hint = f"; did you mean {close[0]!r}?" if close else ""
+                raise ValueError(f"MCLConfig: unknown field {key!r}{hint}")
+        return cls(**values)
+
+
+def _is_finite_number(value: object) -> bool:
+    return not isinstance(value, bool) and isinstance(value, numbers.Real) and math.isfinite(float(value))
+
+
+def _number(cfg: MCLConfig, name: str, minimum: float, maximum: float = math.inf, strict: bool = False) -> None:
+    value = getattr(cfg, name)
+    if isinstance(value, numbers.Real) and not isinstance(value, bool):
+        value = float(value)
+    low_ok = _is_finite_number(value) and (value > minimum if strict else value >= minimum)
+    if not (low_ok and value <= maximum):
+        bound = f"> {minimum}" if strict else f">= {minimum}"
+        upper = f" and <= {maximum}" if math.isfinite(maximum) else ""
+        raise ValueError(f"MCLConfig.{name} must be a finite number {bound}{upper}, got {value!r}")
+
+
+def _integer(cfg: MCLConfig, name: str, minimum: int) -> None:
+    value = getattr(cfg, name)
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise ValueError(f"MCLConfig.{name} must be an integer >= {minimum}, got {value!r}")
+    object.__setattr__(cfg, name, int(value))
+
+
+def _boolean(cfg: MCLConfig, name: str) -> None:
+    value = getattr(cfg, name)
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"MCLConfig.{name} must be True or False, got {value!r}")

@@ -1,0 +1,120 @@
+"""What the belief says: mean, covariance, effective sample size, the paper's error, entropy, raster.
+
+Entropy estimator. The belief is a weighted particle set; its differential entropy is estimated
+from a weighted histogram over (x, y, θ) bins of size Δxy × Δxy × Δθ (default 0.25 m × 0.25 m ×
+15°), anchored at x = y = 0 and θ = −π: the piecewise-constant density p_k / V on bin k
+(probability mass p_k, volume V = Δxy²·Δθ) has entropy
+
+    H = −Σ_k p_k log(p_k / V) = −Σ_k p_k log p_k + log V     (nats; units m²·rad inside the log).
+
+A uniform belief over a free area A (all headings) gives log(2π·A); a belief concentrated in one
+bin gives log V (about −3.0 with the defaults): so the entropy drop from global uncertainty to a
+localized robot is bounded and comparable across maps. Δθ is rounded so that the bins tile the
+circle. The histogram counts with one ``np.unique``-free ``np.bincount`` over dense bin indices.
+Like every plug-in estimator it is biased low by about (K − 1)/(2N) for K occupied bins.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from filters.geometry import wrap_angle
+
+
+def weighted_mean(poses: NDArray[np.float64], weights: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Weighted mean pose; the heading is the circular mean (atan2 of the mean unit vector)."""
+    w = weights / weights.sum()
+    out = np.empty(3)
+    out[0] = w @ poses[:, 0]
+    out[1] = w @ poses[:, 1]
+    out[2] = math.atan2(w @ np.sin(poses[:, 2]), w @ np.cos(poses[:, 2]))
+    return out
+
+
+def weighted_covariance(
+    poses: NDArray[np.float64], weights: NDArray[np.float64], mean: NDArray[np.float64] | None = None
+) -> NDArray[np.float64]:
+    """(3, 3) weighted covariance, heading residuals wrapped around the circular mean."""
+    w = weights / weights.sum()
+    m = weighted_mean(poses, w) if mean is None else mean
+    d = poses - m
+    d[:, 2] = wrap_angle(d[:, 2])
+    return (d * w[:, None]).T @ d
+
+
+def effective_sample_size(weights: NDArray[np.float64]) -> float:
+    """N_eff = 1 / Σ w_i² for normalised weights (N for equal weights, 1 for a single one)."""
+    w = weights / weights.sum()
+    return float(1.0 / np.dot(w, w))
+
+
+def sample_error(poses: NDArray[np.float64], weights: NDArray[np.float64], reference_xy: ArrayLike) -> float:
+    """The paper's error: the (weighted) average distance of all samples from a reference
+    position. For scoring only — the caller brings the reference (e.g. the true position)."""
+    ref = np.asarray(reference_xy, dtype=np.float64).reshape(-1)[:2]
+    w = weights / weights.sum()
+    return float(w @ np.hypot(poses[:, 0] - ref[0], poses[:, 1] - ref[1]))
+
+
+def _theta_bins(bin_theta: float) -> int:
+    return max(1, round(2.0 * math.pi / bin_theta))
+
+
+def _bin_indices(poses: NDArray[np.float64], bin_xy: float, bin_theta: float) -> tuple[NDArray[np.int64], ...]:
+    n_theta = _theta_bins(bin_theta)
+    ix = np.floor(poses[:, 0] / bin_xy).astype(np.int64)
+    iy = np.floor(poses[:, 1] / bin_xy).astype(np.int64)
+    it = np.floor(np.mod(poses[:, 2] + math.pi, 2.0 * math.pi) * (n_theta / (2.0 * math.pi))).astype(np.int64)
+    return ix, iy, np.minimum(it, n_theta - 1)
+
+
+def bin_keys(poses: NDArray[np.float64], bin_xy: float, bin_theta: float) -> NDArray[np.int64]:
+    """A dense non-negative integer per (x, y, θ) bin (same key ⇔ same bin) for this set of poses."""
+    n_theta = _theta_bins(bin_theta)
+    ix, iy, it = _bin_indices(poses, bin_xy, bin_theta)
+    if ix.size == 0:
+        return ix
+    ix = ix - ix.min()
+    iy = iy - iy.min()
+    ny = int(iy.max()) + 1
+    return (ix * ny + iy) * n_theta + it
+
+
+def belief_entropy(
+    poses: NDArray[np.float64],
+    weights: NDArray[np.float64],
+    bin_xy: float = 0.25,
+    bin_theta: float = math.radians(15.0),
+) -> float:
+    """Differential entropy (nats) of the belief by the weighted histogram of the module docstring."""
+    keys = bin_keys(poses, bin_xy, bin_theta)
+    mass = np.bincount(keys, weights=weights / weights.sum())
+    p = mass[mass > 0.0]
+    volume = bin_xy * bin_xy * (2.0 * math.pi / _theta_bins(bin_theta))
+    return float(-(p @ np.log(p)) + math.log(volume))
+
+
+def belief_raster(
+    poses: NDArray[np.float64],
+    weights: NDArray[np.float64],
+    origin: tuple[float, float],
+    size: tuple[float, float],
+    shape: tuple[int, int],
+    n_headings: int = 1,
+) -> NDArray[np.float32]:
+    """(n_headings, H, W) particle mass over a fixed grid covering ``size`` = (width, height) m
+    from ``origin``; heading channel k covers θ ∈ [−π + 2πk/K, −π + 2π(k+1)/K). Mass of
+    particles outside the grid is dropped, so the raster sums to ≤ 1."""
+    height, width = int(shape[0]), int(shape[1])
+    w = weights / weights.sum()
+    col = np.floor((poses[:, 0] - origin[0]) * (width / size[0])).astype(np.int64)
+    row = np.floor((poses[:, 1] - origin[1]) * (height / size[1])).astype(np.int64)
+    k = np.floor(np.mod(poses[:, 2] + math.pi, 2.0 * math.pi) * (n_headings / (2.0 * math.pi))).astype(np.int64)
+    k = np.minimum(k, n_headings - 1)
+    inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
+    flat = (k[inside] * height + row[inside]) * width + col[inside]
+    mass = np.bincount(flat, weights=w[inside], minlength=n_headings * height * width)
+    return mass.reshape(n_headings, height, width).astype(np.float32)

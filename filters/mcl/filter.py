@@ -1,0 +1,493 @@
+"""Cooperative Monte Carlo Localization: the paper's Table 1 as a class.
+
+    reset_global(rng) / reset_tracking(pose, cov, rng)       initialise the belief
+    forever:
+        predict(odometry)                                    motion model
+        update_laser(scan)                                   laser perception model
+        update_detection(detection)  (detected)              positive detection model
+        update_detection(detection)  (not detected)          negative detection model T(r̄ | L, v, obs)
+
+Each update multiplies the (log-)weights by its likelihood and normalises; after it, the set is
+resampled when the effective sample size drops below ``resample_threshold``·N (low-variance, or
+KLD-sampling), and — augmented MCL — some resampled particles are replaced by free-space poses
+when the laser likelihood's short-term average falls below its long-term one. If an update
+leaves every particle with zero weight, the belief is re-initialised over the free space: the
+update's :class:`UpdateResult` says ``recovered=True`` and a warning is logged.
+
+The filter sees only messages and the robot's own models (map, calibrated camera models); every
+random draw comes from the Generator handed to ``reset_*``, so a seed reproduces a run bit for bit.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from filters.maps import OccupancyGrid
+from filters.mcl.beam_model import BeamModelParams, ExpectedRanges, beam_log_likelihoods
+from filters.mcl.camera_interface import CameraModel
+from filters.mcl.config import MCLConfig
+from filters.mcl.detection import negative_detection_model, positive_detection_model
+from filters.mcl.estimates import (
+    belief_entropy,
+    belief_raster,
+    effective_sample_size,
+    sample_error,
+    weighted_covariance,
+    weighted_mean,
+)
+from filters.mcl.likelihood_field import LikelihoodField, likelihood_field_range_finder_model
+from filters.mcl.motion import sample_motion_model_odometry
+from filters.mcl.particles import gaussian_around, normalize_log_weights, uniform_free_space, uniform_log_weights
+from filters.mcl.resampling import augmented_mcl, injection_probability, kld_sampling, low_variance_sampler
+from filters.mcl.synchronisation import OdometryHistory, poses_at_stamp
+from filters.messages import CameraDetection, LaserScan, OdometryIncrement
+from filters.raycast import RangeTable
+
+log = logging.getLogger(__name__)
+
+Message = LaserScan | OdometryIncrement | CameraDetection
+
+
+@dataclass(frozen=True)
+class UpdateResult:
+    """What one measurement update did.
+
+    ``log_likelihood``: log of the measurement's average likelihood under the prior belief,
+    log Σ_i w_i·p(z | x_i) (−inf when it annihilated the belief); ``ess`` the effective sample
+    size after weighting; ``resampled``; ``injected``: free-space particles augmented MCL added
+    just before this update weighed them (asked for by the previous resampling); ``recovered``:
+    the weights were all zero and the belief was re-initialised; ``n_particles`` after the
+    update; ``affected``: particles whose weight the update changed (for a negative detection:
+    those in the camera's unoccluded view).
+    """
+
+    log_likelihood: float
+    ess: float
+    resampled: bool
+    injected: int
+    recovered: bool
+    n_particles: int
+    affected: int
+
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    """Weighted mean pose (circular mean heading) and (3, 3) covariance."""
+
+    mean: NDArray[np.float64]
+    cov: NDArray[np.float64]
+
+
+class CoopMCL:
+    """The robot's belief over (x, y, θ), updated by odometry, laser and camera detections.
+
+    Args:
+        grid: the map the robot knows.
+        config: :class:`MCLConfig` (default: the paper's 400 particles, beam model, 60 beams).
+        cameras: the robot's calibrated camera models (see :class:`CameraModel`), by ``camera_id``.
+        expected_ranges: the beam model's expected-range backend; default: a
+            :class:`~filters.raycast.RangeTable` for the map, built (and cached) on the first scan
+            for that scan's ``range_max``.
+    """
+
+    def __init__(
+        self,
+        grid: OccupancyGrid,
+        config: MCLConfig | None = None,
+        cameras: Iterable[CameraModel] | Mapping[str, CameraModel] = (),
+        expected_ranges: ExpectedRanges | None = None,
+    ) -> None:
+        self.grid = grid
+        self.config = MCLConfig() if config is None else config
+        if not isinstance(self.config, MCLConfig):
+            raise ValueError(f"config must be an MCLConfig, got {type(self.config).__name__}")
+        self._cameras: dict[str, CameraModel] = {}
+        for camera in (cameras.values() if isinstance(cameras, Mapping) else cameras):
+            self.add_camera(camera)
+        self._expected = expected_ranges
+        self._field: LikelihoodField | None = None
+        self._free_area = float(np.count_nonzero(grid.free)) * grid.resolution**2
+        if self._free_area <= 0.0:
+            raise ValueError(f"map {grid.name!r} has no free cell")
+        self._scan_beams = self.config.scan_beams
+        self._beam_index: dict[int, NDArray[np.intp]] = {}
+        self._history = OdometryHistory(self.config.odometry_history)
+        self._rng: np.random.Generator | None = None
+        self._poses = np.zeros((0, 3))
+        self._logw = np.zeros(0)
+        self._log_w_slow = -math.inf
+        self._log_w_fast = -math.inf
+        self._pending_injection = 0.0
+
+    # ------------------------------------------------------------------ cameras
+    def add_camera(self, camera: CameraModel) -> None:
+        """Register (or replace) the robot's model of a camera."""
+        if not isinstance(camera, CameraModel):
+            raise ValueError(f"camera model {camera!r} does not implement filters.mcl.camera_interface.CameraModel")
+        self._cameras[str(camera.camera_id)] = camera
+
+    @property
+    def cameras(self) -> Mapping[str, CameraModel]:
+        return dict(self._cameras)
+
+    # ------------------------------------------------------------------ initialisation
+    def reset_global(self, rng: np.random.Generator) -> None:
+        """Global localization: particles uniform over free space and heading."""
+        self._start(rng)
+        n = self.config.kld_max_particles if self.config.kld_sampling else self.config.n_particles
+        self._set(uniform_free_space(self.grid, self._rng, n, self.config.init_clearance))
+
+    def reset_tracking(self, pose: ArrayLike, cov: ArrayLike, rng: np.random.Generator) -> None:
+        """Position tracking: particles from N(pose, cov) (cov (3, 3) or (3,) variances)."""
+        self._start(rng)
+        n = self.config.n_particles
+        if self.config.kld_sampling:
+            n = min(max(n, self.config.kld_min_particles), self.config.kld_max_particles)
+        self._set(gaussian_around(pose, cov, self._rng, n))
+
+    def _start(self, rng: np.random.Generator) -> None:
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+        self._rng = rng
+        self._history.clear()
+        self._log_w_slow = self._log_w_fast = -math.inf
+        self._pending_injection = 0.0
+
+    def _set(self, poses: NDArray[np.float64]) -> None:
+        self._poses = np.ascontiguousarray(poses, dtype=np.float64)
+        self._logw = uniform_log_weights(poses.shape[0])
+
+    def _require_reset(self) -> np.random.Generator:
+        if self._rng is None:
+            raise RuntimeError("CoopMCL: call reset_global(rng) or reset_tracking(pose, cov, rng) first")
+        return self._rng
+
+    # ------------------------------------------------------------------ state
+    @property
+    def poses(self) -> NDArray[np.float64]:
+        """(N, 3) particle poses (a read-only view)."""
+        view = self._poses.view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def log_weights(self) -> NDArray[np.float64]:
+        """(N,) normalised log-weights (a read-only view)."""
+        view = self._logw.view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def weights(self) -> NDArray[np.float64]:
+        """(N,) normalised weights."""
+        return np.exp(self._logw)
+
+    @property
+    def n_particles(self) -> int:
+        return int(self._poses.shape[0])
+
+    # ------------------------------------------------------------------ motion
+    def predict(self, odom: OdometryIncrement) -> None:
+        """Move the particles by an odometry increment (sample_motion_model_odometry)."""
+        rng = self._require_reset()
+        before = np.asarray(odom.pose_before, dtype=np.float64)
+        after = np.asarray(odom.pose, dtype=np.float64)
+        for name, value in (("pose_before", before), ("pose", after)):
+            if value.shape != (3,) or not np.all(np.isfinite(value)):
+                raise ValueError(f"OdometryIncrement.{name} must be a finite (x, y, theta), got {value!r}")
+        for name in ("stamp_before", "stamp"):
+            if not math.isfinite(float(getattr(odom, name))):
+                raise ValueError(f"OdometryIncrement.{name} must be finite, got {getattr(odom, name)!r}")
+        c = self.config
+        alphas = (c.alpha1, c.alpha2, c.alpha3, c.alpha4)
+        self._poses = sample_motion_model_odometry(self._poses, before, after, alphas, rng)
+        self._history.add(float(odom.stamp_before), before, float(odom.stamp), after)
+
+    # ------------------------------------------------------------------ laser
+    def update_laser(self, scan: LaserScan) -> UpdateResult:
+        """Weight the particles by the scan (beam model or likelihood field, subsampled beams)."""
+        self._require_reset()
+        z, angles, range_max = self._check_scan(scan)
+        injected = self._inject()
+        c = self.config
+        if c.laser_model == "beam":
+            params = BeamModelParams(c.z_hit, c.z_short, c.z_max, c.z_rand, c.sigma_hit, c.lambda_short,
+                                     range_max, c.max_range_bin)
+            loglik = beam_log_likelihoods(self._expected_for(range_max), self._poses, z, angles, params,
+                                          c.laser_tempering, c.laser_pose, c.range_quantum)
+        else:
+            field = self._field
+            if field is None or field.max_range != range_max:
+                field = self._field = LikelihoodField.for_grid(
+                    self.grid, c.z_hit + c.z_short, c.z_rand, c.sigma_hit, range_max, c.likelihood_field_max_distance
+                )
+            loglik = likelihood_field_range_finder_model(field, self._poses, z, angles, c.z_max, c.z_rand,
+                                                         c.max_range_bin, c.laser_tempering, c.laser_pose)
+        return self._weigh(loglik, "laser scan", feeds_recovery=True, injected=injected)
+
+    def _check_scan(self, scan: LaserScan) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+        ranges = np.asarray(scan.ranges, dtype=np.float64)
+        if ranges.ndim != 1 or ranges.size == 0:
+            raise ValueError(f"LaserScan.ranges must be a non-empty 1-D array, got shape {ranges.shape}")
+        if self._scan_beams is None:
+            self._scan_beams = int(ranges.size)
+        if ranges.size != self._scan_beams:
+            raise ValueError(
+                f"LaserScan.ranges has {ranges.size} beams, but the filter's laser has {self._scan_beams} "
+                f"(MCLConfig.scan_beams or the first scan)"
+            )
+        range_max = float(scan.range_max)
+        if not (math.isfinite(range_max) and range_max > 0):
+            raise ValueError(f"LaserScan.range_max must be a positive number, got {scan.range_max!r}")
+        for name in ("angle_min", "angle_increment", "stamp"):
+            if not math.isfinite(float(getattr(scan, name))):
+                raise ValueError(f"LaserScan.{name} must be finite, got {getattr(scan, name)!r}")
+        bad = np.flatnonzero(np.isnan(ranges))
+        if bad.size:
+            raise ValueError(f"LaserScan.ranges contains NaN at beam(s) {bad[:10].tolist()}")
+        bad = np.flatnonzero(ranges < 0)
+        if bad.size:
+            raise ValueError(f"LaserScan.ranges contains negative ranges at beam(s) {bad[:10].tolist()}")
+        index = self._beam_index.get(ranges.size)
+        if index is None:
+            count = min(self.config.laser_beams, ranges.size)
+            index = np.unique(np.round(np.linspace(0, ranges.size - 1, count)).astype(np.intp))
+            self._beam_index[ranges.size] = index
+        # +inf is "no return" (REP 117), as is anything beyond range_max.
+        z = np.minimum(ranges[index], range_max)
+        angles = float(scan.angle_min) + float(scan.angle_increment) * index
+        return z, angles, range_max
+
+    def _expected_for(self, range_max: float) -> ExpectedRanges:
+        expected = self._expected
+        if expected is None:
+            expected = self._expected = RangeTable.for_grid(self.grid, range_max, self.config.range_table_headings)
+        table_max = getattr(expected, "max_range", None)
+        if table_max is not None and abs(float(table_max) - range_max) > 1e-9:
+            raise ValueError(
+                f"LaserScan.range_max is {range_max} m but the expected-range table was built for {table_max} m"
+            )
+        return expected
+
+    # ------------------------------------------------------------------ cameras
+    def update_detection(self, detection: CameraDetection, camera_model: CameraModel | None = None) -> UpdateResult:
+        """Fold in one camera's report for one frame: positive if it saw the robot, negative if not.
+
+        The detection is evaluated at the frame's stamp (particles carried back by the odometry
+        since then). ``camera_model`` defaults to the registered model for ``detection.camera_id``.
+        """
+        self._require_reset()
+        camera = self._camera_for(detection, camera_model)
+        if not math.isfinite(float(detection.stamp)):
+            raise ValueError(f"CameraDetection.stamp must be finite, got {detection.stamp!r}")
+        injected = self._inject()
+        xy = poses_at_stamp(self._poses, self._history, float(detection.stamp))[:, :2]
+        if detection.detected:
+            pixel = np.asarray(detection.marker_pixel, dtype=np.float64).reshape(-1)
+            if pixel.shape != (2,) or not np.all(np.isfinite(pixel)):
+                raise ValueError(
+                    f"CameraDetection.marker_pixel must be a finite (Xf, Yf), got {detection.marker_pixel!r}"
+                )
+            where = np.asarray(camera.pixel_to_world(pixel), dtype=np.float64).reshape(-1)
+            if where.shape != (2,) or not np.all(np.isfinite(where)):
+                log.warning("camera %r: marker pixel %s has no floor position in the calibrated model; ignored",
+                            camera.camera_id, pixel.tolist())
+                return self._no_change(injected)
+            sigma = tuple(float(s) for s in camera.detection_sigma)
+            if len(sigma) != 2 or not all(math.isfinite(s) and s > 0 for s in sigma):
+                raise ValueError(
+                    f"camera {camera.camera_id!r}: detection_sigma must be two positive numbers, got {sigma}"
+                )
+            loglik = positive_detection_model(xy, where, sigma, self.config.detection_epsilon, 1.0 / self._free_area)
+            return self._weigh(loglik, f"positive detection by camera {camera.camera_id!r}", affected=self.n_particles,
+                               injected=injected)
+        p_detect = float(camera.detection_probability)
+        if not (0.0 <= p_detect <= 1.0):
+            raise ValueError(f"camera {camera.camera_id!r}: detection_probability must be in [0, 1], got {p_detect}")
+        foreground = detection.foreground
+        if foreground is not None:
+            foreground = np.asarray(foreground, dtype=bool)
+            width, height = camera.image_size
+            if foreground.shape != (height, width):
+                raise ValueError(
+                    f"CameraDetection.foreground has shape {foreground.shape}, camera {camera.camera_id!r} "
+                    f"images are {(height, width)} (height, width)"
+                )
+        loglik, affected = negative_detection_model(xy, camera, foreground, p_detect)
+        return self._weigh(loglik, f"negative detection by camera {camera.camera_id!r}",
+                           affected=int(np.count_nonzero(affected)), injected=injected)
+
+    def _camera_for(self, detection: CameraDetection, camera_model: CameraModel | None) -> CameraModel:
+        if camera_model is not None:
+            if not isinstance(camera_model, CameraModel):
+                raise ValueError(f"camera_model {camera_model!r} does not implement CameraModel")
+            if str(camera_model.camera_id) != str(detection.camera_id):
+                raise ValueError(
+                    f"CameraDetection.camera_id {detection.camera_id!r} does not match the camera model's "
+                    f"camera_id {camera_model.camera_id!r}"
+                )
+            return camera_model
+        camera = self._cameras.get(str(detection.camera_id))
+        if camera is None:
+            raise ValueError(
+                f"CameraDetection.camera_id {detection.camera_id!r} is not a camera the filter knows "
+                f"(known: {sorted(self._cameras)})"
+            )
+        return camera
+
+    # ------------------------------------------------------------------ weighting, resampling, recovery
+    def _weigh(self, loglik: NDArray[np.float64], what: str, feeds_recovery: bool = False,
+               affected: int | None = None, injected: int = 0) -> UpdateResult:
+        c = self.config
+        loglik = np.where(np.isnan(loglik), -np.inf, loglik)
+        logw, log_avg = normalize_log_weights(self._logw + loglik)
+        n_affected = self.n_particles if affected is None else affected
+        if not math.isfinite(log_avg):
+            log.warning("CoopMCL: the %s gave every particle zero weight; re-initialising over the free space", what)
+            self._set(uniform_free_space(self.grid, self._rng, self.n_particles, c.init_clearance))
+            self._log_w_slow = self._log_w_fast = -math.inf
+            self._pending_injection = 0.0
+            return UpdateResult(-math.inf, float(self.n_particles), True, self.n_particles, True,
+                                self.n_particles, n_affected)
+        self._logw = logw
+        if feeds_recovery and c.recovery:
+            self._log_w_slow, self._log_w_fast, p_inject = augmented_mcl(
+                self._log_w_slow, self._log_w_fast, log_avg, c.alpha_slow, c.alpha_fast
+            )
+        elif c.recovery:
+            p_inject = injection_probability(self._log_w_slow, self._log_w_fast)
+        else:
+            p_inject = 0.0
+        p_inject = min(p_inject, c.recovery_max_fraction)
+        weights = np.exp(logw)
+        ess = effective_sample_size(weights)
+        resampled = ess < c.resample_threshold * self.n_particles or (feeds_recovery and p_inject > 0.0)
+        if resampled:
+            self._resample(weights, p_inject)
+        return UpdateResult(log_avg, ess, resampled, injected, False, self.n_particles, n_affected)
+
+    def _resample(self, weights: NDArray[np.float64], p_inject: float) -> None:
+        c = self.config
+        rng = self._rng
+        if c.kld_sampling:
+            index = kld_sampling(self._poses, weights, rng, c.kld_min_particles, c.kld_max_particles,
+                                 c.kld_epsilon, c.kld_delta, c.kld_bin_xy, c.kld_bin_theta)
+        else:
+            index = low_variance_sampler(weights, rng, c.n_particles)
+        self._set(self._poses[index])
+        self._pending_injection = p_inject
+
+    def _inject(self) -> int:
+        """Augmented MCL's random particles, drawn for the resampling that asked for them.
+
+        Deferred from the resampling to the start of the next measurement update (the weights
+        are still uniform then: every update calls this first), so that the new particles are
+        weighed by a measurement before any estimate, entropy or raster sees them — Thrun's
+        Table 8.3 reports them unweighted, which drags the mean toward the map's centre.
+        """
+        p, self._pending_injection = self._pending_injection, 0.0
+        if p <= 0.0:
+            return 0
+        rng = self._rng
+        replace = rng.random(self.n_particles) < p
+        injected = int(np.count_nonzero(replace))
+        if injected:
+            self._poses = self._poses.copy()
+            self._poses[replace] = uniform_free_space(self.grid, rng, injected, self.config.init_clearance)
+        return injected
+
+    def _no_change(self, injected: int = 0) -> UpdateResult:
+        return UpdateResult(0.0, effective_sample_size(self.weights), False, injected, False, self.n_particles, 0)
+
+    # ------------------------------------------------------------------ estimates
+    def estimate(self) -> PoseEstimate:
+        """Weighted mean (circular heading) and covariance."""
+        w = self.weights
+        mean = weighted_mean(self._poses, w)
+        return PoseEstimate(mean, weighted_covariance(self._poses, w, mean))
+
+    def entropy(self) -> float:
+        """Belief entropy (nats) by the weighted-histogram estimator (see filters.mcl.estimates)."""
+        return belief_entropy(self._poses, self.weights, self.config.entropy_bin_xy, self.config.entropy_bin_theta)
+
+    def effective_sample_size(self) -> float:
+        return effective_sample_size(self.weights)
+
+    def sample_error(self, reference_xy: ArrayLike) -> float:
+        """The paper's error metric against a reference the caller brings (scoring only)."""
+        return sample_error(self._poses, self.weights, reference_xy)
+
+    def belief_raster(self, shape: tuple[int, int], n_headings: int = 1) -> NDArray[np.float32]:
+        """(n_headings, H, W) particle mass over a fixed grid covering the whole map."""
+        return belief_raster(self._poses, self.weights, self.grid.origin, (self.grid.width_m, self.grid.height_m),
+                             shape, n_headings)
+
+    def summary(self) -> dict[str, Any]:
+        """Estimate, covariance, entropy and N_eff in one dict (for observations and logs)."""
+        est = self.estimate()
+        return {"mean": est.mean, "cov": est.cov, "entropy": self.entropy(),
+                "ess": self.effective_sample_size(), "n_particles": self.n_particles}
+
+    # ------------------------------------------------------------------ messages
+    def process(self, message: Message) -> UpdateResult | None:
+        """Dispatch one message to predict / update_laser / update_detection."""
+        if isinstance(message, OdometryIncrement):
+            self.predict(message)
+            return None
+        if isinstance(message, LaserScan):
+            return self.update_laser(message)
+        if isinstance(message, CameraDetection):
+            return self.update_detection(message)
+        raise ValueError(f"CoopMCL.process: unsupported message type {type(message).__name__}")
+
+
+@dataclass(frozen=True)
+class LogStep:
+    """The filter's state after one message of a log."""
+
+    time: float
+    message: Message
+    result: UpdateResult | None
+    mean: NDArray[np.float64]
+    entropy: float
+
+
+def arrival_time(message: Message) -> float:
+    """When the robot receives a message: camera detections arrive late, the rest at their stamp."""
+    if isinstance(message, CameraDetection):
+        return float(message.arrival_stamp)
+    return float(message.stamp)
+
+
+def run_filter_on_log(
+    mcl: CoopMCL,
+    messages: Sequence[Message] | Iterable[Message],
+    on_step: Callable[[LogStep], None] | None = None,
+    record: bool = True,
+) -> list[LogStep]:
+    """Replay messages through a (reset) filter in arrival order, as the robot would receive them.
+
+    Messages are sorted stably by arrival time (camera detections by ``arrival_stamp``; an
+    out-of-order log is thus replayed in order); at equal times odometry comes first, then
+    scans, then detections (predict before update). ``on_step`` sees the state after each message;
+    with ``record`` the steps are also returned (the mean and entropy per step).
+    """
+    priority = {OdometryIncrement: 0, LaserScan: 1, CameraDetection: 2}
+    ordered = sorted(messages, key=lambda m: (arrival_time(m), priority.get(type(m), 3)))
+    steps: list[LogStep] = []
+    for message in ordered:
+        result = mcl.process(message)
+        if record or on_step is not None:
+            step = LogStep(arrival_time(message), message, result, mcl.estimate().mean, mcl.entropy())
+            if on_step is not None:
+                on_step(step)
+            if record:
+                steps.append(step)
+    return steps

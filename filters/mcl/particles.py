@@ -1,0 +1,75 @@
+"""Particle sets: poses (N, 3) and weights kept in log space.
+
+Weights live as log-weights so that a scan's likelihood (a product of 60 densities, easily
+1e-100) never underflows; they are normalised by log-sum-exp after every update. A set whose
+log-weights are all −inf has no normalisation: :func:`normalize_log_weights` reports it instead
+of producing NaN, and the filter re-initialises (recovery).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from filters.geometry import wrap_angle
+from filters.maps import OccupancyGrid
+
+
+def uniform_free_space(
+    grid: OccupancyGrid, rng: np.random.Generator, n: int, clearance: float = 0.0
+) -> NDArray[np.float64]:
+    """``n`` poses uniform over the map's free space and uniform in heading (global localization)."""
+    return grid.sample_free_poses(rng, n, clearance=clearance)
+
+
+def gaussian_around(
+    pose: ArrayLike, cov: ArrayLike, rng: np.random.Generator, n: int
+) -> NDArray[np.float64]:
+    """``n`` poses from N(pose, cov) with the heading wrapped (position tracking).
+
+    ``cov`` is (3, 3), or (3,) for a diagonal of variances.
+    """
+    mean = np.asarray(pose, dtype=np.float64).reshape(-1)
+    if mean.shape != (3,) or not np.all(np.isfinite(mean)):
+        raise ValueError(f"pose must be a finite (x, y, theta), got {pose!r}")
+    c = np.asarray(cov, dtype=np.float64)
+    if c.shape == (3,):
+        c = np.diag(c)
+    if c.shape != (3, 3) or not np.all(np.isfinite(c)) or not np.allclose(c, c.T):
+        raise ValueError(f"cov must be a finite symmetric (3, 3) matrix or (3,) variances, got shape {c.shape}")
+    eigenvalues, eigenvectors = np.linalg.eigh(c)
+    if eigenvalues.min() < -1e-12:
+        raise ValueError("cov must be positive semi-definite")
+    root = eigenvectors * np.sqrt(np.clip(eigenvalues, 0.0, None))
+    poses = mean + rng.standard_normal((n, 3)) @ root.T
+    poses[:, 2] = wrap_angle(poses[:, 2])
+    return poses
+
+
+def uniform_log_weights(n: int) -> NDArray[np.float64]:
+    """Normalised log-weights of an unweighted set: log(1/n) each."""
+    return np.full(n, -np.log(n), dtype=np.float64)
+
+
+def normalize_log_weights(log_weights: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
+    """Shift log-weights so that Σ exp = 1; returns (normalised, log Σ exp of the input).
+
+    If every entry is −inf (or NaN), the input is returned unchanged with log-sum −inf: the
+    caller must recover, there is nothing to normalise.
+    """
+    finite = np.isfinite(log_weights)
+    if not finite.any():
+        return log_weights, -np.inf
+    peak = log_weights[finite].max()
+    log_sum = peak + np.log(np.exp(log_weights[finite] - peak).sum())
+    out = log_weights - log_sum
+    out[~finite] = -np.inf  # NaN weights (a bug upstream) count as zero, never propagate
+    return out, float(log_sum)
+
+
+def weights_from_log(log_weights: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Normalised linear weights (sum 1) from log-weights (normalised or not)."""
+    normalised, log_sum = normalize_log_weights(log_weights)
+    if not np.isfinite(log_sum):
+        return np.full(log_weights.shape[0], 1.0 / max(log_weights.shape[0], 1))
+    return np.exp(normalised)

@@ -1,0 +1,110 @@
+"""Beam model and likelihood field: normalised densities, the table path, and sensible likelihoods."""
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from mcl_fixtures import BoxRanges, box_grid
+
+from filters.maps import OccupancyGrid
+from filters.mcl.beam_model import MIN_EXPECTED_RANGE, BeamModelParams, beam_log_likelihoods, beam_range_finder_model
+from filters.mcl.likelihood_field import LikelihoodField, likelihood_field_range_finder_model
+
+
+def _integrate(density, breakpoints, lo, hi, per_segment=20_001):
+    """Trapezoid integral over [lo, hi], split at the density's discontinuities."""
+    points = sorted({lo, hi, *[b for b in breakpoints if lo < b < hi]})
+    total = 0.0
+    for a, b in itertools.pairwise(points):
+        z = np.linspace(a, b, per_segment)
+        # evaluate just inside the segment so that a jump at an end is not sampled twice
+        z[0], z[-1] = a + 1e-12 * (b - a), b - 1e-12 * (b - a)
+        total += np.trapezoid(density(z), z)
+    return total
+
+
+PARAMS = [
+    BeamModelParams(0.8, 0.05, 0.05, 0.1, 0.2, 0.1, 8.0, 0.05),
+    BeamModelParams(0.5, 0.3, 0.1, 0.1, 0.05, 2.0, 4.0, 0.02),
+    BeamModelParams(0.25, 0.25, 0.25, 0.25, 0.5, 0.5, 30.0, 0.1),
+    BeamModelParams(1.0, 0.0, 0.0, 0.0, 0.1, 1.0, 5.0, 0.05),
+]
+
+
+@pytest.mark.parametrize("params", PARAMS)
+@pytest.mark.parametrize("fraction", [0.0, 0.01, 0.3, 0.7, 0.995, 1.0])
+def test_beam_density_integrates_to_one(params, fraction):
+    z_exp = max(fraction * params.max_range, MIN_EXPECTED_RANGE)
+    m, w = params.max_range, params.max_range_bin
+    total = _integrate(lambda z: beam_range_finder_model(z, z_exp, params), [z_exp, m - w], 0.0, m)
+    assert total == pytest.approx(1.0, abs=2e-4)
+
+
+def test_beam_density_shape():
+    p = PARAMS[0]
+    near = beam_range_finder_model(3.0, 3.0, p)
+    assert near > beam_range_finder_model(3.5, 3.0, p) > beam_range_finder_model(5.0, 3.0, p)
+    # short readings are likelier than long ones by the exponential term; max readings get the bin
+    assert beam_range_finder_model(1.0, 3.0, p) > beam_range_finder_model(5.0, 3.0, p)
+    assert beam_range_finder_model(8.0, 3.0, p) == pytest.approx(p.z_max / p.max_range_bin + p.z_rand / 8.0)
+    assert beam_range_finder_model(9.0, 3.0, p) == beam_range_finder_model(8.0, 3.0, p)  # clipped
+
+
+def test_table_path_matches_the_density():
+    grid = box_grid()
+    expected = BoxRanges.for_box(grid, 8.0)
+    rng = np.random.default_rng(0)
+    poses = grid.sample_free_poses(rng, 300, clearance=0.2)
+    angles = np.linspace(-math.pi / 2, math.pi / 2, 30)
+    z = np.clip(expected.ranges(poses[:1], angles)[0] + rng.normal(0, 0.1, angles.size), 0, 8)
+    params = PARAMS[0]
+    got = beam_log_likelihoods(expected, poses, z, angles, params, tempering=0.5, quantum=0.01)
+    ref = 0.5 * np.log(beam_range_finder_model(z[None, :], expected.ranges(poses, angles), params)).sum(axis=1)
+    assert np.allclose(got, ref, atol=0.01 * angles.size)
+    assert np.argmax(got) == 0 or got[0] >= np.sort(got)[-3]
+
+
+def test_beam_model_peaks_at_the_true_pose_with_the_range_table():
+    from filters.raycast import RangeTable, cast_rays
+
+    grid = box_grid(obstacles=[(2.0, 1.0, 2.5, 2.0), (4.0, 2.5, 4.4, 3.5)])
+    true = np.array([1.2, 2.9, 0.4])
+    angles = np.linspace(-math.pi / 2, math.pi / 2, 60)
+    z = cast_rays(grid.blocked, grid.resolution, grid.origin, true[0], true[1], true[2] + angles, 8.0)
+    table = RangeTable.for_grid(grid, 8.0)
+    offsets = np.array([[0, 0, 0], [0.3, 0, 0], [0, -0.3, 0], [0, 0, 0.2], [1.0, 0.5, 1.0]])
+    ll = beam_log_likelihoods(table, true + offsets, z, angles, PARAMS[0])
+    assert np.argmax(ll) == 0
+
+
+def test_likelihood_field_hit_part_integrates_to_one_where_distance_is_the_range_error():
+    # Synthetic check of the normalisation: with d = |z − z*| (a surface crossed at right angles,
+    # free on both sides, e.g. a thin line obstacle), the density integrates to one over z.
+    res = 0.005
+    data = np.zeros((round(2.0 / res), round(10.0 / res)), dtype=np.int8)
+    data[:, round(4.0 / res)] = 100  # a 5 mm thin wall at x = 4 m, map borders ≥ 1 m = 5σ away
+    grid = OccupancyGrid(data=data, resolution=res, name="line")
+    max_range, z_max, z_rand, bin_w, sigma = 7.0, 0.05, 0.1, 0.05, 0.2
+    z_hit = 1.0 - z_max - z_rand
+    field = LikelihoodField(grid, z_hit, z_rand, sigma, max_range, max_distance=5.0)
+    pose = np.array([[1.0025, 1.0025, 0.0]])
+    zs = np.arange(0.0, max_range - bin_w, 0.0025)
+    ll = np.array([likelihood_field_range_finder_model(field, pose, np.array([z]), np.zeros(1), z_max, z_rand, bin_w)[0]
+                   for z in zs])
+    total = np.trapezoid(np.exp(ll), zs) + z_max + z_rand * bin_w / max_range  # plus the max-range bin
+    assert total == pytest.approx(1.0, abs=0.02)
+
+
+def test_likelihood_field_peaks_at_the_true_pose():
+    from filters.raycast import cast_rays
+
+    grid = box_grid(obstacles=[(2.0, 1.0, 2.5, 2.0)])
+    true = np.array([1.2, 2.9, 0.4])
+    angles = np.linspace(-math.pi / 2, math.pi / 2, 60)
+    z = cast_rays(grid.blocked, grid.resolution, grid.origin, true[0], true[1], true[2] + angles, 8.0)
+    field = LikelihoodField.for_grid(grid, 0.85, 0.1, 0.2, 8.0, 2.0)
+    assert field.log_field.flags.writeable is False
+    offsets = np.array([[0, 0, 0], [0.3, 0, 0], [0, -0.3, 0], [0, 0, 0.2]])
+    ll = likelihood_field_range_finder_model(field, true + offsets, z, angles, 0.05, 0.1, 0.05)
+    assert np.argmax(ll) == 0

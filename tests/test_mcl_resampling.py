@@ -1,0 +1,105 @@
+"""Low-variance resampling (property tests), KLD-sampling's adaptive size, augmented-MCL recovery."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from mcl_fixtures import box_grid
+
+from filters.mcl import CoopMCL, MCLConfig
+from filters.mcl.resampling import augmented_mcl, kld_bound, kld_sampling, low_variance_sampler
+from filters.messages import LaserScan
+
+weights_strategy = st.lists(st.floats(min_value=0.0, max_value=1e3, allow_nan=False), min_size=1, max_size=60).filter(
+    lambda w: sum(w) > 1e-9
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(weights=weights_strategy, n=st.integers(min_value=1, max_value=500), seed=st.integers(0, 2**32 - 1))
+def test_low_variance_counts_are_floor_or_ceil_of_expected(weights, n, seed):
+    w = np.asarray(weights)
+    w = w / w.sum()
+    idx = low_variance_sampler(w, np.random.default_rng(seed), n)
+    counts = np.bincount(idx, minlength=w.size)
+    expected = n * w
+    assert counts.sum() == n
+    assert np.all(counts >= np.floor(expected - 1e-9)) and np.all(counts <= np.ceil(expected + 1e-9))
+    assert np.all(counts[w == 0] == 0)
+
+
+def test_low_variance_is_unbiased_on_average():
+    w = np.array([0.05, 0.15, 0.3, 0.5])
+    rng = np.random.default_rng(0)
+    mean_counts = np.mean([np.bincount(low_variance_sampler(w, rng, 7), minlength=4) for _ in range(20_000)], axis=0)
+    assert np.allclose(mean_counts, 7 * w, atol=0.02)
+
+
+def test_kld_bound_grows_with_bins():
+    n = kld_bound(np.array([1, 2, 10, 100, 1000]), 0.05, 0.01)
+    assert n[0] == 0 and np.all(np.diff(n) > 0)
+    a = 2 / (9 * 99)  # Fox 2003 (Wilson–Hilferty) by hand for k = 100, z_0.99 = 2.3263
+    assert n[3] == pytest.approx(99 / 0.1 * (1 - a + math.sqrt(a) * 2.3263) ** 3, rel=1e-4)
+
+
+def test_kld_sampling_size_grows_with_spread_and_shrinks_when_concentrated():
+    grid = box_grid()
+    rng = np.random.default_rng(0)
+    spread = grid.sample_free_poses(rng, 5000)
+    tight = np.column_stack([rng.normal(2, 0.05, 5000), rng.normal(2, 0.05, 5000), rng.normal(0, 0.02, 5000)])
+    w = np.full(5000, 1 / 5000)
+    sizes = {}
+    for name, poses in (("spread", spread), ("tight", tight)):
+        sizes[name] = kld_sampling(poses, w, rng, 50, 20_000).size
+    assert sizes["spread"] > 10 * sizes["tight"]
+    assert sizes["tight"] <= kld_bound(8, 0.05, 0.01) + 1  # 2 × 2 × 2 bins at most (centred on bin edges)
+    assert sizes["spread"] > 5000
+
+
+def test_kld_sampling_in_the_filter_adapts_n():
+    grid = box_grid()
+    mcl = CoopMCL(grid, MCLConfig(kld_sampling=True, kld_min_particles=100, kld_max_particles=8000))
+    mcl.reset_global(np.random.default_rng(1))
+    assert mcl.n_particles == 8000
+    mcl.reset_tracking([2, 2, 0], [0.01**2, 0.01**2, 0.01**2], np.random.default_rng(1))
+    mcl._resample(mcl.weights, 0.0)
+    assert 100 <= mcl.n_particles < 300
+
+
+def test_augmented_mcl_averages_in_log_space():
+    slow, fast, p = augmented_mcl(-math.inf, -math.inf, -200.0, 0.001, 0.1)
+    assert slow == fast == -200.0 and p == 0.0
+    for _ in range(20):
+        slow, fast, p = augmented_mcl(slow, fast, -205.0, 0.001, 0.1)  # likelihood dropped by e^-5
+    assert fast < slow and 0.8 < p < 1.0
+
+
+def _scan(grid, pose, n=181, max_range=8.0):
+    from filters.raycast import cast_rays
+
+    angles = np.linspace(-math.pi / 2, math.pi / 2, n)
+    r = cast_rays(grid.blocked, grid.resolution, grid.origin, pose[0], pose[1], pose[2] + angles, max_range)
+    return LaserScan(0.0, -math.pi / 2, math.pi / (n - 1), max_range, r)
+
+
+def test_recovery_injects_particles_after_a_likelihood_collapse():
+    grid = box_grid(obstacles=[(2.0, 1.0, 2.5, 2.0), (4.0, 2.5, 4.4, 3.5), (1.0, 3.0, 1.3, 3.5)])
+    here, kidnapped = np.array([1.0, 1.0, 0.3]), np.array([5.0, 3.0, -2.5])
+    mcl = CoopMCL(grid, MCLConfig(n_particles=1000))
+    mcl.reset_tracking(here, [0.05**2, 0.05**2, 0.02**2], np.random.default_rng(2))
+    before = sum(mcl.update_laser(_scan(grid, here)).injected for _ in range(30))
+    after = [mcl.update_laser(_scan(grid, kidnapped)) for _ in range(40)]
+    assert sum(r.injected for r in after) > 20 * max(before, 1)
+    assert after[0].log_likelihood < -10
+    # ... and the injected particles let the belief find the kidnapped pose
+    assert np.hypot(*(mcl.estimate().mean[:2] - kidnapped[:2])) < 0.3
+
+
+def test_no_recovery_when_disabled():
+    grid = box_grid(obstacles=[(2.0, 1.0, 2.5, 2.0)])
+    mcl = CoopMCL(grid, MCLConfig(n_particles=500, recovery=False))
+    mcl.reset_tracking([1.0, 1.0, 0.3], [0.05**2, 0.05**2, 0.02**2], np.random.default_rng(2))
+    results = [mcl.update_laser(_scan(grid, np.array([5.0, 3.0, -2.5]))) for _ in range(10)]
+    assert sum(r.injected for r in results if not r.recovered) == 0
