@@ -19,8 +19,8 @@ from coopmcl_env.world.office import (
     write_office,
 )
 from coopmcl_env.world.scenario import ROBOT_RADIUS, load_scenario, scenario_for_map
-from coopmcl_env.world.visibility import visible_floor_mask
 from filters.maps import OccupancyGrid, load_map
+from filters.visibility import visible_floor_mask
 
 SPEED = 0.3
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from coopmcl_env.world.office import build_office_grid, office_intrinsics
-from coopmcl_env.world.visibility import line_of_sight, visible_floor_mask
 from filters.camera_model import TsaiCamera
 from filters.maps import OccupancyGrid
+from filters.visibility import line_of_sight, visible_floor_mask
 
 
 def _crossed_cells(grid: OccupancyGrid, p: np.ndarray, q: np.ndarray) -> np.ndarray:

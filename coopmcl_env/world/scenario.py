@@ -63,11 +63,11 @@ from numpy.typing import NDArray
 
 from filters.camera_model import TsaiCamera, TsaiIntrinsics
 from filters.maps import MapFileError, OccupancyGrid, load_map
+from filters.visibility import line_of_sight, visible_floor_mask
 
 from .camera import CameraSpec
 from .people import MODES as PERSON_MODES
 from .people import PersonSpec
-from .visibility import line_of_sight, visible_floor_mask
 
 ROBOT_RADIUS = 0.25
 # Angles are stored rounded to this many decimals of a degree, so that a scenario written and
