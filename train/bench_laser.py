@@ -11,42 +11,23 @@ from __future__ import annotations
 
 import math
 import statistics
-import time
-from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from coopmcl_env.assets import BUILTIN_MAPS
 from coopmcl_env.world.laser import LaserConfig, LaserSimulator
 from filters.maps import OccupancyGrid, load_map
 from filters.raycast import RangeTable, cast_rays, cast_rays_reference
-
-MAPS_DIR = Path(__file__).resolve().parents[1] / "coopmcl_env" / "data" / "maps"
-OFFICE_YAML = MAPS_DIR / "office" / "office.yaml"
-FALLBACK_YAML = MAPS_DIR / "willow-garage-office" / "willow-2010-02-18-0.10.yaml"
+from train.timing import median_seconds, row
 
 SCAN_TARGET_PER_S = 5_000.0
 FILTER_BEAMS = 60
 
 
 def bench_map() -> OccupancyGrid:
-    """The built-in office if it is there, else the Willow Garage office."""
-    return load_map(OFFICE_YAML if OFFICE_YAML.is_file() else FALLBACK_YAML)
-
-
-def _median_seconds(run: Callable[[], Any], repeats: int) -> float:
-    run()  # warm-up: compilation, caches
-    times = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        run()
-        times.append(time.perf_counter() - started)
-    return statistics.median(times)
-
-
-def _row(name: str, value: float, unit: str, comparison: str = "") -> dict[str, Any]:
-    return {"name": name, "value": float(value), "unit": unit, "comparison": comparison}
+    """The built-in office."""
+    return load_map(BUILTIN_MAPS["office"])
 
 
 def bench_laser(
@@ -77,9 +58,9 @@ def bench_laser(
         for pose in scan_poses:
             laser.scan(pose, 0.0, scan_rng, people_xy, people_radius)
 
-    per_scan = _median_seconds(scans, repeats) / len(scan_poses)
+    per_scan = median_seconds(scans, repeats) / len(scan_poses)
     verdict = "meets" if 1.0 / per_scan >= SCAN_TARGET_PER_S else "MISSES"
-    rows.append(_row(f"laser scans ({config.n_beams} beams, 3 people, {where})", 1.0 / per_scan, "scans/s",
+    rows.append(row(f"laser scans ({config.n_beams} beams, 3 people, {where})", 1.0 / per_scan, "scans/s",
                      f"{verdict} target >= {SCAN_TARGET_PER_S:,.0f}"))
 
     # ------------------------------------------------------------------ exact vs reference, same rays
@@ -91,13 +72,13 @@ def bench_laser(
         for _ in range(inner):
             cast_rays(*args)
 
-    exact_rate = inner * len(rays) / _median_seconds(exact_many, repeats)
-    reference_rate = len(rays) / _median_seconds(lambda: cast_rays_reference(*args), max(1, repeats // 2))
+    exact_rate = inner * len(rays) / median_seconds(exact_many, repeats)
+    reference_rate = len(rays) / median_seconds(lambda: cast_rays_reference(*args), max(1, repeats // 2))
     exact = cast_rays(*args)
     agree = float(np.mean(np.abs(exact - cast_rays_reference(*args)) <= grid.resolution))
-    rows.append(_row("cast_rays (exact DDA, 1 thread)", exact_rate, "rays/s",
+    rows.append(row("cast_rays (exact DDA, 1 thread)", exact_rate, "rays/s",
                      f"{exact_rate / reference_rate:,.0f}x the reference; {agree:.1%} within a cell of it"))
-    rows.append(_row("cast_rays_reference (brute force, res/50 steps)", reference_rate, "rays/s", "baseline"))
+    rows.append(row("cast_rays_reference (brute force, res/50 steps)", reference_rate, "rays/s", "baseline"))
 
     # ------------------------------------------------------------------ the expected-range table
     builds = []
@@ -105,9 +86,9 @@ def bench_laser(
         table = RangeTable(grid.blocked, grid.resolution, grid.origin, config.max_range, 360, name=grid.name)
         builds.append(table.build_seconds)
     free_cells = table.table.shape[0]
-    rows.append(_row(f"RangeTable build ({free_cells:,} free cells x 360 headings)", statistics.median(builds), "s",
+    rows.append(row(f"RangeTable build ({free_cells:,} free cells x 360 headings)", statistics.median(builds), "s",
                      f"{free_cells * 360 / statistics.median(builds):,.0f} rays/s, all threads"))
-    rows.append(_row("RangeTable memory", table.nbytes / 2**20, "MiB", "uint16 table + int32 cell index"))
+    rows.append(row("RangeTable memory", table.nbytes / 2**20, "MiB", "uint16 table + int32 cell index"))
 
     beams = np.linspace(-math.pi / 2, math.pi / 2, FILTER_BEAMS)
     poses = grid.sample_free_poses(rng, 4000)
@@ -115,17 +96,17 @@ def bench_laser(
     truth = cast_rays(grid.blocked, grid.resolution, grid.origin, np.repeat(poses[:, 0], beams.size),
                       np.repeat(poses[:, 1], beams.size), (poses[:, 2:3] + beams).ravel(), config.max_range)
     error_cells = np.abs(looked_up.ravel() - truth) / grid.resolution
-    rows.append(_row("RangeTable beams within one cell of cast_rays", 100.0 * np.mean(error_cells <= 1.0), "%",
+    rows.append(row("RangeTable beams within one cell of cast_rays", 100.0 * np.mean(error_cells <= 1.0), "%",
                      f"random free poses; 99th percentile {np.quantile(error_cells, 0.99):.2f} cells"))
-    rows.append(_row("RangeTable median error", float(np.median(error_cells)), "cells",
+    rows.append(row("RangeTable median error", float(np.median(error_cells)), "cells",
                      f"= {np.median(error_cells) * grid.resolution * 1000:.2f} mm"))
 
     for n_particles, target_s in ((2_000, 1e-3), (100_000, 0.1)):
         particles = grid.sample_free_poses(rng, n_particles)
         out = np.empty((n_particles, beams.size))
-        seconds = _median_seconds(lambda p=particles, o=out: table.ranges(p, beams, out=o), repeats)
+        seconds = median_seconds(lambda p=particles, o=out: table.ranges(p, beams, out=o), repeats)
         verdict = "meets" if seconds <= target_s else "MISSES"
-        rows.append(_row(f"RangeTable lookup, {n_particles:,} x {FILTER_BEAMS} beams", 1000.0 * seconds, "ms",
+        rows.append(row(f"RangeTable lookup, {n_particles:,} x {FILTER_BEAMS} beams", 1000.0 * seconds, "ms",
                          f"{n_particles * beams.size / seconds:,.0f} rays/s; {verdict} <= {1000 * target_s:g} ms "
                          "(uniform particles: cache worst case)"))
     return rows

@@ -1,0 +1,54 @@
+"""``coopmcl bench``: speed, measured. Each suite prints a table of figures with the comparison
+each is measured against in the same run, and the machine; ``--json`` gives the same as JSON."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from train.reporting import add_json_option, emit, format_table, machine_info
+from train.timing import pin_to_one_core
+
+SUITES = ("sensors",)
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("bench", help="benchmarks: sensors (laser scans/s, camera frames/s)")
+    parser.add_argument("suite", choices=SUITES, help="what to measure")
+    parser.add_argument("--repeats", type=int, default=7, help="timed repeats per figure; the median is reported")
+    add_json_option(parser)
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.repeats < 1:
+        raise SystemExit(f"--repeats must be >= 1, got {args.repeats}")
+    report = bench_sensors(args.repeats)
+    table = format_table(report["rows"], ("name", "value", "unit", "comparison"))
+    machine = report["machine"]
+    header = f"coopmcl bench {args.suite} — {machine['cpu']} ({machine['cores']} cores), {report['affinity']}"
+    emit(report, f"{header}\n{table}\n{_verdict(report)}", args.json)
+    return 0
+
+
+def bench_sensors(repeats: int = 7) -> dict[str, Any]:
+    """Laser scans/s (181 beams, people included) and camera frames/s at 320×240, on one core."""
+    affinity = pin_to_one_core()
+    from train.bench_camera import bench_camera
+    from train.bench_laser import bench_laser
+
+    rows = bench_laser(repeats=repeats) + bench_camera(repeats=repeats)
+    scans = next(r["value"] for r in rows if r["unit"] == "scans/s")
+    frames = next(r["value"] for r in rows if r["unit"] == "frames/s")
+    targets = {
+        "laser_scans_per_s": {"measured": scans, "target": 5000.0, "met": scans >= 5000.0},
+        "camera_frames_per_s": {"measured": frames, "target": 500.0, "met": frames >= 500.0},
+    }
+    return {"suite": "sensors", "machine": machine_info(), "affinity": affinity, "rows": rows, "targets": targets}
+
+
+def _verdict(report: dict[str, Any]) -> str:
+    lines = []
+    for name, t in report.get("targets", {}).items():
+        lines.append(f"{name}: {t['measured']:,.0f} (target >= {t['target']:,.0f}) {'met' if t['met'] else 'NOT met'}")
+    return "\n".join(lines)

@@ -1,0 +1,190 @@
+"""Benchmark of the environmental cameras' renderer, for ``coopmcl bench sensors``.
+
+Frames per second at the camera's resolution (320×240 by default) with the robot and three people
+in view, sensor noise and lighting on; the same without moving bodies; the truth queries a
+scorer calls per frame; and the one-off precompute per camera (rays, static scene, visible
+floor). All single-threaded; each figure is the median of ``repeats`` repetitions after a warm-up
+(no numba compilation timed) — the machine is shared.
+
+``python -m train.bench_camera`` prints a table; ``--example PATH`` also writes one rendered frame.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from coopmcl_env.world.appearance import PERSON_HEIGHT
+from coopmcl_env.world.camera import CameraSpec, SimCamera
+from filters.maps import OccupancyGrid
+
+MAPS_DIR = Path(__file__).resolve().parents[1] / "coopmcl_env" / "data" / "maps"
+OFFICE_YAML = MAPS_DIR / "office" / "office.yaml"
+OFFICE_SCENARIO = MAPS_DIR / "office" / "office.scenario.yaml"
+
+FRAME_TARGET_PER_S = 500.0
+EXAMPLE_PATH = Path("/tmp/coopmcl_camera_example.png")
+
+
+def _median_seconds(run: Callable[[], Any], repeats: int) -> float:
+    run()  # warm-up: compilation, caches
+    times = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        run()
+        times.append(time.perf_counter() - started)
+    return statistics.median(times)
+
+
+def _row(name: str, value: float, unit: str, comparison: str = "") -> dict[str, Any]:
+    return {"name": name, "value": float(value), "unit": unit, "comparison": comparison}
+
+
+def bench_scene() -> tuple[OccupancyGrid, CameraSpec]:
+    """The built-in office and its camera 1 when they are there, else a synthetic 10 m × 8 m
+    room with a camera in a corner (so the benchmark never depends on another module's data)."""
+    if OFFICE_YAML.is_file() and OFFICE_SCENARIO.is_file():
+        from coopmcl_env.world.scenario import load_scenario
+
+        scenario = load_scenario(OFFICE_SCENARIO)
+        if scenario.cameras:
+            return scenario.grid, scenario.cameras[0]
+    data = np.zeros((160, 200), dtype=np.int8)
+    data[:3, :] = data[-3:, :] = data[:, :3] = data[:, -3:] = 100
+    grid = OccupancyGrid(data=data, resolution=0.05, name="bench-room")
+    return grid, CameraSpec("bench", (0.2, 0.2, 2.8), yaw=math.radians(38.0), pitch=math.radians(38.0))
+
+
+def bodies_in_view(
+    camera: SimCamera, rng: np.random.Generator, n_people: int = 3
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """A robot pose whose marker the camera sees and ``n_people`` people wholly in view beside it
+    (feet and head inside the image, at least 0.8 m from the robot and each other, not hiding
+    the marker)."""
+    grid = camera.grid
+    rows, cols = np.nonzero(camera.visible_floor_region & (grid.distance >= 0.5))
+    if rows.size == 0:
+        raise ValueError(f"camera {camera.spec.id!r} sees no floor with 0.5 m clearance")
+    cells = grid.cell_to_world(np.stack([rows, cols], axis=-1))
+    for _ in range(1000):
+        robot_xy = cells[rng.integers(cells.shape[0])]
+        pose = np.array([robot_xy[0], robot_xy[1], rng.uniform(-math.pi, math.pi)])
+        people: list[NDArray[np.float64]] = []
+        for _ in range(200):
+            if len(people) == n_people:
+                break
+            candidate = cells[rng.integers(cells.shape[0])]
+            ends = camera.true_camera.project([[*candidate, 0.0], [*candidate, PERSON_HEIGHT]])
+            if not np.all(camera.true_camera.in_image(ends)):
+                continue
+            if all(np.linalg.norm(candidate - p) >= 0.8 for p in [robot_xy, *people]):
+                people.append(candidate)
+        if len(people) == n_people and camera.marker_in_view(pose, people, min_pixels=20):
+            return pose, np.array(people)
+    raise ValueError(f"camera {camera.spec.id!r}: found no scene with the robot and {n_people} people in view")
+
+
+def bench_camera(
+    repeats: int = 7,
+    frames: int = 200,
+    build_repeats: int = 3,
+    seed: int = 0,
+    example_path: Path | None = None,
+) -> list[dict[str, Any]]:
+    """Rows ``{name, value, unit, comparison}``: frames/s with and without moving bodies, truth
+    queries per second, and the per-camera precompute time. With ``example_path``, writes the
+    benchmarked scene as a PNG there."""
+    if repeats < 1 or frames < 1 or build_repeats < 1:
+        raise ValueError(f"repeats, frames and build_repeats must be >= 1, got {repeats}, {frames}, {build_repeats}")
+    grid, spec = bench_scene()
+    where = f"camera {spec.id!r} on map {grid.name}"
+    builds = []
+    for _ in range(build_repeats):
+        started = time.perf_counter()
+        camera = SimCamera(spec, grid)
+        builds.append((time.perf_counter() - started, camera.precompute_times))
+    rng = np.random.default_rng(seed)
+    pose, people = bodies_in_view(camera, rng)
+    frame_rng = np.random.default_rng(seed + 1)
+    lighting = 1.0 + 0.1 * np.sin(np.arange(frames) * 0.3)
+    intr = spec.intrinsics
+    size = f"{intr.width}x{intr.height}"
+    rows: list[dict[str, Any]] = []
+
+    def render_full() -> None:
+        for k in range(frames):
+            camera.render(pose, people, stamp=0.1 * k, rng=frame_rng, lighting=float(lighting[k]))
+
+    def render_static() -> None:
+        for k in range(frames):
+            camera.render(None, stamp=0.1 * k, rng=frame_rng, lighting=float(lighting[k]))
+
+    full = frames / _median_seconds(render_full, repeats)
+    verdict = "meets" if full >= FRAME_TARGET_PER_S else "MISSES"
+    rows.append(_row(f"camera frames {size}, robot + {len(people)} people in view ({where})", full, "frames/s",
+                     f"{verdict} target >= {FRAME_TARGET_PER_S:,.0f}; 1 thread, noise and lighting on"))
+    rows.append(_row(f"camera frames {size}, empty scene", frames / _median_seconds(render_static, repeats),
+                     "frames/s", "lighting + noise pass only"))
+    body_pixels = int(np.count_nonzero(camera.labels(pose, people)))
+    rows.append(_row("pixels showing moving bodies in the benchmarked frame", body_pixels, "px",
+                     f"{100.0 * body_pixels / (intr.width * intr.height):.1f} % of the image"))
+
+    def truth_queries() -> None:
+        for _ in range(frames // 4):
+            camera.marker_in_view(pose, people)
+            camera.foreground_mask(pose, people)
+
+    rows.append(_row("truth queries (marker_in_view + foreground_mask)",
+                     (frames // 4) / _median_seconds(truth_queries, repeats), "pairs/s", "scoring side"))
+
+    total = statistics.median(seconds for seconds, _ in builds)
+    static = statistics.median(times.static_scene_s for _, times in builds)
+    visible = statistics.median(times.visible_floor_s for _, times in builds)
+    rows.append(_row("camera precompute (rays, static scene, visible floor, noise)", total, "s",
+                     f"once per camera; median of {build_repeats}"))
+    rows.append(_row("  of which static scene (2x2 supersampled ray march)", static, "s",
+                     f"{camera.width * camera.height * 5 / static:,.0f} rays/s"))
+    rows.append(_row("  of which visible floor region", visible, "s",
+                     f"{int(camera.visible_floor_region.sum()):,} visible cells"))
+    if example_path is not None:
+        write_example(camera, pose, people, example_path, seed)
+    return rows
+
+
+def write_example(
+    camera: SimCamera, pose: NDArray[np.float64], people: NDArray[np.float64], path: Path, seed: int = 0
+) -> Path:
+    """Write one noisy frame of the scene (BGR PNG), for a human to look at."""
+    image = camera.render(pose, people, stamp=12.0, rng=np.random.default_rng(seed))
+    path = Path(path)
+    if not cv2.imwrite(str(path), image):
+        raise OSError(f"could not write {path}")
+    return path
+
+
+def main(argv: list[str] | None = None) -> None:
+    from train.reporting import format_table
+
+    parser = argparse.ArgumentParser(description="Benchmark the environmental cameras' renderer.")
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--frames", type=int, default=200)
+    parser.add_argument("--example", type=Path, nargs="?", const=EXAMPLE_PATH, default=None, metavar="PNG",
+                        help=f"also write the benchmarked frame (default path {EXAMPLE_PATH})")
+    args = parser.parse_args(argv)
+    rows = bench_camera(repeats=args.repeats, frames=args.frames, example_path=args.example)
+    print(format_table(rows, ("name", "value", "unit", "comparison")))
+    if args.example:
+        print(f"example frame: {args.example}")
+
+
+if __name__ == "__main__":
+    main()
