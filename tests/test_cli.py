@@ -36,7 +36,7 @@ def test_demo_refuses_an_unwritable_folder(tmp_path):
 
 
 def test_demo_names_an_unknown_map():
-    with pytest.raises(FileNotFoundError, match="nowhere.yaml"):
+    with pytest.raises(FileNotFoundError, match=r"nowhere\.yaml"):
         main(["demo", "--map", "nowhere.yaml"])
 
 

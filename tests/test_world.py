@@ -119,7 +119,7 @@ def test_bad_world_settings(office):
         WorldConfig(camera_mode="fast")
     with pytest.raises(ValueError, match="lighting_sigma"):
         WorldConfig(lighting_sigma=-1)
-    with pytest.raises(ValueError, match="robot.dt"):
+    with pytest.raises(ValueError, match=r"robot\.dt"):
         WorldConfig(dt=0.05)
     with pytest.raises(ValueError, match="cam9"):
         World(office, WorldConfig(cameras=("cam9",)))
