@@ -253,6 +253,17 @@ def test_foreground_mask_is_where_people_change_the_image(camera: SimCamera) -> 
     assert np.array_equal(changed, mask)
 
 
+def test_per_person_sizes_and_a_scene_without_the_robot(camera: SimCamera) -> None:
+    people = [[3.5, 3.0], [5.0, 2.2]]
+    labels = camera.labels(None, people, people_radius=[0.15, 0.30], people_height=[1.2, 1.9])
+    assert not np.any(labels == kernels.LABEL_MARKER) and not np.any(labels == kernels.LABEL_ROBOT)
+    small, large = (labels == kernels.LABEL_PERSON0).sum(), (labels == kernels.LABEL_PERSON0 + 1).sum()
+    assert small > 100 and large > 100
+    shared = camera.labels(None, people)
+    assert (shared == kernels.LABEL_PERSON0).sum() > small  # a 0.15 m × 1.2 m child is smaller
+    assert not marker_segment(camera.render(None, people)).any()
+
+
 # ------------------------------------------------------------------------------- floor region
 def border_polygon(camera: SimCamera) -> np.ndarray:
     w, h = camera.width, camera.height

@@ -15,7 +15,6 @@ import argparse
 import math
 import statistics
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +25,7 @@ from numpy.typing import NDArray
 from coopmcl_env.world.appearance import PERSON_HEIGHT
 from coopmcl_env.world.camera import CameraSpec, SimCamera
 from filters.maps import OccupancyGrid
+from train.timing import median_seconds, row
 
 MAPS_DIR = Path(__file__).resolve().parents[1] / "coopmcl_env" / "data" / "maps"
 OFFICE_YAML = MAPS_DIR / "office" / "office.yaml"
@@ -33,20 +33,6 @@ OFFICE_SCENARIO = MAPS_DIR / "office" / "office.scenario.yaml"
 
 FRAME_TARGET_PER_S = 500.0
 EXAMPLE_PATH = Path("/tmp/coopmcl_camera_example.png")
-
-
-def _median_seconds(run: Callable[[], Any], repeats: int) -> float:
-    run()  # warm-up: compilation, caches
-    times = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        run()
-        times.append(time.perf_counter() - started)
-    return statistics.median(times)
-
-
-def _row(name: str, value: float, unit: str, comparison: str = "") -> dict[str, Any]:
-    return {"name": name, "value": float(value), "unit": unit, "comparison": comparison}
 
 
 def bench_scene() -> tuple[OccupancyGrid, CameraSpec]:
@@ -128,33 +114,82 @@ def bench_camera(
         for k in range(frames):
             camera.render(None, stamp=0.1 * k, rng=frame_rng, lighting=float(lighting[k]))
 
-    full = frames / _median_seconds(render_full, repeats)
+    full = frames / median_seconds(render_full, repeats)
     verdict = "meets" if full >= FRAME_TARGET_PER_S else "MISSES"
-    rows.append(_row(f"camera frames {size}, robot + {len(people)} people in view ({where})", full, "frames/s",
-                     f"{verdict} target >= {FRAME_TARGET_PER_S:,.0f}; 1 thread, noise and lighting on"))
-    rows.append(_row(f"camera frames {size}, empty scene", frames / _median_seconds(render_static, repeats),
-                     "frames/s", "lighting + noise pass only"))
+    rows.append(
+        row(
+            f"camera frames {size}, robot + {len(people)} people in view ({where})",
+            full,
+            "frames/s",
+            f"{verdict} target >= {FRAME_TARGET_PER_S:,.0f}; 1 thread, noise and lighting on",
+        )
+    )
+    # CPU time of this process: what one core delivers when other jobs share the machine.
+    full_cpu = frames / median_seconds(render_full, repeats, clock=time.process_time)
+    rows.append(
+        row(
+            f"camera frames {size}, same scene, per CPU second",
+            full_cpu,
+            "frames/CPU-s",
+            "process CPU time: insensitive to other jobs on a shared machine",
+        )
+    )
+    rows.append(
+        row(
+            f"camera frames {size}, empty scene",
+            frames / median_seconds(render_static, repeats),
+            "frames/s",
+            "lighting + noise pass only",
+        )
+    )
     body_pixels = int(np.count_nonzero(camera.labels(pose, people)))
-    rows.append(_row("pixels showing moving bodies in the benchmarked frame", body_pixels, "px",
-                     f"{100.0 * body_pixels / (intr.width * intr.height):.1f} % of the image"))
+    rows.append(
+        row(
+            "pixels showing moving bodies in the benchmarked frame",
+            body_pixels,
+            "px",
+            f"{100.0 * body_pixels / (intr.width * intr.height):.1f} % of the image",
+        )
+    )
 
     def truth_queries() -> None:
         for _ in range(frames // 4):
             camera.marker_in_view(pose, people)
             camera.foreground_mask(pose, people)
 
-    rows.append(_row("truth queries (marker_in_view + foreground_mask)",
-                     (frames // 4) / _median_seconds(truth_queries, repeats), "pairs/s", "scoring side"))
+    rows.append(
+        row(
+            "truth queries (marker_in_view + foreground_mask)",
+            (frames // 4) / median_seconds(truth_queries, repeats),
+            "pairs/s",
+            "scoring side",
+        )
+    )
 
     total = statistics.median(seconds for seconds, _ in builds)
     static = statistics.median(times.static_scene_s for _, times in builds)
     visible = statistics.median(times.visible_floor_s for _, times in builds)
-    rows.append(_row("camera precompute (rays, static scene, visible floor, noise)", total, "s",
-                     f"once per camera; median of {build_repeats}"))
-    rows.append(_row("  of which static scene (2x2 supersampled ray march)", static, "s",
-                     f"{camera.width * camera.height * 5 / static:,.0f} rays/s"))
-    rows.append(_row("  of which visible floor region", visible, "s",
-                     f"{int(camera.visible_floor_region.sum()):,} visible cells"))
+    rows.append(
+        row(
+            "camera precompute (rays, static scene, visible floor, noise)",
+            total,
+            "s",
+            f"once per camera; median of {build_repeats}",
+        )
+    )
+    rows.append(
+        row(
+            "  of which static scene (2x2 supersampled ray march)",
+            static,
+            "s",
+            f"{camera.width * camera.height * 5 / static:,.0f} rays/s",
+        )
+    )
+    rows.append(
+        row(
+            "  of which visible floor region", visible, "s", f"{int(camera.visible_floor_region.sum()):,} visible cells"
+        )
+    )
     if example_path is not None:
         write_example(camera, pose, people, example_path, seed)
     return rows
@@ -177,8 +212,15 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description="Benchmark the environmental cameras' renderer.")
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--frames", type=int, default=200)
-    parser.add_argument("--example", type=Path, nargs="?", const=EXAMPLE_PATH, default=None, metavar="PNG",
-                        help=f"also write the benchmarked frame (default path {EXAMPLE_PATH})")
+    parser.add_argument(
+        "--example",
+        type=Path,
+        nargs="?",
+        const=EXAMPLE_PATH,
+        default=None,
+        metavar="PNG",
+        help=f"also write the benchmarked frame (default path {EXAMPLE_PATH})",
+    )
     args = parser.parse_args(argv)
     rows = bench_camera(repeats=args.repeats, frames=args.frames, example_path=args.example)
     print(format_table(rows, ("name", "value", "unit", "comparison")))

@@ -9,19 +9,22 @@ from collections.abc import Callable
 from typing import Any
 
 
-def median_seconds(run: Callable[[], Any], repeats: int, warm_up: bool = True) -> float:
+def median_seconds(
+    run: Callable[[], Any], repeats: int, warm_up: bool = True, clock: Callable[[], float] = time.perf_counter
+) -> float:
     """Median wall time of ``repeats`` calls of ``run``, after one untimed warm-up call (numba
     compiles on first use, caches fill: not what a benchmark measures). The machines are shared,
-    and a median shrugs off the repetitions another process interrupted."""
+    and a median shrugs off the repetitions another process interrupted. ``clock`` may be
+    ``time.process_time`` for CPU time."""
     if repeats < 1:
         raise ValueError(f"repeats must be >= 1, got {repeats}")
     if warm_up:
         run()
     times = []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = clock()
         run()
-        times.append(time.perf_counter() - start)
+        times.append(clock() - start)
     return statistics.median(times)
 
 

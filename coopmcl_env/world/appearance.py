@@ -1,10 +1,9 @@
 """How the simulated world looks to an environmental camera: colours (OpenCV BGR) and sizes.
 
-One place for these so that the renderer (truth side) and whoever tunes a detector against the
-renderer agree on what the robot's marker looks like without reading each other's code. The
-robot's *detector* must not import the marker's exact colour from here as a shortcut for the
-real segmentation task; it may use it as the nominal hue it was "told" about, as a real team
-would know which marker it glued on.
+One place for these, so the renderer and the simulator's users agree on sizes (the marker's
+height is what the robot adds to its floor position when it calibrates a camera). The robot's
+detector (``filters/``) cannot import this module; it carries its own nominal marker hue — the
+colour its team glued on (hue 150 in OpenCV's HSV) — as a real robot would.
 
 Palette rules that keep the marker the only strongly magenta thing in a scene:
 

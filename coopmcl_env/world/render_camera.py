@@ -412,8 +412,13 @@ def _hit_person(
     x: float, y: float, radius: float, height: float,
     geometry: NDArray[np.float64], t_limit: float,
 ) -> tuple[float, float, float, float, int]:
-    """Nearest hit with an upright person (legs and torso cylinders, head sphere, all on one
-    axis): (t, nx, ny, nz, colour slot 0 shirt/1 trousers/2 skin/3 hair), slot −1 for a miss."""
+    """Nearest hit with an upright person (head sphere, torso and legs cylinders, all on one
+    axis): (t, nx, ny, nz, colour slot 0 shirt/1 trousers/2 skin/3 hair), slot −1 for a miss.
+
+    Parts are tested top down. For a ray descending from above the person (a wall camera's
+    usual view) height falls along the ray, so the first part hit is the nearest and the rest
+    are skipped.
+    """
     leg_top = geometry[0] * height
     leg_radius = geometry[1] * radius
     head_radius = geometry[2] * height
@@ -430,17 +435,23 @@ def _hit_person(
     c0 = px * px + py * py
     if _misses_bound(oz, dz, a, b, c0, max(radius, leg_radius, head_radius), height, t_limit):
         return best, nx, ny, nz, slot
+    from_above = oz >= height and dz < 0.0
+    # Head: a sphere on the axis (unit ray, so the quadratic's leading term is 1).
+    pz = oz - (height - head_radius)
+    b3 = b + pz * dz
+    disc = b3 * b3 - (c0 + pz * pz - head_radius * head_radius)
+    if disc >= 0.0:
+        t = -b3 - math.sqrt(disc)
+        if _EPS < t < best:
+            best = t
+            nx = (px + t * dx) / head_radius
+            ny = (py + t * dy) / head_radius
+            nz = (pz + t * dz) / head_radius
+            slot = 3 if nz > 0.35 else 2
+            if from_above:
+                return best, nx, ny, nz, slot
     inv_a = 1.0 / a if a > 1e-14 else 0.0
     inv_dz = 1.0 / dz if dz != 0.0 else 0.0
-    t, part = _ray_upright_cylinder(oz, dz, inv_dz, a, inv_a, b, c0, leg_radius, 0.0, leg_top, best)
-    if part != 0:
-        best = t
-        slot = 1
-        if part == 1:
-            nx = (px + t * dx) / leg_radius
-            ny = (py + t * dy) / leg_radius
-        else:
-            nz = 1.0 if part == 2 else -1.0
     t, part = _ray_upright_cylinder(oz, dz, inv_dz, a, inv_a, b, c0, radius, leg_top, torso_top, best)
     if part != 0:
         best = t
@@ -453,18 +464,20 @@ def _hit_person(
             nx = 0.0
             ny = 0.0
             nz = 1.0 if part == 2 else -1.0
-    # Head: a sphere on the same axis (unit ray, so the quadratic's leading term is 1).
-    pz = oz - (height - head_radius)
-    b3 = b + pz * dz
-    disc = b3 * b3 - (c0 + pz * pz - head_radius * head_radius)
-    if disc >= 0.0:
-        t = -b3 - math.sqrt(disc)
-        if _EPS < t < best:
-            best = t
-            nx = (px + t * dx) / head_radius
-            ny = (py + t * dy) / head_radius
-            nz = (pz + t * dz) / head_radius
-            slot = 3 if nz > 0.35 else 2
+        if from_above:
+            return best, nx, ny, nz, slot
+    t, part = _ray_upright_cylinder(oz, dz, inv_dz, a, inv_a, b, c0, leg_radius, 0.0, leg_top, best)
+    if part != 0:
+        best = t
+        slot = 1
+        if part == 1:
+            nx = (px + t * dx) / leg_radius
+            ny = (py + t * dy) / leg_radius
+            nz = 0.0
+        else:
+            nx = 0.0
+            ny = 0.0
+            nz = 1.0 if part == 2 else -1.0
     return best, nx, ny, nz, slot
 
 
