@@ -330,10 +330,11 @@ class SimCamera:
         people_radius: ArrayLike = look.PERSON_RADIUS,
         people_height: ArrayLike = look.PERSON_HEIGHT,
         min_pixels: int = 1,
+        labels: NDArray[np.int16] | None = None,
     ) -> bool:
         """Whether the camera sees the marker: its centre projects into the image, the line of
         sight to the centre crosses no wall and no person, and at least ``min_pixels`` marker
-        pixels are visible."""
+        pixels are visible. ``labels`` may pass this scene's :meth:`labels`, computed already."""
         pixel = self.marker_pixel(robot_pose)
         if not bool(self.true_camera.in_image(pixel)):
             return False
@@ -353,8 +354,9 @@ class SimCamera:
             centre[0], centre[1], centre[2], d[0], d[1], d[2], dist * (1.0 - 1e-9), people, self._person_params
         ):
             return False
-        visible = self.marker_mask(robot_pose, people_xy, people_radius, people_height)
-        return int(np.count_nonzero(visible)) >= min_pixels
+        if labels is None:
+            labels = self.labels(robot_pose, people_xy, people_radius, people_height)
+        return int(np.count_nonzero(labels == kernels.LABEL_MARKER)) >= min_pixels
 
     def foreground_mask(
         self,

@@ -285,7 +285,8 @@ class World:
     ) -> CameraDetection:
         model = self.config.geometric
         rng = self._rng
-        in_view = camera.marker_in_view(self._pose, xy, radii, heights, min_pixels=model.min_marker_pixels)
+        labels = camera.labels(self._pose, xy, radii, heights)
+        in_view = camera.marker_in_view(self._pose, xy, radii, heights, model.min_marker_pixels, labels)
         pixel = None
         confidence = 0.0
         draw = rng.random(3)
@@ -295,7 +296,7 @@ class World:
         elif not in_view and draw[1] < model.false_detection_rate:
             pixel = np.array([draw[2] * camera.width, rng.random() * camera.height]) - 0.5
             confidence = 0.3
-        foreground = camera.labels(self._pose, xy, radii, heights) >= LABEL_PERSON0
+        foreground = labels >= LABEL_PERSON0
         foreground.flags.writeable = False
         return CameraDetection(camera.spec.id, stamp, arrival, pixel, confidence, foreground)
 
