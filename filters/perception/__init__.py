@@ -11,15 +11,18 @@ from filters.perception.occlusion import (
     occluded_floor_region,
     occlusion_mask,
 )
+from filters.perception.pipeline import CameraPerception, PerceptionConfig
 
 __all__ = [
     "LIGHTING_MODES",
     "BackgroundConfig",
     "BackgroundModel",
+    "CameraPerception",
     "FloorProjection",
     "MarkerDetection",
     "MarkerDetector",
     "MarkerDetectorConfig",
+    "PerceptionConfig",
     "ProjectsPoints",
     "RobotShape",
     "check_image",
