@@ -9,6 +9,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+# The one exception: before any policy drives an environment, the robot calibrates its cameras
+# itself with the scripted zig-zag — part of setting the world up, not the policy under study.
+ALLOWED = {"coopmcl_env/calibration_runs.py": {"agents"}}
 FORBIDDEN_FOR = {
     "filters": ("coopmcl_env", "agents", "train", "gymnasium", "stable_baselines3", "torch"),
     "coopmcl_env": ("agents", "train"),
@@ -31,7 +34,8 @@ def _imports(path: Path) -> set[str]:
 def test_package_does_not_import_what_it_must_not_know(package):
     offenders = {}
     for path in sorted((ROOT / package).rglob("*.py")):
-        bad = _imports(path) & set(FORBIDDEN_FOR[package])
+        relative = path.relative_to(ROOT).as_posix()
+        bad = _imports(path) & set(FORBIDDEN_FOR[package]) - ALLOWED.get(relative, set())
         if bad:
-            offenders[str(path.relative_to(ROOT))] = sorted(bad)
+            offenders[relative] = sorted(bad)
     assert not offenders, f"{package}/ must not import {FORBIDDEN_FOR[package]}: {offenders}"
