@@ -10,9 +10,9 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from train import bench, calibrate_points, demo
+from train import bench, calibrate_points, demo, reproduce
 
-JOBS = (demo, calibrate_points, bench)
+JOBS = (reproduce, demo, calibrate_points, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,201 @@
+"""The paper's localization experiments (its Section 4), one run at a time.
+
+A run: the robot starts at A with no idea where it is (global localization, 400 particles
+uniform over the free space) and is driven along A → B → C at 0.3 m/s — by the experimenter,
+as in the paper: the driving controller steers on the true pose, and the filter never sees it.
+The robot's filter folds in what each configuration allows:
+
+=====================  ===========================================================
+``laser-only``         conventional MCL: odometry and laser only (the baseline)
+``positive``           + positive detections of the cameras (paper 4.1)
+``positive-negative``  + negative detections too (paper 4.2)
+``occluded``           + negative, with a person standing in camera 1's view (4.3)
+=====================  ===========================================================
+
+Cameras are the robot's own calibrated models (self-calibrated beforehand; see
+:func:`coopmcl_env.calibration_runs.robot_camera_models`). In ``image`` mode each frame goes
+through the robot's image pipeline (marker detector, background subtraction learned from the
+empty scene); in ``geometric`` mode the detector's behaviour is reproduced analytically.
+
+Every second the run records the paper's error metric — the average distance of all samples
+from the true position — and the error of the heaviest cluster's estimate, the entropy, and at
+chosen moments a snapshot of the particles for the belief figures.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from functools import cache
+from typing import Any
+
+import numpy as np
+
+from agents.control import PurePursuit
+from coopmcl_env.assets import map_path
+from coopmcl_env.calibration_runs import robot_camera_models
+from coopmcl_env.world.scenario import Scenario, scenario_for_map
+from coopmcl_env.world.simulator import World, WorldConfig
+from filters.mcl import CoopMCL, MCLConfig
+from filters.messages import CameraDetection, CameraFrame
+from filters.perception import CameraPerception
+
+SNAPSHOT_PARTICLES = 400
+
+
+@dataclass(frozen=True)
+class Configuration:
+    name: str
+    label: str
+    cameras: bool
+    positive: bool
+    negative: bool
+    occluded: bool
+
+
+CONFIGURATIONS: dict[str, Configuration] = {
+    c.name: c
+    for c in (
+        Configuration("laser-only", "laser only (conventional MCL)", False, False, False, False),
+        Configuration("positive", "+ positive information (4.1)", True, True, False, False),
+        Configuration("positive-negative", "+ positive and negative (4.2)", True, True, True, False),
+        Configuration("occluded", "+ positive and negative, camera 1 occluded (4.3)", True, True, True, True),
+    )
+}
+
+
+@dataclass
+class RunResult:
+    """One run's record: per-second series, events and (optionally) belief snapshots."""
+
+    configuration: str
+    seed: int
+    times: list[float] = field(default_factory=list)
+    sample_error: list[float] = field(default_factory=list)
+    estimate_error: list[float] = field(default_factory=list)
+    entropy: list[float] = field(default_factory=list)
+    positive_updates: int = 0
+    negative_updates: int = 0
+    first_detection_s: float | None = None
+    collisions: int = 0
+    wall_s: float = 0.0
+    snapshots: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+@cache
+def scenario_named(map_name: str) -> Scenario:
+    """The scenario of a built-in map (or a map YAML path), loaded once per process."""
+    return scenario_for_map(map_path(map_name))
+
+
+@cache
+def robot_cameras(map_name: str) -> dict:
+    """The robot's calibrated cameras of the map's scenario (shipped, cached, or calibrated now)."""
+    return robot_camera_models(scenario_named(map_name))
+
+
+def run_once(
+    configuration: str,
+    seed: int,
+    map_name: str = "office",
+    path_name: str = "paper",
+    duration_s: float = 40.0,
+    n_particles: int = 400,
+    camera_mode: str = "image",
+    snapshots: bool = False,
+) -> RunResult:
+    """One seeded run of ``configuration`` (a key of :data:`CONFIGURATIONS`)."""
+    if configuration not in CONFIGURATIONS:
+        raise ValueError(f"unknown configuration {configuration!r}; choose from {', '.join(CONFIGURATIONS)}")
+    config = CONFIGURATIONS[configuration]
+    started = time.perf_counter()
+    scenario = scenario_named(map_name)
+    world_rng, filter_rng = np.random.default_rng(np.random.SeedSequence([seed, 2010])).spawn(2)
+    world = World(
+        scenario,
+        WorldConfig(
+            camera_mode=camera_mode, people=False, occluders=config.occluded, cameras=None if config.cameras else ()
+        ),
+    )
+    waypoints = scenario.path_points(path_name)
+    first = scenario.paths[path_name][0]
+    start = np.asarray(scenario.places[first], dtype=np.float64)
+    messages = list(world.reset(world_rng, start))
+
+    models = robot_cameras(map_name) if config.cameras else {}
+    mcl = CoopMCL(scenario.grid, MCLConfig(n_particles=n_particles), cameras=models)
+    mcl.reset_global(filter_rng)
+    perception = {}
+    if config.cameras and camera_mode == "image":
+        for cid, camera in world.cameras.items():
+            perception[cid] = CameraPerception(cid, (camera.height, camera.width))
+            if config.negative:
+                for image in world.empty_scene_frames(cid, 30):
+                    perception[cid].learn_background(image)
+
+    result = RunResult(configuration, seed)
+    steer = PurePursuit(waypoints, speed=world.config.robot.default_speed)
+    next_record = 0.0
+    snapshot_times = {5.0: "t5", 10.0: "t10", 20.0: "t20"} if snapshots else {}
+
+    def record() -> None:
+        truth = world.true_pose
+        estimate = mcl.estimate("cluster").mean
+        result.times.append(round(world.time, 6))
+        result.sample_error.append(mcl.sample_error(truth[:2]))
+        result.estimate_error.append(float(np.hypot(*(estimate[:2] - truth[:2]))))
+        result.entropy.append(mcl.entropy())
+
+    def snapshot(name: str) -> None:
+        if snapshots and name not in result.snapshots:
+            keep = np.linspace(0, mcl.n_particles - 1, min(SNAPSHOT_PARTICLES, mcl.n_particles)).astype(int)
+            result.snapshots[name] = {
+                "t": round(world.time, 3),
+                "poses": mcl.poses[keep].round(3).tolist(),
+                "weights": mcl.weights[keep].round(8).tolist(),
+                "truth": world.true_pose.round(3).tolist(),
+            }
+
+    while True:
+        for message in messages:
+            if isinstance(message, CameraFrame):
+                message = perception[message.camera_id].process(message)
+            if isinstance(message, CameraDetection):
+                if message.detected and config.positive:
+                    if result.first_detection_s is None:
+                        result.first_detection_s = round(world.time, 3)
+                        snapshot("before_detection")
+                    mcl.update_detection(message)
+                    result.positive_updates += 1
+                    snapshot("after_detection")
+                elif not message.detected and config.negative:
+                    mcl.update_detection(message)
+                    result.negative_updates += 1
+                    snapshot("after_negative")
+            else:
+                mcl.process(message)
+        if world.time == 0.0:
+            snapshot("start")
+        if world.time + 1e-9 >= next_record:
+            record()
+            next_record += 1.0
+        name = snapshot_times.get(round(world.time, 6))
+        if name:
+            snapshot(name)
+        if world.time + 1e-9 >= duration_s:
+            break
+        v, w = steer.command(world.true_pose)
+        step = world.step(v, w)
+        result.collisions += int(step.collided)
+        messages = list(step.messages)
+    result.wall_s = time.perf_counter() - started
+    return result
+
+
+def run_task(task: tuple[str, int, dict[str, Any]]) -> dict[str, Any]:
+    """Picklable wrapper for process pools: ``(configuration, seed, options)`` → result dict."""
+    configuration, seed, options = task
+    return run_once(configuration, seed, **options).as_dict()
