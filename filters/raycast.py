@@ -39,17 +39,23 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from filters.cache import load_array, save_array, user_cache_dir
+
 __all__ = [
     "RANGE_LEVELS",
     "RangeTable",
     "cast_ray_one",
     "cast_rays",
     "cast_rays_reference",
+    "lookup_cell",
+    "lookup_range_in_cell",
     "lookup_range_one",
     "lookup_ranges_kernel",
 ]
 
 DEFAULT_MEMORY_BUDGET_BYTES = 1 << 30
+#: Bump whenever the table's encoding or build changes: cached files of older formats are ignored.
+RANGE_TABLE_FORMAT = 1
 """Largest table :class:`RangeTable` builds unless told otherwise (1 GiB)."""
 
 _TWO_PI = 2.0 * math.pi
@@ -339,6 +345,43 @@ def lookup_range_one(
     )
 
 
+@numba.njit(cache=True, inline="always")
+def lookup_cell(
+    cell_index: NDArray[np.int32], origin_x: float, origin_y: float, resolution: float, x: float, y: float
+) -> tuple[int, float, float]:
+    """The table row of the cell containing (x, y) and the offset (m) from that cell's centre:
+    ``(index, offset_x, offset_y)``, index −1 for a blocked or off-map position. The per-particle
+    half of :func:`lookup_range_one`, for kernels that read many beams from one pose (pass the
+    result to :func:`lookup_range_in_cell`)."""
+    gx = (x - origin_x) / resolution
+    gy = (y - origin_y) / resolution
+    height, width = cell_index.shape
+    if not (0.0 <= gx < width and 0.0 <= gy < height):
+        return -1, 0.0, 0.0
+    col = int(gx)
+    row = int(gy)
+    return int(cell_index[row, col]), (gx - col - 0.5) * resolution, (gy - row - 0.5) * resolution
+
+
+@numba.njit(cache=True, inline="always")
+def lookup_range_in_cell(
+    table: NDArray[np.uint16],
+    inv_direction: NDArray[np.float64],
+    max_range: float,
+    index: int,
+    offset_x: float,
+    offset_y: float,
+    bin_position: float,
+) -> float:
+    """Expected range (m) of one beam from the cell found by :func:`lookup_cell` (``index`` ≥ 0),
+    the beam's world heading given in heading bins plus one half: ``heading · n_headings / 2π +
+    0.5`` (callers add the robot-frame beam offsets in bins). Same value as
+    :func:`lookup_range_one`."""
+    k = _heading_bin(bin_position, table.shape[1])
+    return _decode(np.int64(table[index, k]), offset_x, offset_y, inv_direction, k, max_range / RANGE_LEVELS,
+                   max_range)
+
+
 @numba.njit(cache=True)
 def lookup_ranges_kernel(
     table: NDArray[np.uint16],
@@ -404,6 +447,17 @@ def _check_budget(name: str, shape: tuple[int, int], n_free: int, n_headings: in
         )
 
 
+def _table_key(
+    blocked: NDArray[np.bool_], resolution: float, origin: tuple[float, float], max_range: float, n_headings: int
+) -> str:
+    """Content hash naming a table on disk: the map's blocked cells, its frame, the parameters
+    and the format version."""
+    digest = hashlib.blake2b(digest_size=16)
+    digest.update(np.ascontiguousarray(blocked).tobytes())
+    digest.update(repr((blocked.shape, resolution, origin, max_range, n_headings, RANGE_TABLE_FORMAT)).encode())
+    return digest.hexdigest()
+
+
 class RangeTable:
     """Precomputed expected ranges over (free cell, heading bin), for the particle filter.
 
@@ -436,6 +490,7 @@ class RangeTable:
         *,
         memory_budget_bytes: int = DEFAULT_MEMORY_BUDGET_BYTES,
         name: str = "map",
+        disk_cache: bool = False,
     ) -> None:
         grid = _check_grid_args(blocked, resolution, origin, max_range)
         n_headings = _check_n_headings(n_headings)
@@ -458,14 +513,26 @@ class RangeTable:
         started = time.perf_counter()
         cell_index = np.full(grid.shape, -1, dtype=np.int32)
         cell_index[free_rows, free_cols] = np.arange(free_rows.size, dtype=np.int32)
-        table = np.empty((free_rows.size, n_headings), dtype=np.uint16)
-        _build_table(
-            grid, self.resolution, self.origin[0], self.origin[1],
-            free_rows.astype(np.int64), free_cols.astype(np.int64),
-            heading_angles, self.max_range, table,
-        )
+        table_shape = (free_rows.size, n_headings)
+        disk_path = None
+        if disk_cache:
+            key = _table_key(grid, self.resolution, self.origin, self.max_range, n_headings)
+            disk_path = user_cache_dir() / "range-tables" / f"{key}.npy"
+        table = load_array(disk_path, table_shape, np.uint16) if disk_path is not None else None
+        #: Where the table came from: ``"built"`` or the cache file it was mapped from.
+        self.source = "built" if table is None else str(disk_path)
+        if table is None:
+            table = np.empty(table_shape, dtype=np.uint16)
+            _build_table(
+                grid, self.resolution, self.origin[0], self.origin[1],
+                free_rows.astype(np.int64), free_cols.astype(np.int64),
+                heading_angles, self.max_range, table,
+            )
+            if disk_path is not None:
+                save_array(disk_path, table)
         self.build_seconds = time.perf_counter() - started
-        table.flags.writeable = False
+        if table.flags.writeable:
+            table.flags.writeable = False
         cell_index.flags.writeable = False
         self.table: NDArray[np.uint16] = table
         self.cell_index: NDArray[np.int32] = cell_index
@@ -484,12 +551,15 @@ class RangeTable:
         n_headings: int = 360,
         *,
         memory_budget_bytes: int = DEFAULT_MEMORY_BUDGET_BYTES,
+        disk_cache: bool = True,
     ) -> RangeTable:
         """The table for an :class:`~filters.maps.OccupancyGrid` (anything with ``blocked``,
         ``resolution``, ``origin``), built once per map content and parameters and shared.
 
         The key hashes the blocked cells' bytes, so two grids loaded from the same file share a
-        table and an edited map gets its own.
+        table and an edited map gets its own. With ``disk_cache`` (the default) the table is also
+        kept in the user cache (:func:`filters.cache.user_cache_dir`) and memory-mapped by later
+        processes — vectorised envs and experiment workers then skip the seconds-long build.
         """
         blocked = np.ascontiguousarray(grid.blocked, dtype=np.bool_)
         name = getattr(grid, "name", "map")
@@ -508,7 +578,7 @@ class RangeTable:
             return cached
         table = cls(
             blocked, grid.resolution, grid.origin, max_range, n_headings,
-            memory_budget_bytes=memory_budget_bytes, name=name,
+            memory_budget_bytes=memory_budget_bytes, name=name, disk_cache=disk_cache,
         )
         with cls._cache_lock:
             return cls._cache.setdefault(key, table)

@@ -269,3 +269,29 @@ def test_range_table_over_budget_names_the_map_the_size_and_the_remedy():
     assert "fewer heading bins" in str(raised.value)
     with pytest.raises(ValueError, match="n_headings"):
         RangeTable(BOX_BLOCKED, BOX_RES, BOX_ORIGIN, 5.0, n_headings=2)
+
+
+def test_range_table_disk_cache_round_trip(tmp_path, monkeypatch):
+    """A table kept on disk is mapped back identical and read-only; a damaged file is rebuilt."""
+    from filters.maps import load_map
+    from filters.raycast import RangeTable
+
+    monkeypatch.setenv("COOPMCL_CACHE_DIR", str(tmp_path))
+    grid = load_map(BUILTIN_MAPS["lse-arena"])
+    RangeTable.clear_cache()
+    built = RangeTable.for_grid(grid, 4.0, n_headings=90)
+    assert built.source == "built"
+    files = list((tmp_path / "range-tables").glob("*.npy"))
+    assert len(files) == 1
+    RangeTable.clear_cache()
+    mapped = RangeTable.for_grid(grid, 4.0, n_headings=90)
+    assert mapped.source == str(files[0])
+    assert np.array_equal(mapped.table, built.table) and not mapped.table.flags.writeable
+    poses = grid.sample_free_poses(np.random.default_rng(0), 50)
+    angles = np.linspace(-np.pi / 2, np.pi / 2, 9)
+    assert np.array_equal(mapped.ranges(poses, angles), built.ranges(poses, angles))
+    np.save(files[0], np.zeros((3, 3), np.uint16))  # wrong shape: ignored and rebuilt
+    RangeTable.clear_cache()
+    rebuilt = RangeTable.for_grid(grid, 4.0, n_headings=90)
+    assert rebuilt.source == "built" and np.array_equal(rebuilt.table, built.table)
+    RangeTable.clear_cache()
