@@ -1,0 +1,472 @@
+"""Self-calibration runs in the simulator, scored against the truth (the truth side of issue 4).
+
+:func:`self_calibrate` plays the paper's protocol for one camera: the robot starts at a known pose
+(laser MCL in position tracking), drives toward the camera along the scenario's path until the
+camera first sees it, zig-zags through the view (:class:`agents.zigzag.ZigZagCalibrator`) until it
+holds 200 (estimated position, marker pixel) pairs at least 0.2 m apart, calibrates (Tsai,
+coplanar, in the marker plane), then drives through the view again to fit the joint detection
+model (σx, σy) and the detection probability. Everything the robot computes uses only messages
+and its own estimates (``filters/``); the truth is read here only to *score*: the floor error of
+the calibrated model over the camera's true view, and the MCL error of the pairs.
+
+:func:`robot_camera_models` gives the envs and the experiments the robot's calibrated cameras of a
+scenario: from the files shipped beside the scenario (the built-in office:
+``coopmcl_env/data/maps/office/calibration/<camera>.json``), else from a user cache
+(``$XDG_CACHE_HOME/coopmcl`` or ``~/.cache/coopmcl``, keyed by the scenario's content hash), else
+by running :func:`self_calibrate` once and caching the result.
+
+Regenerate the shipped office calibration (about a minute per camera on one core)::
+
+    python -m coopmcl_env.calibration_runs --scenario office --seed 0 \
+        --out coopmcl_env/data/maps/office/calibration
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import hashlib
+import json
+import logging
+import math
+import os
+import sys
+import time
+import zlib
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.zigzag import ZigZagCalibrator, ZigZagConfig
+from coopmcl_env.assets import MAPS_DIR
+from coopmcl_env.world.appearance import DEFAULT_ROBOT
+from coopmcl_env.world.scenario import Scenario, load_scenario, scenario_to_dict
+from coopmcl_env.world.simulator import World, WorldConfig
+from coopmcl_env.world.visibility import visible_floor_mask
+from filters.calibration.self_calibration import (
+    DetectionProbabilityEstimator,
+    PairCollector,
+    PoseSynchroniser,
+    detection_error_summary,
+)
+from filters.calibration.tsai import CameraConstants
+from filters.cameras import CalibratedCamera
+from filters.mcl import CoopMCL, MCLConfig
+from filters.messages import CameraDetection, CameraFrame, LaserScan, OdometryIncrement
+from filters.perception.marker import MarkerDetector
+
+log = logging.getLogger(__name__)
+
+#: Bump when the protocol changes: cached results of an older protocol are recomputed.
+PROTOCOL_VERSION = 1
+OFFICE_SCENARIO = MAPS_DIR / "office" / "office.scenario.yaml"
+#: Initial belief of the position tracking: the start pose is known to a few centimetres.
+START_STD = (0.05, 0.05, math.radians(2.0))
+#: σ and P_D the robot assumes before it has fitted its own (the paper's 15 cm): only used to
+#: build the provisional model between calibration and fitting, never saved.
+PROVISIONAL_SIGMA = (0.15, 0.15)
+PROVISIONAL_P_D = 0.9
+#: Detections further than this from the robot's estimate are gross errors (a false detection,
+#: a marker cut by the image border), not samples of the Gaussian; counted and left out of σ.
+GROSS_ERROR_M = 1.0
+
+
+# ======================================================================================
+# One camera
+# ======================================================================================
+def self_calibrate(
+    scenario: Scenario | str | Path,
+    camera_id: str,
+    seed: int,
+    camera_mode: str = "image",
+    *,
+    people: bool = False,
+    full_optimisation: bool = False,
+    start_pose: NDArray[np.float64] | None = None,
+    approach_path: NDArray[np.float64] | None = None,
+    target_pairs: int = 200,
+    min_spacing: float = 0.2,
+    fit_detections: int = 300,
+    max_calibration_time_s: float = 1200.0,
+    max_fit_time_s: float = 240.0,
+    mcl_config: MCLConfig | None = None,
+    zigzag: ZigZagConfig | None = None,
+    expected_ranges: Any = None,
+    score_step_m: float = 0.1,
+) -> tuple[CalibratedCamera, dict[str, Any]]:
+    """Calibrate camera ``camera_id`` of ``scenario`` as the robot would; returns the robot's
+    model and a report (pairs, spread, reprojection RMS, floor RMS over the view against the
+    truth, σx, σy, P_D, simulated and wall time).
+
+    ``people`` (default off: the robot calibrates in a quiet office) lets the scenario's walkers
+    roam; frames where the predicted marker is covered by foreground (geometric mode reports it)
+    then do not count toward P_D. ``start_pose``/``approach_path`` default to the scenario's
+    first path (start at its first point, heading to the second). ``expected_ranges`` may be a
+    shared :class:`filters.raycast.RangeTable` for the map to save building it per run.
+    """
+    wall_start = time.perf_counter()
+    scenario = _as_scenario(scenario)
+    spec = scenario.camera_mount(camera_id)
+    grid = scenario.grid
+    h = float(DEFAULT_ROBOT.marker_height)
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), zlib.crc32(camera_id.encode())]))
+    if approach_path is None or start_pose is None:
+        default_start, default_path = _default_approach(scenario)
+        start_pose = default_start if start_pose is None else start_pose
+        approach_path = default_path if approach_path is None else approach_path
+    start_pose = np.asarray(start_pose, dtype=np.float64).reshape(3)
+
+    world = World(scenario, WorldConfig(camera_mode=camera_mode, people=people, cameras=(camera_id,)))
+    world.reset(rng, start_pose)
+    mcl = CoopMCL(grid, mcl_config or MCLConfig(), expected_ranges=expected_ranges)
+    mcl.reset_tracking(start_pose, np.square(START_STD), rng)
+    sync = PoseSynchroniser(duration=max(2.0, 5.0 * spec.latency_s))
+    detector = MarkerDetector(image_shape=(spec.intrinsics.height, spec.intrinsics.width))
+    width, height = spec.intrinsics.width, spec.intrinsics.height
+    collector = PairCollector((width, height), target=target_pairs, min_spacing=min_spacing)
+    agent = ZigZagCalibrator(grid, approach_path=approach_path, collector=collector, config=zigzag)
+    truth_log: dict[float, NDArray[np.float64]] = {0.0: world.true_pose}
+    pair_truth: list[NDArray[np.float64]] = []
+    counters = {"frames": 0, "detections": 0, "collisions": 0}
+    events: dict[str, float | None] = {"first_detection_s": None, "collector_full_s": None}
+
+    def run_tick(v: float, w: float) -> list[tuple[CameraDetection, NDArray[np.float64]]]:
+        """One world tick through the robot's pipeline; returns this tick's detections (all
+        frames, detected or not) with the robot's estimated pose at each frame's stamp."""
+        step = world.step(v, w)
+        counters["collisions"] += int(step.collided)
+        truth_log[round(step.time, 6)] = world.true_pose
+        frames: list[CameraDetection] = []
+        for message in step.messages:
+            if isinstance(message, OdometryIncrement):
+                mcl.predict(message)
+                sync.add_odometry(message)
+            elif isinstance(message, LaserScan):
+                mcl.update_laser(message)
+            elif isinstance(message, CameraFrame):
+                found = detector.detect(message.image)
+                pixel = None if found is None else np.asarray(found.pixel, dtype=np.float64)
+                frames.append(
+                    CameraDetection(
+                        message.camera_id,
+                        message.stamp,
+                        message.arrival_stamp,
+                        pixel,
+                        0.0 if found is None else float(found.confidence),
+                    )
+                )
+            elif isinstance(message, CameraDetection):
+                frames.append(message)
+        estimate = mcl.estimate().mean
+        return [(d, sync.pose_at(d.stamp, estimate)) for d in frames]
+
+    # -- phase 1: approach and zig-zag until the collector is full -------------------------
+    detected = False
+    estimate = mcl.estimate().mean
+    while not collector.full:
+        if world.time > max_calibration_time_s:
+            raise RuntimeError(
+                f"self-calibration of {camera_id!r}: only {collector.n} of {target_pairs} pairs after "
+                f"{world.time:.0f} s of simulated time (coverage {collector.coverage:.2f}); does the approach "
+                "path pass through the camera's view?"
+            )
+        v, w = agent.command(estimate, detected)
+        detected = False
+        for det, pose_then in run_tick(v, w):
+            counters["frames"] += 1
+            if not det.detected:
+                continue
+            counters["detections"] += 1
+            detected = True
+            if events["first_detection_s"] is None:
+                events["first_detection_s"] = world.time
+            if collector.offer(pose_then[:2], det.marker_pixel, det.stamp):
+                pair_truth.append(truth_log.get(round(det.stamp, 6), world.true_pose))
+        estimate = mcl.estimate().mean
+    events["collector_full_s"] = world.time
+    constants = CameraConstants(
+        ncx=spec.intrinsics.ncx,
+        nfx=spec.intrinsics.nfx,
+        dx=spec.intrinsics.dx,
+        dy=spec.intrinsics.dy,
+        sx=spec.intrinsics.sx,
+        width=width,
+        height=height,
+        cx=(width - 1) / 2.0,
+        cy=(height - 1) / 2.0,
+    )  # the data sheet's constants and the nominal image centre — not the true principal point
+    calibration = collector.calibrate(constants, full_optimisation=full_optimisation)
+    provisional = CalibratedCamera(
+        camera_id, calibration, grid, h, PROVISIONAL_SIGMA, PROVISIONAL_P_D, n_pairs=collector.n
+    )
+
+    # -- phase 2: drive through the view again, fit σ and P_D ---------------------------------
+    fit_start = world.time
+    fit_agent = ZigZagCalibrator(
+        grid,
+        approach_path=approach_path,
+        collector=PairCollector((width, height), target=10**6, min_spacing=min_spacing),
+        config=zigzag,
+    )
+    p_d = DetectionProbabilityEstimator()
+    cam_xy: list[NDArray[np.float64]] = []
+    rob_xy: list[NDArray[np.float64]] = []
+    gross = 0
+    detected = False
+    while len(cam_xy) < fit_detections and world.time - fit_start < max_fit_time_s:
+        v, w = fit_agent.command(estimate, detected)
+        detected = False
+        for det, pose_then in run_tick(v, w):
+            p_d.add(provisional, pose_then[:2], det.detected, det.foreground)
+            if not det.detected:
+                continue
+            detected = True
+            fit_agent.collector.offer(pose_then[:2], det.marker_pixel)
+            where = provisional.pixel_to_world(det.marker_pixel)
+            if not np.all(np.isfinite(where)) or math.hypot(*(where - pose_then[:2])) > GROSS_ERROR_M:
+                gross += 1
+                continue
+            cam_xy.append(where)
+            rob_xy.append(pose_then[:2])
+        estimate = mcl.estimate().mean
+    if len(cam_xy) < 10:
+        raise RuntimeError(
+            f"self-calibration of {camera_id!r}: only {len(cam_xy)} detections in {max_fit_time_s:.0f} s of the "
+            "fitting drive; the detection model cannot be fitted"
+        )
+    errors_fit = detection_error_summary(cam_xy, rob_xy)
+    sigma = (errors_fit["sigma_x"], errors_fit["sigma_y"])
+    p_detect = p_d.value if p_d.frames else PROVISIONAL_P_D
+
+    # -- scoring against the truth (never fed back to the robot) -----------------------------
+    score = score_camera(provisional, world.cameras[camera_id].true_camera, grid, h, step_m=score_step_m)
+    pair_truth_xy = np.asarray(pair_truth)[:, :2]
+    pair_err = np.hypot(*(collector.world - pair_truth_xy).T)
+    sim_time = world.time
+    wall = time.perf_counter() - wall_start
+    report: dict[str, Any] = {
+        "camera_id": camera_id,
+        "scenario": scenario.name,
+        "seed": int(seed),
+        "camera_mode": camera_mode,
+        "people": bool(people),
+        "full_optimisation": bool(full_optimisation),
+        "pairs": collector.n,
+        "min_pair_spacing_m": float(
+            np.min(np.hypot(*np.diff(collector.world, axis=0).T)) if collector.n > 1 else math.nan
+        ),
+        "spread": collector.spread(),
+        "image_coverage": collector.coverage,
+        "image_cell_counts": collector.cell_counts.tolist(),
+        "reprojection_rms_px": calibration.rms_px,
+        "reprojection_max_px": calibration.max_px,
+        "outliers_dropped": calibration.n_dropped,
+        "pairs_rejected_ransac": len(collector.rejected),
+        "floor_rms_m": score["floor_rms_m"],
+        "floor_max_m": score["floor_max_m"],
+        "floor_points": score["points"],
+        "pair_pose_error_rms_m": float(np.sqrt(np.mean(pair_err**2))),
+        "sigma_x": sigma[0],
+        "sigma_y": sigma[1],
+        "detection_error": errors_fit,
+        "gross_detections": gross,
+        **p_d.summary(),
+        "calibration": {k: calibration.to_dict()[k] for k in ("f", "kappa1", "Cx", "Cy", "Tx", "Ty", "Tz")},
+        "truth": {
+            "f": spec.intrinsics.f,
+            "kappa1": spec.intrinsics.kappa1,
+            "Cx": spec.intrinsics.cx,
+            "Cy": spec.intrinsics.cy,
+        },
+        "frames": counters["frames"],
+        "detections": counters["detections"],
+        "collisions": counters["collisions"],
+        "legs_driven": agent.legs_driven,
+        "sweeps": agent.sweeps,
+        **events,
+        "fit_time_s": sim_time - fit_start,
+        "sim_time_s": sim_time,
+        "wall_time_s": wall,
+    }
+    model = provisional.with_detection_model(
+        sigma,
+        p_detect,
+        errors={
+            "reprojection_rms_px": calibration.rms_px,
+            "floor_rms_m": score["floor_rms_m"],
+            "detection_mean_error_m": [errors_fit["mean_x"], errors_fit["mean_y"]],
+            "detection_fit_n": errors_fit["n"],
+            "detection_probability_frames": p_d.frames,
+            "image_coverage": collector.coverage,
+        },
+        provenance={
+            "scenario": scenario.name,
+            "scenario_hash": scenario_hash(scenario),
+            "seed": int(seed),
+            "camera_mode": camera_mode,
+            "people": bool(people),
+            "protocol_version": PROTOCOL_VERSION,
+            "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            "command": "python -m coopmcl_env.calibration_runs",
+            "sim_time_s": sim_time,
+        },
+    )
+    return model, report
+
+
+def score_camera(
+    model: CalibratedCamera, true_camera: Any, grid: Any, marker_height: float, step_m: float = 0.1
+) -> dict[str, Any]:
+    """Floor error of the calibrated model over the camera's true view: robot positions on a
+    ``step_m`` grid over the true visible region at marker height, their true marker pixels
+    back-projected by the model, compared with the positions (truth side: scoring only)."""
+    region = visible_floor_mask(true_camera, grid, marker_height)
+    rc = np.argwhere(region)
+    xy = grid.cell_to_world(rc)
+    stride = max(1, round(step_m / grid.resolution))
+    keep = (rc[:, 0] % stride == 0) & (rc[:, 1] % stride == 0)
+    xy = xy[keep]
+    pixels = true_camera.project(np.c_[xy, np.full(len(xy), marker_height)])
+    back = model.pixel_to_world(pixels)
+    err = np.hypot(*(back - xy).T)
+    ok = np.isfinite(err)
+    predicted = model.visible_region
+    iou = float(np.count_nonzero(predicted & region)) / max(1, int(np.count_nonzero(predicted | region)))
+    return {
+        "points": int(ok.sum()),
+        "floor_rms_m": float(np.sqrt(np.mean(err[ok] ** 2))) if ok.any() else math.nan,
+        "floor_max_m": float(err[ok].max()) if ok.any() else math.nan,
+        "visible_region_iou": iou,
+    }
+
+
+# ======================================================================================
+# The robot's cameras of a scenario, cached
+# ======================================================================================
+def robot_camera_models(
+    scenario: Scenario | str | Path,
+    seed: int = 0,
+    cache_dir: str | Path | None = None,
+    camera_mode: str = "image",
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, CalibratedCamera]:
+    """The robot's calibrated cameras of ``scenario`` by camera id, computed once and cached.
+
+    Looked up in order: the files shipped beside the scenario (``<map dir>/calibration/<id>.json``,
+    used when their recorded scenario hash matches — the built-in office ships them), the cache
+    (``cache_dir``, default ``$XDG_CACHE_HOME/coopmcl`` or ``~/.cache/coopmcl``;
+    ``<hash>/seed<seed>-<mode>/<id>.json``), else :func:`self_calibrate` runs and its result is
+    stored in the cache.
+    """
+    scenario = _as_scenario(scenario)
+    key = scenario_hash(scenario)
+    shipped = shipped_calibration_dir(scenario)
+    cache = Path(cache_dir) if cache_dir is not None else user_cache_dir()
+    cached_dir = cache / key / f"seed{int(seed)}-{camera_mode}"
+    out: dict[str, CalibratedCamera] = {}
+    for spec in scenario.cameras:
+        model = None
+        for folder in (shipped, cached_dir):
+            path = folder / f"{spec.id}.json"
+            if path.is_file():
+                candidate = CalibratedCamera.load(path, scenario.grid)
+                prov = candidate.provenance
+                if prov.get("scenario_hash") == key and prov.get("protocol_version") == PROTOCOL_VERSION:
+                    model = candidate
+                    break
+                log.warning("%s: made for another scenario or protocol version; recalibrating", path)
+        if model is None:
+            if progress is not None:
+                progress(f"self-calibrating camera {spec.id!r} of scenario {scenario.name!r} (seed {seed})")
+            model, _ = self_calibrate(scenario, spec.id, seed, camera_mode)
+            model.save(cached_dir / f"{spec.id}.json")
+        out[spec.id] = model
+    return out
+
+
+def scenario_hash(scenario: Scenario) -> str:
+    """Content hash of a scenario: its document (cameras, places, paths, people) and its map's cells."""
+    document = scenario_to_dict(scenario, scenario.map_path.parent)
+    document.pop("map", None)
+    document.pop("description", None)
+    digest = hashlib.sha256(json.dumps(document, sort_keys=True).encode())
+    grid = scenario.grid
+    digest.update(np.ascontiguousarray(grid.data).tobytes())
+    digest.update(json.dumps([grid.resolution, list(grid.origin), list(grid.shape)]).encode())
+    return digest.hexdigest()[:16]
+
+
+def shipped_calibration_dir(scenario: Scenario) -> Path:
+    return scenario.map_path.parent / "calibration"
+
+
+def user_cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "coopmcl"
+
+
+# ======================================================================================
+# helpers
+# ======================================================================================
+def _as_scenario(scenario: Scenario | str | Path) -> Scenario:
+    if isinstance(scenario, Scenario):
+        return scenario
+    if isinstance(scenario, str) and scenario == "office":
+        return load_scenario(OFFICE_SCENARIO)
+    return load_scenario(scenario)
+
+
+def _default_approach(scenario: Scenario) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Start at the first point of the scenario's first path, heading to the next; follow it."""
+    if scenario.paths:
+        points = scenario.path_points(next(iter(scenario.paths)))
+    elif len(scenario.places) >= 2:
+        points = np.array([p[:2] for p in scenario.places.values()], dtype=np.float64)
+    else:
+        raise ValueError(f"scenario {scenario.name!r} has no path and fewer than two places: give approach_path")
+    heading = math.atan2(points[1, 1] - points[0, 1], points[1, 0] - points[0, 0])
+    return np.array([points[0, 0], points[0, 1], heading]), points
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--scenario", default="office", help="'office' or a scenario YAML")
+    parser.add_argument("--camera", action="append", help="camera id (repeatable; default: all)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--mode", choices=("image", "geometric"), default="image")
+    parser.add_argument("--full", action="store_true", help="Tsai's full optimisation (frees the image centre)")
+    parser.add_argument("--out", type=Path, help="folder for <camera>.json (default: only the report)")
+    parser.add_argument("--json", action="store_true", help="print the reports as JSON")
+    args = parser.parse_args(argv)
+    scenario = _as_scenario(args.scenario)
+    cameras = args.camera or [c.id for c in scenario.cameras]
+    reports = {}
+    for cid in cameras:
+        model, report = self_calibrate(scenario, cid, args.seed, args.mode, full_optimisation=args.full)
+        if args.out is not None:
+            command = " ".join(
+                ["python -m coopmcl_env.calibration_runs", *(argv if argv is not None else sys.argv[1:])]
+            )
+            model = model.with_detection_model(
+                model.detection_sigma, model.detection_probability, provenance={"command": command}
+            )
+            model.save(args.out / f"{cid}.json")
+        reports[cid] = report
+        if not args.json:
+            print(
+                f"{cid}: pairs {report['pairs']}, coverage {report['image_coverage']:.2f}, reprojection "
+                f"{report['reprojection_rms_px']:.2f} px, floor RMS {100 * report['floor_rms_m']:.1f} cm, "
+                f"sigma ({100 * report['sigma_x']:.1f}, {100 * report['sigma_y']:.1f}) cm, "
+                f"P_D {report['detection_probability']:.3f}, sim {report['sim_time_s']:.0f} s, "
+                f"wall {report['wall_time_s']:.1f} s"
+            )
+    if args.json:
+        print(json.dumps(reports, indent=2, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

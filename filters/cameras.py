@@ -1,0 +1,332 @@
+"""The robot's calibrated model of one environmental camera (what the filter's camera updates use).
+
+A :class:`CalibratedCamera` is built from what the robot itself measured: a Tsai calibration from
+(floor point, marker pixel) pairs it collected while tracking its pose, the map it knows, and the
+joint detection model it fitted (σx, σy, P_D). It never sees the camera's true parameters.
+
+The marker plane. The robot pairs a marker pixel with its own (x, y); the marker sits ``h`` metres
+above the floor, so the calibration points lie on the plane z = h, not on the floor. Tsai's
+coplanar method needs z = 0, so the robot calibrates in a frame whose origin is raised to the
+marker plane: a world point ``w`` has plane-frame coordinates ``w' = w − h·e_z``, and the method
+returns ``c = R·w' + T'``. Substituting, ``c = R·w + (T' − h·R·e_z)``, i.e. the floor-frame camera
+has the same R and ``T = T' − h·R[:, 2]`` (:func:`floor_frame_camera`). The stored calibration is
+the plane-frame one (what Tsai's method produced, comparable with its reprojection errors); the
+floor-frame camera is derived from it and the marker height on load.
+
+Implements :class:`filters.mcl.camera_interface.CameraModel`:
+
+* ``pixel_to_world``: back-projection of a marker pixel onto the plane z = h (undistorting with
+  the calibrated κ1) — the robot position the detection implies;
+* ``world_to_pixel``: projection of the robot's marker at (x, y, h);
+* ``sees``: the marker would fall inside the image *and* the camera has line of sight to it on the
+  map. The second part is the calibrated visible region at marker height
+  (:func:`filters.visibility.visible_floor_mask`), computed once at construction and read-only.
+
+Persistence: one small JSON per camera (:meth:`CalibratedCamera.save` / :meth:`CalibratedCamera.load`)
+holding the calibration, σ, P_D, the marker height, the number of pairs, the errors measured and
+the provenance (seed, date, scenario) — the map is not stored; the loader is handed it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from filters.calibration.tsai import TsaiCalibration
+from filters.camera_model import TsaiCamera
+from filters.maps import OccupancyGrid
+from filters.visibility import visible_floor_mask
+
+#: Written into every saved file so that a loader can refuse something else.
+FILE_FORMAT = "coopmcl.calibrated_camera"
+FILE_VERSION = 1
+
+
+def floor_frame_camera(plane_camera: TsaiCamera, plane_height: float) -> TsaiCamera:
+    """The floor-frame camera (``c = R·w + T``) of a camera calibrated on the plane z = ``plane_height``.
+
+    The plane-frame camera maps ``w' = w − h·e_z`` by ``c = R·w' + T'``; hence ``T = T' − h·R·e_z``
+    (the rotation is unchanged). ``plane_height = 0`` returns an equal camera.
+    """
+    h = float(plane_height)
+    if not math.isfinite(h):
+        raise ValueError(f"plane height must be finite, got {plane_height!r}")
+    r = plane_camera.rotation
+    return TsaiCamera(plane_camera.intrinsics, r, plane_camera.translation - h * r[:, 2])
+
+
+class CalibratedCamera:
+    """The robot's model of one camera (a :class:`~filters.mcl.camera_interface.CameraModel`).
+
+    Args:
+        camera_id: the camera's id, as in the detections it sends.
+        calibration: Tsai's result in the marker-plane frame (points (x, y, 0) = floor (x, y) at
+            the marker height), see the module docstring.
+        grid: the robot's map, for the line-of-sight part of :meth:`sees`.
+        marker_height: height (m) of the marker's centre above the floor = the calibration plane.
+        detection_sigma: (σx, σy) in metres of the joint detection model.
+        detection_probability: P_D of the detector when the marker is visible.
+        n_pairs: number of (floor point, pixel) pairs the calibration used (for the record).
+        errors: figures measured along the way (reprojection RMS, floor RMS, …), for the record.
+        provenance: how this model was made (seed, date, scenario, command), for the record.
+        visible_region: a precomputed visible region (bool, the map's shape) — only to skip the
+            computation when the caller already has it for this very calibration.
+    """
+
+    def __init__(
+        self,
+        camera_id: str,
+        calibration: TsaiCalibration,
+        grid: OccupancyGrid,
+        marker_height: float,
+        detection_sigma: Sequence[float],
+        detection_probability: float,
+        *,
+        n_pairs: int | None = None,
+        errors: Mapping[str, Any] | None = None,
+        provenance: Mapping[str, Any] | None = None,
+        visible_region: NDArray[np.bool_] | None = None,
+    ) -> None:
+        if not isinstance(camera_id, str) or not camera_id:
+            raise ValueError(f"calibrated camera: camera_id must be a non-empty string, got {camera_id!r}")
+        if not isinstance(calibration, TsaiCalibration):
+            raise ValueError(f"calibrated camera {camera_id!r}: calibration must be a TsaiCalibration")
+        if not isinstance(grid, OccupancyGrid):
+            raise ValueError(f"calibrated camera {camera_id!r}: grid must be an OccupancyGrid")
+        h = float(marker_height)
+        if not (math.isfinite(h) and h >= 0.0):
+            raise ValueError(f"calibrated camera {camera_id!r}: marker_height must be >= 0 m, got {marker_height!r}")
+        sigma = tuple(float(s) for s in detection_sigma)
+        if len(sigma) != 2 or not all(math.isfinite(s) and s > 0 for s in sigma):
+            raise ValueError(
+                f"calibrated camera {camera_id!r}: detection_sigma must be two positive numbers, "
+                f"got {detection_sigma!r}"
+            )
+        p_d = float(detection_probability)
+        if not (math.isfinite(p_d) and 0.0 <= p_d <= 1.0):
+            raise ValueError(
+                f"calibrated camera {camera_id!r}: detection_probability must be in [0, 1], "
+                f"got {detection_probability!r}"
+            )
+        self._id = camera_id
+        self._calibration = calibration
+        self._grid = grid
+        self._h = h
+        self._sigma = (sigma[0], sigma[1])
+        self._p_d = p_d
+        self._camera = floor_frame_camera(calibration.camera, h)
+        self.n_pairs = int(calibration.n_points if n_pairs is None else n_pairs)
+        self.errors: dict[str, Any] = dict(errors or {})
+        self.provenance: dict[str, Any] = dict(provenance or {})
+        if visible_region is None:
+            region = visible_floor_mask(self._camera, grid, h)
+        else:
+            region = np.array(visible_region, dtype=bool, copy=True)
+            if region.shape != grid.shape:
+                raise ValueError(
+                    f"calibrated camera {camera_id!r}: visible_region has shape {region.shape}, the map {grid.shape}"
+                )
+        region.flags.writeable = False
+        self._region = region
+
+    # ------------------------------------------------------------------ CameraModel
+    @property
+    def camera_id(self) -> str:
+        return self._id
+
+    @property
+    def marker_height(self) -> float:
+        return self._h
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(width, height) in pixels."""
+        intr = self._camera.intrinsics
+        return int(intr.width), int(intr.height)
+
+    @property
+    def detection_sigma(self) -> tuple[float, float]:
+        return self._sigma
+
+    @property
+    def detection_probability(self) -> float:
+        return self._p_d
+
+    def pixel_to_world(self, pixels: ArrayLike) -> NDArray[np.float64]:
+        """(…, 2) marker pixels → (…, 2) robot (x, y): the pixel's ray meets the marker plane there.
+        NaN for non-finite pixels and rays that do not come down to the plane."""
+        p = np.asarray(pixels, dtype=np.float64)
+        if p.shape[-1:] != (2,):
+            raise ValueError(f"camera {self._id!r}: pixels must have shape (..., 2), got {p.shape}")
+        with np.errstate(invalid="ignore"):
+            return self._camera.pixels_to_plane(p, z=self._h)
+
+    def world_to_pixel(self, xy: ArrayLike) -> NDArray[np.float64]:
+        """(…, 2) robot (x, y) → (…, 2) pixels of its marker (at the marker height); NaN behind the camera."""
+        p = np.asarray(xy, dtype=np.float64)
+        if p.shape[-1:] != (2,):
+            raise ValueError(f"camera {self._id!r}: xy must have shape (..., 2), got {p.shape}")
+        points = np.concatenate([p, np.full((*p.shape[:-1], 1), self._h)], axis=-1)
+        with np.errstate(invalid="ignore"):
+            return self._camera.project(points)
+
+    def in_image(self, xy: ArrayLike) -> NDArray[np.bool_]:
+        """(…, 2) robot positions → whether the marker would project inside the image."""
+        return self._camera.in_image(self.world_to_pixel(xy))
+
+    def sees(self, xy: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """(N, 2) → (N,): marker inside the image and the position's cell in the visible region."""
+        p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        out = np.zeros(p.shape[0], dtype=bool)
+        finite = np.all(np.isfinite(p), axis=1)
+        rc = self._grid.world_to_cell(p[finite])
+        inside = self._grid.in_bounds(rc)
+        in_region = np.zeros(rc.shape[0], dtype=bool)
+        in_region[inside] = self._region[rc[inside, 0], rc[inside, 1]]
+        idx = np.flatnonzero(finite)[in_region]
+        if idx.size:
+            out[idx] = self.in_image(p[idx])
+        return out
+
+    # ------------------------------------------------------------------ more of the model
+    @property
+    def visible_region(self) -> NDArray[np.bool_]:
+        """(H, W) read-only mask of the map cells where the calibrated camera would see the marker."""
+        return self._region
+
+    @property
+    def camera(self) -> TsaiCamera:
+        """The calibrated camera in the floor frame (``c = R·w + T``, w on the map, z up)."""
+        return self._camera
+
+    @property
+    def calibration(self) -> TsaiCalibration:
+        """Tsai's result in the marker-plane frame (see the module docstring)."""
+        return self._calibration
+
+    @property
+    def grid(self) -> OccupancyGrid:
+        return self._grid
+
+    def with_detection_model(
+        self,
+        detection_sigma: Sequence[float],
+        detection_probability: float,
+        errors: Mapping[str, Any] | None = None,
+        provenance: Mapping[str, Any] | None = None,
+    ) -> CalibratedCamera:
+        """The same calibration with a (newly fitted) joint detection model; the visible region is
+        reused. ``errors`` / ``provenance`` are merged into the current ones."""
+        return CalibratedCamera(
+            self._id,
+            self._calibration,
+            self._grid,
+            self._h,
+            detection_sigma,
+            detection_probability,
+            n_pairs=self.n_pairs,
+            errors={**self.errors, **dict(errors or {})},
+            provenance={**self.provenance, **dict(provenance or {})},
+            visible_region=self._region,
+        )
+
+    def __repr__(self) -> str:
+        return (
+            f"CalibratedCamera({self._id!r}, f={self._camera.intrinsics.f:.4g} mm, "
+            f"sigma=({self._sigma[0]:.3f}, {self._sigma[1]:.3f}) m, P_D={self._p_d:.3f}, "
+            f"pairs={self.n_pairs}, visible cells={int(self._region.sum())})"
+        )
+
+    # ------------------------------------------------------------------ persistence
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-friendly data (the map and the visible region are not included)."""
+        return {
+            "format": FILE_FORMAT,
+            "version": FILE_VERSION,
+            "camera_id": self._id,
+            "marker_height": self._h,
+            "calibration_frame": "marker_plane",
+            "calibration": self._calibration.to_dict(),
+            "detection_sigma": [self._sigma[0], self._sigma[1]],
+            "detection_probability": self._p_d,
+            "n_pairs": self.n_pairs,
+            "errors": _plain(self.errors),
+            "provenance": _plain(self.provenance),
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], grid: OccupancyGrid) -> CalibratedCamera:
+        """Inverse of :meth:`to_dict`, on the robot's map ``grid``; a wrong or incomplete dict is a
+        ``ValueError`` naming the problem."""
+        if not isinstance(data, Mapping):
+            raise ValueError(f"calibrated camera: expected a mapping, got {type(data).__name__}")
+        if data.get("format") != FILE_FORMAT:
+            raise ValueError(f"calibrated camera: 'format' must be {FILE_FORMAT!r}, got {data.get('format')!r}")
+        if data.get("version") != FILE_VERSION:
+            raise ValueError(f"calibrated camera: unsupported version {data.get('version')!r} (this is {FILE_VERSION})")
+        if data.get("calibration_frame", "marker_plane") != "marker_plane":
+            raise ValueError(f"calibrated camera: unknown calibration_frame {data.get('calibration_frame')!r}")
+        try:
+            camera_id = data["camera_id"]
+            calibration = TsaiCalibration.from_dict(data["calibration"])
+            marker_height = float(data["marker_height"])
+            sigma = [float(s) for s in data["detection_sigma"]]
+            p_d = float(data["detection_probability"])
+        except KeyError as err:
+            raise ValueError(f"calibrated camera: missing key {err.args[0]!r}") from None
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"calibrated camera: bad value ({err})") from None
+        return cls(
+            camera_id,
+            calibration,
+            grid,
+            marker_height,
+            sigma,
+            p_d,
+            n_pairs=data.get("n_pairs"),
+            errors=data.get("errors") or {},
+            provenance=data.get("provenance") or {},
+        )
+
+    def save(self, path: str | Path) -> Path:
+        """Write the model as one small JSON file; returns the path."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(self.to_dict(), indent=2, sort_keys=False) + "\n", encoding="utf-8")
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path, grid: OccupancyGrid) -> CalibratedCamera:
+        """Read a file written by :meth:`save`; errors name the file."""
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except OSError as err:
+            raise ValueError(f"{path}: cannot read the calibrated camera ({err.strerror})") from None
+        except json.JSONDecodeError as err:
+            raise ValueError(f"{path}: not valid JSON (line {err.lineno}: {err.msg})") from None
+        try:
+            return cls.from_dict(data, grid)
+        except ValueError as err:
+            raise ValueError(f"{path}: {err}") from None
+
+
+def _plain(value: Any) -> Any:
+    """Numpy scalars and arrays → Python numbers and lists, recursively (for JSON)."""
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
