@@ -77,6 +77,7 @@ class RunResult:
     positive_updates: int = 0
     negative_updates: int = 0
     first_detection_s: float | None = None
+    detection_times: list[float] = field(default_factory=list)
     collisions: int = 0
     wall_s: float = 0.0
     snapshots: dict[str, dict[str, Any]] = field(default_factory=dict)
@@ -170,6 +171,7 @@ def run_once(
                         snapshot("before_detection")
                     mcl.update_detection(message)
                     result.positive_updates += 1
+                    result.detection_times.append(round(message.stamp, 3))
                     snapshot("after_detection")
                 elif not message.detected and config.negative:
                     mcl.update_detection(message)
