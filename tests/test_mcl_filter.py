@@ -170,3 +170,21 @@ def test_belief_raster_covers_the_map_and_pickles():
     assert raster.shape == (4, 40, 60) and raster.sum() == pytest.approx(1.0, abs=1e-5)
     clone = pickle.loads(pickle.dumps(mcl))
     assert np.array_equal(clone.poses, mcl.poses)
+
+
+def test_bad_odometry_names_the_field_and_leaves_the_belief_untouched():
+    mcl = _mcl()
+    before = mcl.poses.copy()
+    for bad in (OdometryIncrement(0.0, 0.1, np.array([np.nan, 0.0, 0.0]), np.zeros(3)),
+                OdometryIncrement(0.0, 0.1, np.zeros(3), np.array([0.0, 0.0, np.inf]))):
+        with pytest.raises(ValueError, match=r"OdometryIncrement\.pose(_before)? must be a finite"):
+            mcl.predict(bad)
+    with pytest.raises(ValueError, match=r"OdometryIncrement\.stamp_before"):
+        mcl.predict(OdometryIncrement(math.nan, 0.1, np.zeros(3), np.zeros(3)))
+    np.testing.assert_array_equal(mcl.poses, before)
+
+
+def test_scan_of_the_wrong_length_names_both_lengths():
+    mcl = _mcl(scan_beams=181)
+    with pytest.raises(ValueError, match=r"has 60 beams, but the filter's laser has 181"):
+        mcl.update_laser(_scan([1, 1, 0], n=60))

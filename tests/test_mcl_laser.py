@@ -108,3 +108,27 @@ def test_likelihood_field_peaks_at_the_true_pose():
     offsets = np.array([[0, 0, 0], [0.3, 0, 0], [0, -0.3, 0], [0, 0, 0.2]])
     ll = likelihood_field_range_finder_model(field, true + offsets, z, angles, 0.05, 0.1, 0.05)
     assert np.argmax(ll) == 0
+
+
+def test_fused_range_table_path_equals_the_two_pass_path():
+    # The filter's fused kernel (RangeTable) and the generic two-pass path give the same
+    # log-likelihoods, including blocked, off-map and non-finite-heading particles.
+    from filters.raycast import RangeTable
+
+    grid = box_grid(obstacles=[(2.0, 1.0, 2.5, 2.0)])
+    table = RangeTable.for_grid(grid, 8.0, 90)
+
+    class TwoPass:
+        def ranges(self, poses, beam_angles, out=None):
+            return table.ranges(poses, beam_angles, out=out)
+
+    rng = np.random.default_rng(3)
+    poses = np.c_[rng.uniform(-0.5, 6.5, 3000), rng.uniform(-0.5, 4.5, 3000), rng.uniform(-7, 7, 3000)]
+    poses[0, 2] = np.nan
+    angles = np.linspace(-math.pi / 2, math.pi / 2, 37)
+    z = rng.uniform(0.0, 8.0, angles.size)
+    z[5] = 8.0
+    fused = beam_log_likelihoods(table, poses, z, angles, PARAMS[0], 0.3)
+    two_pass = beam_log_likelihoods(TwoPass(), poses, z, angles, PARAMS[0], 0.3)
+    np.testing.assert_array_equal(fused, two_pass)
+    assert np.all(np.isfinite(fused))

@@ -12,8 +12,10 @@ from filters.mcl.camera_interface import CameraModel
 from filters.mcl.config import MCLConfig
 from filters.mcl.detection import negative_detection_model, positive_detection_model
 from filters.mcl.estimates import (
+    ClusterEstimate,
     belief_entropy,
     belief_raster,
+    cluster_estimate,
     effective_sample_size,
     sample_error,
     weighted_covariance,
@@ -28,6 +30,7 @@ from filters.mcl.synchronisation import OdometryHistory, poses_at_stamp
 __all__ = [
     "BeamModelParams",
     "CameraModel",
+    "ClusterEstimate",
     "CoopMCL",
     "LikelihoodField",
     "LogStep",
@@ -40,6 +43,7 @@ __all__ = [
     "beam_range_finder_model",
     "belief_entropy",
     "belief_raster",
+    "cluster_estimate",
     "decompose_odometry",
     "effective_sample_size",
     "kld_bound",

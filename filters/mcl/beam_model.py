@@ -24,12 +24,13 @@ textbook product. No ``p += p³`` heuristics.
 
 Fast path. For a scan, log p(z_b | z*) depends on the particle only through z*; so the filter
 first tabulates, per beam, log p on a grid of z* (spacing ``range_quantum``, ~400 entries at
-8 m, exact at the grid points), then, chunk by chunk of particles, the ray-cast
-:class:`~filters.raycast.RangeTable` fills the chunk's expected ranges (its compiled kernel
-finds each particle's cell once for all beams) and a second compiled loop reads the log table
-with linear interpolation and sums — no transcendental function per particle and beam. (A
-single fused loop through ``raycast.lookup_range_one`` measured 4–6× slower, because that
-per-beam entry point repeats the cell lookup for every beam.)
+8 m, exact at the grid points), then one compiled loop over the particles finds each
+particle's cell in the ray-cast :class:`~filters.raycast.RangeTable` once
+(``raycast.lookup_cell``), and for each beam decodes the expected range
+(``raycast.lookup_range_in_cell``), reads the log table with linear interpolation and sums — no
+(N, B) intermediate and no transcendental function per particle and beam. Any other
+:class:`ExpectedRanges` backend goes through two passes per chunk of particles (fill the
+chunk's (n, B) expected ranges, then interpolate and sum).
 """
 
 from __future__ import annotations
@@ -41,6 +42,8 @@ from typing import NamedTuple, Protocol
 import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from filters.raycast import RangeTable, lookup_cell, lookup_range_in_cell
 
 CHUNK_PARTICLES = 2048
 """Particles per pass of the two compiled loops (2048 × 60 float64 = 1 MB, cache-sized)."""
@@ -178,6 +181,32 @@ def _beam_scan_from_expected(expected, log_table, inv_spacing, tempering, out):
         out[n] = tempering * acc
 
 
+@numba.njit(cache=True)
+def _beam_scan_fused(table, cell_index, inv_direction, origin_x, origin_y, resolution, max_range,
+                     poses, beam_angles, log_table, inv_spacing, tempering, out):
+    """τ·Σ_b log p(z_b | z*_b) per particle, the expected ranges read from the range table on
+    the fly (one cell lookup per particle). A blocked or off-map particle, or a non-finite
+    heading, sees every expected range as 0, as :meth:`RangeTable.ranges` reports it."""
+    n_beams = beam_angles.shape[0]
+    bins_per_radian = table.shape[1] / (2.0 * math.pi)
+    beam_bins = beam_angles * bins_per_radian
+    at_zero = 0.0
+    for b in range(n_beams):
+        at_zero += log_table[b, 0]
+    for n in range(poses.shape[0]):
+        index, offset_x, offset_y = lookup_cell(cell_index, origin_x, origin_y, resolution, poses[n, 0], poses[n, 1])
+        theta = poses[n, 2]
+        if index < 0 or not math.isfinite(theta):
+            out[n] = tempering * at_zero
+            continue
+        base = theta * bins_per_radian + 0.5
+        acc = 0.0
+        for b in range(n_beams):
+            r = lookup_range_in_cell(table, inv_direction, max_range, index, offset_x, offset_y, base + beam_bins[b])
+            acc += _interpolate(log_table, b, r, inv_spacing)
+        out[n] = tempering * acc
+
+
 def laser_poses(poses: NDArray[np.float64], laser_pose: tuple[float, float, float]) -> NDArray[np.float64]:
     """The laser's pose in the map for each particle (robot pose ⊕ mounting pose)."""
     if laser_pose == (0.0, 0.0, 0.0):
@@ -203,15 +232,18 @@ def beam_log_likelihoods(
     """log p(scan | pose) for every particle: τ·Σ_b log p(z_b | z*_b(pose)), shape (N,).
 
     ``z`` and ``beam_angles`` (robot frame) are the beams already subsampled; ``expected`` is a
-    :class:`~filters.raycast.RangeTable` or any :class:`ExpectedRanges` (tests use analytic
-    ones). Particles go through in chunks of :data:`CHUNK_PARTICLES`, so the expected ranges of a
-    chunk stay in cache between the two compiled passes.
+    :class:`~filters.raycast.RangeTable` (fused single pass) or any :class:`ExpectedRanges`
+    (tests use analytic ones), whose particles go through in chunks of :data:`CHUNK_PARTICLES`,
+    so the expected ranges of a chunk stay in cache between the two compiled passes.
     """
     log_table, inv_spacing = beam_log_density_table(z, params, quantum)
     angles = np.ascontiguousarray(beam_angles, dtype=np.float64)
     p = np.ascontiguousarray(laser_poses(np.asarray(poses, dtype=np.float64), laser_pose))
     n = p.shape[0]
     out = np.empty(n)
+    if isinstance(expected, RangeTable):
+        _beam_scan_fused(*expected.kernel_args(), p, angles, log_table, inv_spacing, float(tempering), out)
+        return out
     buffer = np.empty((min(n, CHUNK_PARTICLES), angles.shape[0]))
     for start in range(0, n, CHUNK_PARTICLES):
         stop = min(start + CHUNK_PARTICLES, n)

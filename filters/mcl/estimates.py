@@ -17,7 +17,9 @@ Like every plug-in estimator it is biased low by about (K − 1)/(2N) for K occu
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -118,3 +120,85 @@ def belief_raster(
     flat = (k[inside] * height + row[inside]) * width + col[inside]
     mass = np.bincount(flat, weights=w[inside], minlength=n_headings * height * width)
     return mass.reshape(n_headings, height, width).astype(np.float32)
+
+
+# ---------------------------------------------------------------------- cluster estimate
+@numba.njit(cache=True)
+def _label_bins(occupied: NDArray[np.bool_]) -> tuple[NDArray[np.int32], int]:
+    """Connected components of the occupied bins of an (X, Y, Θ) histogram: 26-neighbourhood,
+    x and y open, θ periodic. Returns (labels (−1 where empty), number of components)."""
+    nx, ny, nt = occupied.shape
+    labels = np.full((nx, ny, nt), -1, dtype=np.int32)
+    stack = np.empty((nx * ny * nt, 3), dtype=np.int64)
+    count = 0
+    for i in range(nx):
+        for j in range(ny):
+            for k in range(nt):
+                if not occupied[i, j, k] or labels[i, j, k] >= 0:
+                    continue
+                labels[i, j, k] = count
+                top = 0
+                stack[0, 0], stack[0, 1], stack[0, 2] = i, j, k
+                top = 1
+                while top > 0:
+                    top -= 1
+                    ci, cj, ck = stack[top, 0], stack[top, 1], stack[top, 2]
+                    for di in range(-1, 2):
+                        a = ci + di
+                        if a < 0 or a >= nx:
+                            continue
+                        for dj in range(-1, 2):
+                            b = cj + dj
+                            if b < 0 or b >= ny:
+                                continue
+                            for dk in range(-1, 2):
+                                c = (ck + dk) % nt
+                                if occupied[a, b, c] and labels[a, b, c] < 0:
+                                    labels[a, b, c] = count
+                                    stack[top, 0], stack[top, 1], stack[top, 2] = a, b, c
+                                    top += 1
+                count += 1
+    return labels, count
+
+
+class ClusterEstimate(NamedTuple):
+    """The heaviest cluster of the belief: its weighted mean pose (circular heading), (3, 3)
+    covariance, the share of the belief mass it holds, and how many clusters there are."""
+
+    mean: NDArray[np.float64]
+    cov: NDArray[np.float64]
+    mass: float
+    n_clusters: int
+
+
+def cluster_estimate(
+    poses: NDArray[np.float64],
+    weights: NDArray[np.float64],
+    bin_xy: float = 0.5,
+    bin_theta: float = math.radians(10.0),
+) -> ClusterEstimate:
+    """The mean of the heaviest connected cluster of a coarse (x, y, θ) histogram.
+
+    The particles are binned (``bin_xy`` × ``bin_xy`` × ``bin_theta``, as amcl's k-d tree
+    leaves); occupied bins that touch (26-neighbourhood, heading periodic) form a cluster; the
+    estimate is the weighted mean and covariance of the particles of the cluster with the most
+    mass. Unlike the global weighted mean, it stays on one hypothesis of a multi-modal belief
+    (two twin rooms, a half-turned pose) instead of landing between them. For a unimodal belief
+    it equals the weighted mean.
+    """
+    w = weights / weights.sum()
+    n_theta = _theta_bins(bin_theta)
+    ix, iy, it = _bin_indices(poses, bin_xy, bin_theta)
+    ix = ix - ix.min()
+    iy = iy - iy.min()
+    shape = (int(ix.max()) + 1, int(iy.max()) + 1, n_theta)
+    occupied = np.zeros(shape, dtype=np.bool_)
+    occupied[ix, iy, it] = True
+    labels, count = _label_bins(occupied)
+    particle_label = labels[ix, iy, it]
+    mass = np.bincount(particle_label, weights=w, minlength=count)
+    best = int(np.argmax(mass))
+    members = particle_label == best
+    sub_poses, sub_w = poses[members], w[members]
+    mean = weighted_mean(sub_poses, sub_w)
+    return ClusterEstimate(mean, weighted_covariance(sub_poses, sub_w, mean), float(mass[best]), int(count))

@@ -35,8 +35,10 @@ from filters.mcl.camera_interface import CameraModel
 from filters.mcl.config import MCLConfig
 from filters.mcl.detection import negative_detection_model, positive_detection_model
 from filters.mcl.estimates import (
+    ClusterEstimate,
     belief_entropy,
     belief_raster,
+    cluster_estimate,
     effective_sample_size,
     sample_error,
     weighted_covariance,
@@ -44,7 +46,13 @@ from filters.mcl.estimates import (
 )
 from filters.mcl.likelihood_field import LikelihoodField, likelihood_field_range_finder_model
 from filters.mcl.motion import sample_motion_model_odometry
-from filters.mcl.particles import gaussian_around, normalize_log_weights, uniform_free_space, uniform_log_weights
+from filters.mcl.particles import (
+    gaussian_around,
+    normalize_log_weights,
+    uniform_free_space,
+    uniform_log_weights,
+    weights_and_ess,
+)
 from filters.mcl.resampling import augmented_mcl, injection_probability, kld_sampling, low_variance_sampler
 from filters.mcl.synchronisation import OdometryHistory, poses_at_stamp
 from filters.messages import CameraDetection, LaserScan, OdometryIncrement
@@ -366,8 +374,7 @@ class CoopMCL:
         else:
             p_inject = 0.0
         p_inject = min(p_inject, c.recovery_max_fraction)
-        weights = np.exp(logw)
-        ess = effective_sample_size(weights)
+        weights, ess = weights_and_ess(logw)
         resampled = ess < c.resample_threshold * self.n_particles or (feeds_recovery and p_inject > 0.0)
         if resampled:
             self._resample(weights, p_inject)
@@ -407,11 +414,27 @@ class CoopMCL:
         return UpdateResult(0.0, effective_sample_size(self.weights), False, injected, False, self.n_particles, 0)
 
     # ------------------------------------------------------------------ estimates
-    def estimate(self) -> PoseEstimate:
-        """Weighted mean (circular heading) and covariance."""
+    def estimate(self, kind: str = "mean") -> PoseEstimate:
+        """The pose estimate and its covariance.
+
+        ``kind="mean"``: the weighted mean of all particles (circular heading) — right for a
+        unimodal belief, but between the hypotheses of a multi-modal one. ``kind="cluster"``: the
+        mean of the heaviest cluster (see :meth:`cluster_estimate`), as amcl reports — the
+        estimate to score global localization and kidnapping with.
+        """
+        if kind == "cluster":
+            cluster = self.cluster_estimate()
+            return PoseEstimate(cluster.mean, cluster.cov)
+        if kind != "mean":
+            raise ValueError(f"CoopMCL.estimate: kind must be 'mean' or 'cluster', got {kind!r}")
         w = self.weights
         mean = weighted_mean(self._poses, w)
         return PoseEstimate(mean, weighted_covariance(self._poses, w, mean))
+
+    def cluster_estimate(self) -> ClusterEstimate:
+        """The heaviest cluster of the belief (connected bins of ``MCLConfig.cluster_bin_xy`` ×
+        ``cluster_bin_xy`` × ``cluster_bin_theta``): mean, covariance, its mass, the cluster count."""
+        return cluster_estimate(self._poses, self.weights, self.config.cluster_bin_xy, self.config.cluster_bin_theta)
 
     def entropy(self) -> float:
         """Belief entropy (nats) by the weighted-histogram estimator (see filters.mcl.estimates)."""

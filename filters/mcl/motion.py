@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -79,13 +80,21 @@ def sample_motion_model_odometry(
     var_rot1, var_trans, var_rot2 = motion_noise_variances(rot1, trans, rot2, alphas)
     n = poses.shape[0]
     noise = rng.standard_normal((n, 3))
-    rot1_hat = rot1 - math.sqrt(var_rot1) * noise[:, 0]
-    trans_hat = trans - math.sqrt(var_trans) * noise[:, 1]
-    rot2_hat = rot2 - math.sqrt(var_rot2) * noise[:, 2]
-
-    heading = poses[:, 2] + rot1_hat
-    moved = np.empty_like(poses)
-    moved[:, 0] = poses[:, 0] + trans_hat * np.cos(heading)
-    moved[:, 1] = poses[:, 1] + trans_hat * np.sin(heading)
-    moved[:, 2] = wrap_angle(heading + rot2_hat)
+    moved = np.empty((n, 3))
+    _move(np.ascontiguousarray(poses, dtype=np.float64), rot1, trans, rot2, math.sqrt(var_rot1),
+          math.sqrt(var_trans), math.sqrt(var_rot2), noise, moved)
     return moved
+
+
+@numba.njit(cache=True)
+def _move(poses, rot1, trans, rot2, sd_rot1, sd_trans, sd_rot2, noise, out):
+    """The body of :func:`sample_motion_model_odometry`, one pass over the particles (the
+    noise is drawn beforehand from the filter's Generator)."""
+    two_pi = 2.0 * math.pi
+    for i in range(poses.shape[0]):
+        heading = poses[i, 2] + (rot1 - sd_rot1 * noise[i, 0])
+        trans_hat = trans - sd_trans * noise[i, 1]
+        out[i, 0] = poses[i, 0] + trans_hat * math.cos(heading)
+        out[i, 1] = poses[i, 1] + trans_hat * math.sin(heading)
+        theta = heading + (rot2 - sd_rot2 * noise[i, 2])
+        out[i, 2] = math.pi - ((math.pi - theta) % two_pi)  # wrap to (-π, π], as geometry.wrap_angle

@@ -8,6 +8,9 @@ of producing NaN, and the filter re-initialises (recovery).
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -73,3 +76,29 @@ def weights_from_log(log_weights: NDArray[np.float64]) -> NDArray[np.float64]:
     if not np.isfinite(log_sum):
         return np.full(log_weights.shape[0], 1.0 / max(log_weights.shape[0], 1))
     return np.exp(normalised)
+
+
+SUBNORMAL_LOG_WEIGHT = -700.0
+"""Normalised log-weights below this (e^−700 ≈ 1e−304) give weight 0 in :func:`weights_and_ess`:
+subnormal floats make every later sum over the weights many times slower."""
+
+
+@numba.njit(cache=True)
+def _weights_and_ess(log_weights, out):
+    total = 0.0
+    squares = 0.0
+    for i in range(log_weights.shape[0]):
+        lw = log_weights[i]
+        w = math.exp(lw) if lw > SUBNORMAL_LOG_WEIGHT else 0.0
+        out[i] = w
+        total += w
+        squares += w * w
+    return total, squares
+
+
+def weights_and_ess(log_weights: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
+    """Linear weights of normalised log-weights (those below :data:`SUBNORMAL_LOG_WEIGHT` set to
+    0) and the effective sample size (Σw)² / Σw², in one compiled pass."""
+    out = np.empty(log_weights.shape[0])
+    total, squares = _weights_and_ess(np.ascontiguousarray(log_weights, dtype=np.float64), out)
+    return out, (total * total / squares if squares > 0.0 else 0.0)

@@ -2,8 +2,8 @@
 
 * :func:`low_variance_sampler` (Probabilistic Robotics Table 4.4): one random offset, N evenly
   spaced pointers into the cumulative weights. Each particle i is copied ⌊N·w_i⌋ or ⌈N·w_i⌉
-  times — the smallest possible resampling noise — in O(N log N) (a sorted search), not the
-  O(N²) of nav2's loop.
+  times — the smallest possible resampling noise — in O(N) (one merge of the sorted pointers
+  with the cumulative weights, compiled), not the O(N²) of nav2's loop.
 * :func:`kld_sampling` (Fox 2003): draw samples until their number exceeds the KL bound
   n(k) = (k − 1)/(2ε) · (1 − 2/(9(k − 1)) + √(2/(9(k − 1)))·z_{1−δ})³ for the k histogram bins
   (x, y, θ) they occupy, within [n_min, n_max]. Vectorised: draw n_max candidates at once, count
@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from statistics import NormalDist
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -36,8 +37,22 @@ def low_variance_sampler(
     total = cumulative[-1]
     if not (total > 0.0 and math.isfinite(total)):
         raise ValueError("low_variance_sampler: weights must have a positive finite sum")
-    pointers = (rng.random() + np.arange(n, dtype=np.float64)) * (total / n)
-    return np.minimum(np.searchsorted(cumulative, pointers, side="right"), m - 1)
+    out = np.empty(n, dtype=np.intp)
+    _systematic_indices(cumulative, rng.random(), total / n, out)
+    return out
+
+
+@numba.njit(cache=True)
+def _systematic_indices(cumulative, offset, step, out):
+    """out[j] = the first i with cumulative[i] > (offset + j)·step (capped at the last index):
+    the pointers are sorted, so one merge pass, O(N + M)."""
+    m = cumulative.shape[0]
+    i = 0
+    for j in range(out.shape[0]):
+        pointer = (offset + j) * step
+        while i < m - 1 and cumulative[i] <= pointer:
+            i += 1
+        out[j] = i
 
 
 def kld_bound(k: NDArray[np.int64] | int, epsilon: float, delta: float) -> NDArray[np.float64]:
