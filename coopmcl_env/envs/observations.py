@@ -1,0 +1,278 @@
+"""Observation types (HighwayEnv's ``observation.py`` pattern): chosen by
+``config["observation"]["type"]`` through :func:`make_observation`, each with ``space()`` and
+``observe()``.
+
+``"belief"`` (default) — a flat ``Dict`` of fixed-shape boxes that SB3's ``MultiInputPolicy``
+takes as it is (no nesting; one image key, so one CNN):
+
+========== ============================ ======= =================================================
+key        shape                        dtype   content
+========== ============================ ======= =================================================
+raster     (K + 2, S, S)                uint8   channels 0..K-1: belief mass per heading sector
+                                                k (θ ∈ [−π + 2πk/K, −π + 2π(k+1)/K)), scaled
+                                                255·sqrt(m / max m) so that weak hypotheses stay
+                                                visible; channel K: the map (255 = blocked or
+                                                unknown, fraction per cell); channel K+1: the
+                                                floor the cameras see *as the robot's calibrated
+                                                models say* (fraction per cell). Channels-first,
+                                                S = ``raster_size`` (default 64 ≥ 36, so SB3's
+                                                NatureCNN applies); a square window centred on
+                                                the map, row 0 at the map's lowest y.
+summary    (14,)                        float32 see :data:`SUMMARY_FIELDS`
+laser      (B,)                         float32 the latest scan, B beams evenly subsampled,
+                                                range / range_max in [0, 1]
+cameras    (4 · max_cameras,)           float32 per camera slot: [the robot has its model, a
+                                                frame was processed this step, the latest frame
+                                                saw the marker, exp(−(t − t_last_seen) / 5 s)]
+task       (T,)                         float32 only for tasks that have one (Calibrate)
+========== ============================ ======= =================================================
+
+``"vector"`` — ``summary``, ``laser``, ``cameras`` and ``task`` concatenated into one
+``Box`` (for MLP policies and scripted agents that do not need the raster).
+
+Every value is clipped into its declared bounds, which are finite (Gymnasium's checker warns on
+infinite ones). Alternative views — e.g. a robot-centred crop — are wrappers
+(:mod:`coopmcl_env.wrappers`).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from filters.mcl.estimates import belief_raster
+
+if TYPE_CHECKING:
+    from coopmcl_env.envs.base import CoopMCLEnv
+
+#: The summary vector, index by index: (name, low, high).
+SUMMARY_FIELDS: tuple[tuple[str, float, float], ...] = (
+    ("x: estimated x, 0..1 across the raster window", 0.0, 1.0),
+    ("y: estimated y, 0..1 across the raster window", 0.0, 1.0),
+    ("cos θ of the estimated heading", -1.0, 1.0),
+    ("sin θ of the estimated heading", -1.0, 1.0),
+    ("σx / window side", 0.0, 1.0),
+    ("σy / window side", 0.0, 1.0),
+    ("ρxy, the x-y correlation", -1.0, 1.0),
+    ("σθ / π", 0.0, 1.0),
+    ("entropy, 0 at one histogram bin, 1 at uniform over the free space", 0.0, 1.0),
+    ("effective sample size / N", 0.0, 1.0),
+    ("elapsed time / time limit", 0.0, 1.0),
+    ("collided in the last step (0/1)", 0.0, 1.0),
+    ("last linear command / linear_speed", -1.0, 1.0),
+    ("last angular command / angular_speed", -1.0, 1.0),
+)
+CAMERA_FIELDS = 4
+RECENCY_S = 5.0
+
+_LOCK = threading.Lock()
+_STATIC: dict[tuple[Any, ...], tuple[NDArray[np.uint8], Any]] = {}
+
+
+def raster_window(grid: Any) -> tuple[tuple[float, float], float]:
+    """(origin, side): the square window (m) centred on the map that the raster covers."""
+    side = max(grid.width_m, grid.height_m)
+    ox = grid.origin[0] - 0.5 * (side - grid.width_m)
+    oy = grid.origin[1] - 0.5 * (side - grid.height_m)
+    return (float(ox), float(oy)), float(side)
+
+
+def static_channels(env: CoopMCLEnv, size: int) -> NDArray[np.uint8]:
+    """(2, S, S) uint8: the map and the robot-known camera views, cached per process (read-only)."""
+    models = env.robot_cameras
+    key = (env._scenario_key, int(size), tuple(models), tuple(id(m) for m in models.values()))
+    with _LOCK:
+        hit = _STATIC.get(key)
+    if hit is not None:
+        return hit[0]
+    grid = env.scenario.grid
+    (ox, oy), side = raster_window(grid)
+    rows, cols = np.indices(grid.shape)
+    centres = grid.cell_to_world(np.stack([rows.ravel(), cols.ravel()], axis=1))
+    rc = np.floor((centres[:, 1] - oy) * (size / side)).astype(np.int64).clip(0, size - 1)
+    cc = np.floor((centres[:, 0] - ox) * (size / side)).astype(np.int64).clip(0, size - 1)
+    flat = rc * size + cc
+    count = np.bincount(flat, minlength=size * size).astype(np.float64)
+    blocked = np.bincount(flat, weights=~grid.free.ravel(), minlength=size * size)
+    occupancy = np.where(count > 0, blocked / np.maximum(count, 1), 1.0)
+    seen = np.zeros(centres.shape[0], dtype=bool)
+    free = grid.free.ravel()
+    for model in models.values():
+        seen[free] |= np.asarray(model.sees(centres[free]), dtype=bool).reshape(-1)
+    view = np.bincount(flat, weights=seen, minlength=size * size) / np.maximum(count, 1)
+    out = np.stack([occupancy, view]).reshape(2, size, size)
+    layers = np.round(255.0 * out).astype(np.uint8)
+    layers.flags.writeable = False
+    with _LOCK:
+        # The models ride along in the value so that their id() stays theirs while cached.
+        return _STATIC.setdefault(key, (layers, tuple(models.values())))[0]
+
+
+class _Features:
+    """The vector parts every observation type shares: summary, laser, cameras, task."""
+
+    def __init__(self, env: CoopMCLEnv, config: Mapping[str, Any]) -> None:
+        self.env = env
+        self.n_beams = int(config["laser_beams"])
+        self.max_cameras = int(env.config["cameras"]["max_cameras"])
+        self.origin, self.side = raster_window(env.scenario.grid)
+        self.n_task = env.task_vector_size()
+        lows = np.array([f[1] for f in SUMMARY_FIELDS], dtype=np.float32)
+        highs = np.array([f[2] for f in SUMMARY_FIELDS], dtype=np.float32)
+        self.summary_low, self.summary_high = lows, highs
+        self._beam_index: NDArray[np.intp] | None = None
+        self._beam_count = -1
+
+    def spaces(self) -> dict[str, spaces.Box]:
+        out = {
+            "summary": spaces.Box(self.summary_low, self.summary_high, dtype=np.float32),
+            "laser": spaces.Box(0.0, 1.0, shape=(self.n_beams,), dtype=np.float32),
+            "cameras": spaces.Box(0.0, 1.0, shape=(CAMERA_FIELDS * self.max_cameras,), dtype=np.float32),
+        }
+        if self.n_task:
+            out["task"] = spaces.Box(0.0, 1.0, shape=(self.n_task,), dtype=np.float32)
+        return out
+
+    def summary(self) -> NDArray[np.float32]:
+        env = self.env
+        m, cov = env.estimate_mean, env.estimate_cov
+        sx = math.sqrt(max(cov[0, 0], 0.0))
+        sy = math.sqrt(max(cov[1, 1], 0.0))
+        rho = cov[0, 1] / (sx * sy) if sx > 0 and sy > 0 else 0.0
+        c = env.config
+        h = (env.entropy - env.entropy_min) / (env.entropy_max - env.entropy_min)
+        v, w = env.last_command
+        values = np.array(
+            [
+                (m[0] - self.origin[0]) / self.side,
+                (m[1] - self.origin[1]) / self.side,
+                math.cos(m[2]),
+                math.sin(m[2]),
+                sx / self.side,
+                sy / self.side,
+                rho,
+                math.sqrt(max(cov[2, 2], 0.0)) / math.pi,
+                h,
+                env.ess / max(env.filter.n_particles, 1),
+                env.time / c["time_limit"],
+                float(env.collided),
+                v / c["action"]["linear_speed"],
+                w / c["action"]["angular_speed"],
+            ],
+            dtype=np.float32,
+        )
+        return np.clip(values, self.summary_low, self.summary_high)
+
+    def laser(self) -> NDArray[np.float32]:
+        scan = self.env.last_scan
+        if scan is None:
+            return np.ones(self.n_beams, dtype=np.float32)
+        ranges = scan.ranges
+        if self._beam_count != ranges.size:
+            self._beam_index = np.round(np.linspace(0, ranges.size - 1, self.n_beams)).astype(np.intp)
+            self._beam_count = ranges.size
+        z = ranges[self._beam_index] * (1.0 / scan.range_max)
+        return np.clip(z, 0.0, 1.0).astype(np.float32)
+
+    def cameras(self) -> NDArray[np.float32]:
+        env = self.env
+        n = len(env.camera_ids)
+        out = np.zeros((self.max_cameras, CAMERA_FIELDS), dtype=np.float32)
+        out[:n, 0] = [cid in env.robot_cameras for cid in env.camera_ids]
+        out[:n, 1] = env.cam_frame_now
+        out[:n, 2] = env.cam_detected
+        with np.errstate(over="ignore"):
+            out[:n, 3] = np.exp(-(env.time - env.cam_last_positive) / RECENCY_S)
+        return out.reshape(-1)
+
+    def task(self) -> NDArray[np.float32]:
+        return np.clip(self.env.task_vector(), 0.0, 1.0).astype(np.float32)
+
+
+class BeliefObservation:
+    """The default: raster image + summary + laser + cameras (+ task); see the module docstring."""
+
+    def __init__(self, env: CoopMCLEnv, config: Mapping[str, Any]) -> None:
+        self.env = env
+        self.size = int(config["raster_size"])
+        self.headings = int(config["headings"])
+        self.features = _Features(env, config)
+        self.static = static_channels(env, self.size)
+        self._raster = np.empty((self.headings + 2, self.size, self.size), dtype=np.uint8)
+        self._raster[self.headings :] = self.static
+
+    def space(self) -> spaces.Dict:
+        shape = (self.headings + 2, self.size, self.size)
+        return spaces.Dict({"raster": spaces.Box(0, 255, shape=shape, dtype=np.uint8), **self.features.spaces()})
+
+    def belief_channels(self) -> NDArray[np.float32]:
+        """(K, S, S) particle mass over the window (float, sums to <= 1)."""
+        f = self.env.filter
+        return belief_raster(
+            f.poses,
+            self.env.weights,
+            self.features.origin,
+            (self.features.side, self.features.side),
+            (self.size, self.size),
+            self.headings,
+        )
+
+    def observe(self) -> dict[str, NDArray]:
+        mass = self.belief_channels()
+        peak = float(mass.max())
+        if peak > 0:
+            np.multiply(mass, 1.0 / peak, out=mass)
+            np.sqrt(mass, out=mass)
+            np.multiply(mass, 255.0, out=mass)
+            np.rint(mass, out=mass)
+            self._raster[: self.headings] = mass
+        else:
+            self._raster[: self.headings] = 0
+        view = self.env.view_channel(self.size)
+        if view is not None:
+            self._raster[self.headings + 1] = view
+        f = self.features
+        obs = {"raster": self._raster.copy(), "summary": f.summary(), "laser": f.laser(), "cameras": f.cameras()}
+        if f.n_task:
+            obs["task"] = f.task()
+        return obs
+
+
+class VectorObservation:
+    """One flat ``Box``: summary, laser, cameras and task concatenated."""
+
+    def __init__(self, env: CoopMCLEnv, config: Mapping[str, Any]) -> None:
+        self.features = _Features(env, config)
+        parts = self.features.spaces()
+        self.low = np.concatenate([s.low for s in parts.values()]).astype(np.float32)
+        self.high = np.concatenate([s.high for s in parts.values()]).astype(np.float32)
+
+    def space(self) -> spaces.Box:
+        return spaces.Box(self.low, self.high, dtype=np.float32)
+
+    def observe(self) -> NDArray[np.float32]:
+        f = self.features
+        parts = [f.summary(), f.laser(), f.cameras()]
+        if f.n_task:
+            parts.append(f.task())
+        return np.concatenate(parts)
+
+
+OBSERVATION_TYPES: dict[str, type] = {"belief": BeliefObservation, "vector": VectorObservation}
+
+
+def make_observation(env: CoopMCLEnv, config: Mapping[str, Any]) -> BeliefObservation | VectorObservation:
+    """The observation type named by ``config["type"]``."""
+    try:
+        cls = OBSERVATION_TYPES[config["type"]]
+    except KeyError:
+        raise ValueError(
+            f"config key 'observation.type' must be one of {sorted(OBSERVATION_TYPES)}, got {config['type']!r}"
+        ) from None
+    return cls(env, config)

@@ -1,0 +1,50 @@
+"""The registered environment ids, as keyword data (Minigrid's pattern): a variant is a config,
+not a class. Every ``kwargs`` is plain JSON, so ``env.spec.to_json()`` round-trips.
+
+Registration runs on ``import coopmcl_env`` and is idempotent; users write
+``gym.make("coopmcl_env:CoopMCL-Localize-v0")``, which imports the package first — also in a
+fresh ``spawn``/``forkserver`` child (SB3's ``SubprocVecEnv``, Gymnasium's ``AsyncVectorEnv``).
+Each variant's config is registered as ``kwargs={"variant": {...}}``, not as ``config``: Gymnasium
+merges ``gym.make(id, **kwargs)`` into the spec's kwargs *shallowly*, so a user's
+``config={...}`` would silently replace the variant's own config (``-LaserOnly-v0`` would get its
+cameras back). The env merges ``default_config()`` ← ``variant`` ← ``config`` instead.
+
+The time limit is part of the config (``time_limit``, seconds) and enforced by the env itself, so
+no ``max_episode_steps`` (a second, step-counted limit) is registered.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+
+LOCALIZE = "coopmcl_env.envs.localize:LocalizeEnv"
+CALIBRATE = "coopmcl_env.envs.calibrate:CalibrateEnv"
+
+#: id → (entry point, config). The paper's Section 4 experiments are the Localize variants.
+ENV_SPECS: dict[str, tuple[str, dict[str, Any]]] = {
+    "CoopMCL-Localize-v0": (LOCALIZE, {}),
+    "CoopMCL-Localize-LaserOnly-v0": (LOCALIZE, {"cameras": {"enabled": False}}),
+    "CoopMCL-Localize-Positive-v0": (LOCALIZE, {"cameras": {"enabled": True, "positive": True, "negative": False}}),
+    "CoopMCL-Localize-PositiveNegative-v0": (
+        LOCALIZE,
+        {"cameras": {"enabled": True, "positive": True, "negative": True}, "world": {"occluders": False}},
+    ),
+    "CoopMCL-Localize-Occluded-v0": (
+        LOCALIZE,
+        {
+            "cameras": {"enabled": True, "positive": True, "negative": True, "occlusion": True},
+            "world": {"occluders": True},
+        },
+    ),
+    "CoopMCL-Calibrate-v0": (CALIBRATE, {}),
+}
+
+
+def register_envs() -> None:
+    """Register every id of :data:`ENV_SPECS` that is not registered yet."""
+    for env_id, (entry_point, config) in ENV_SPECS.items():
+        if env_id in gym.registry:
+            continue
+        gym.register(id=env_id, entry_point=entry_point, kwargs={"variant": config})

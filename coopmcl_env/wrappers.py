@@ -1,0 +1,82 @@
+"""Alternative observation views, as wrappers (Minigrid's pattern), so the env has one encoding.
+
+* :class:`EgocentricRaster` — the belief raster re-sampled in a window centred on the robot's
+  *estimated* position (optionally rotated so that its estimated heading points "up", row 0),
+  at the same cell size: a translation-invariant view a CNN learns from more easily, and the
+  same shape on every map. Replaces (or, with ``keep_global=True``, adds beside) the global
+  ``raster``.
+
+Gymnasium's own wrappers cover the rest: ``FilterObservation`` (keep some keys),
+``FlattenObservation`` (one vector), ``FrameStackObservation``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+
+class EgocentricRaster(gym.ObservationWrapper):
+    """A ``size`` × ``size`` crop of ``obs["raster"]`` centred on the estimated position.
+
+    Args:
+        env: a coopmcl env with the ``"belief"`` observation type.
+        size: crop side in raster cells (default 48, ≥ 36 so SB3's NatureCNN still applies).
+        rotate: rotate with the estimated heading (robot-centred and robot-aligned).
+        keep_global: keep the global raster as ``raster_global`` beside the crop.
+
+    Outside the raster window the map channel reads 255 (blocked), the others 0. Sampling is
+    nearest-neighbour through a precomputed offset grid: one gather per step.
+    """
+
+    def __init__(self, env: gym.Env, size: int = 48, rotate: bool = True, keep_global: bool = False) -> None:
+        super().__init__(env)
+        space = env.observation_space
+        if not isinstance(space, spaces.Dict) or "raster" not in space.spaces:
+            raise ValueError("EgocentricRaster needs the 'belief' observation type (a Dict with a 'raster' key)")
+        if int(size) != size or size < 4:
+            raise ValueError(f"EgocentricRaster: size must be an integer >= 4, got {size!r}")
+        raster = space["raster"]
+        self.channels, self.rows, self.cols = raster.shape
+        self.map_channel = int(env.unwrapped.config["observation"]["headings"])
+        self.size = int(size)
+        self.rotate = bool(rotate)
+        self.keep_global = bool(keep_global)
+        # Offsets (in cells) of the crop's pixel centres from the robot, "up" = forward.
+        v, u = np.mgrid[0 : self.size, 0 : self.size].astype(np.float64)
+        self._forward = (self.size - 1) / 2.0 - v
+        self._left = (self.size - 1) / 2.0 - u
+        self._fill = np.zeros((self.channels, 1), dtype=np.uint8)
+        self._fill[self.map_channel] = 255
+        new = dict(space.spaces)
+        new["raster"] = spaces.Box(0, 255, shape=(self.channels, self.size, self.size), dtype=np.uint8)
+        if self.keep_global:
+            new["raster_global"] = raster
+        self.observation_space = spaces.Dict(new)
+
+    def observation(self, observation: dict[str, Any]) -> dict[str, Any]:
+        out = dict(observation)
+        out["raster"] = self.crop(observation["raster"], observation["summary"])
+        if self.keep_global:
+            out["raster_global"] = observation["raster"]
+        return out
+
+    def crop(self, raster: NDArray[np.uint8], summary: NDArray[np.float32]) -> NDArray[np.uint8]:
+        """The crop of ``raster`` around the estimate in ``summary`` (x, y in 0..1, cos θ, sin θ)."""
+        col0 = float(summary[0]) * self.cols - 0.5
+        row0 = float(summary[1]) * self.rows - 0.5
+        heading = math.atan2(float(summary[3]), float(summary[2])) if self.rotate else math.pi / 2
+        c, s = math.cos(heading), math.sin(heading)
+        # forward = (cos θ, sin θ) in (x = col, y = row); left = (−sin θ, cos θ)
+        cols = np.rint(col0 + self._forward * c - self._left * s).astype(np.intp)
+        rows = np.rint(row0 + self._forward * s + self._left * c).astype(np.intp)
+        inside = (cols >= 0) & (cols < self.cols) & (rows >= 0) & (rows < self.rows)
+        flat = np.where(inside, rows * self.cols + cols, 0).reshape(-1)
+        out = raster.reshape(self.channels, -1)[:, flat]
+        out[:, ~inside.reshape(-1)] = self._fill
+        return out.reshape(self.channels, self.size, self.size)

@@ -1,0 +1,261 @@
+"""The environments' config, spaces and bad input: one config validated once, clear errors."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import coopmcl_env  # noqa: F401
+from coopmcl_env.assets import BUILTIN_MAPS, REAL_MAPS
+from coopmcl_env.envs.base import merge_config
+from coopmcl_env.envs.calibrate import CalibrateEnv
+from coopmcl_env.envs.localize import LocalizeEnv
+
+LASER_ONLY = {"cameras": {"enabled": False}, "filter": {"laser_model": "likelihood_field"}}
+
+
+@pytest.fixture(scope="module")
+def calibration_dir(tmp_path_factory) -> str:
+    from coopmcl_env.envs.base import shared_scenario
+    from train.bench_env import write_stand_in_calibrations
+
+    scenario, _ = shared_scenario("office", None, 0, 2)
+    return str(write_stand_in_calibrations(scenario, tmp_path_factory.mktemp("calibration")))
+
+
+# ---------------------------------------------------------------------- the config
+def test_default_config_is_json_and_complete():
+    cfg = LocalizeEnv.default_config()
+    assert json.loads(json.dumps(cfg)) == cfg
+    assert cfg["particles"] == 400 and cfg["map"] == "office" and cfg["action"]["type"] == "discrete"
+    assert "calibration" in CalibrateEnv.default_config()
+
+
+def test_unknown_key_suggests_the_closest_valid_one():
+    with pytest.raises(ValueError, match=r"unknown config key 'particels'.*did you mean 'particles'"):
+        LocalizeEnv(config={"particels": 100})
+    with pytest.raises(ValueError, match=r"'cameras.postive'.*did you mean 'positive'"):
+        LocalizeEnv(config={"cameras": {"postive": False}})
+    with pytest.raises(ValueError, match=r"did you mean 'cameras.negative'"):
+        LocalizeEnv(config={"negative": False})
+
+
+def test_wrong_types_and_values_are_refused():
+    with pytest.raises(ValueError, match="'particles' must be an integer"):
+        LocalizeEnv(config={"particles": 1.5})
+    with pytest.raises(ValueError, match="'dt' must be a number > 0"):
+        LocalizeEnv(config={"dt": -0.1})
+    with pytest.raises(ValueError, match=r"cameras\.mode"):
+        LocalizeEnv(config={"cameras": {"mode": "video"}})
+    with pytest.raises(ValueError, match=r"observation\.type"):
+        LocalizeEnv(config={"observation": {"type": "pixels"}})
+    with pytest.raises(ValueError, match="MCLConfig: unknown field 'alpha9'"):
+        LocalizeEnv(config={"filter": {"alpha9": 0.1}})
+    with pytest.raises(ValueError, match="exceeds the robot's limit"):
+        LocalizeEnv(config={"action": {"linear_speed": 5.0}})
+
+
+def test_variant_config_and_user_config_merge():
+    env = gym.make(
+        "coopmcl_env:CoopMCL-Localize-LaserOnly-v0",
+        config={"particles": 100, "filter": {"laser_model": "likelihood_field"}},
+    )
+    raw = env.unwrapped
+    assert raw.config["cameras"]["enabled"] is False and raw.config["particles"] == 100
+    env.reset(seed=0)
+    assert raw.filter.n_particles == 100 and raw.robot_cameras == {}
+
+
+def test_merge_keeps_defaults_untouched():
+    defaults = LocalizeEnv.default_config()
+    merged = merge_config(defaults, {"reward": {"step_cost": 0.01}})
+    assert merged["reward"]["step_cost"] == 0.01 and defaults["reward"]["step_cost"] == 0.0
+    assert merged["reward"]["entropy"] == 1.0
+
+
+# ---------------------------------------------------------------------- maps
+@pytest.mark.parametrize("name", REAL_MAPS)
+def test_every_shipped_map_works_as_a_path(name):
+    path = str(BUILTIN_MAPS[name])
+    env = gym.make("coopmcl_env:CoopMCL-Localize-v0", config={"map": path, **LASER_ONLY})
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    for _ in range(5):
+        obs, reward, *_ = env.step(env.action_space.sample())
+    assert env.observation_space.contains(obs) and math.isfinite(reward)
+    assert len(env.unwrapped.camera_ids) == 2  # cameras auto-placed
+    assert env.render_mode is None
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    raises=RecursionError,
+    strict=True,
+    reason="agents/zigzag.py ZigZagCalibrator._next_leg recurses without end on this auto-placed layout "
+    "(the self-calibration's agent, not the env); remove this mark when it is fixed",
+)
+def test_a_real_map_with_the_robots_own_camera_calibration(tmp_path):
+    """The self-calibration (coopmcl_env.calibration_runs) runs once for an auto-placed camera
+    layout and is cached in ``cameras.cache_dir``."""
+    path = str(BUILTIN_MAPS["nav2-turtlebot3-world"])
+    env = gym.make("coopmcl_env:CoopMCL-Localize-v0", config={"map": path, "cameras": {"cache_dir": str(tmp_path)}})
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs) and env.unwrapped.robot_cameras
+
+
+def test_missing_map_is_a_clear_error():
+    with pytest.raises(FileNotFoundError, match=r"no-such-map\.yaml"):
+        LocalizeEnv(config={"map": "/nonexistent/no-such-map.yaml", **LASER_ONLY})
+
+
+def test_camera_that_sees_no_floor_is_a_clear_error(tmp_path):
+    from coopmcl_env.world.scenario import ScenarioError
+
+    office = BUILTIN_MAPS["office"].parent
+    for f in ("office.yaml", "office.pgm"):
+        shutil.copy(office / f, tmp_path / f)
+    text = (office / "office.scenario.yaml").read_text()
+    text = text.replace("pitch_deg: 50.0", "pitch_deg: -60.0", 1)  # cam1 looks at the ceiling
+    (tmp_path / "office.scenario.yaml").write_text(text)
+    with pytest.raises(ScenarioError, match=r"cam1|floor"):
+        LocalizeEnv(config={"scenario": str(tmp_path / "office.scenario.yaml"), **LASER_ONLY})
+
+
+def test_missing_scenario_file_is_a_clear_error():
+    with pytest.raises(FileNotFoundError, match="scenario file"):
+        LocalizeEnv(config={"scenario": "/nonexistent.scenario.yaml", **LASER_ONLY})
+
+
+# ---------------------------------------------------------------------- actions
+def test_discrete_action_outside_the_space_is_refused():
+    env = LocalizeEnv(config=LASER_ONLY)
+    env.reset(seed=0)
+    for bad in (5, -1, 2.5, "left", np.array([0, 1])):
+        with pytest.raises(ValueError, match="action"):
+            env.step(bad)
+    env.step(np.int64(2))  # numpy integers are fine
+
+
+def test_continuous_actions_scale_and_nan_is_refused():
+    env = LocalizeEnv(config={"action": {"type": "continuous"}, **LASER_ONLY})
+    assert env.action_space == gym.spaces.Box(-1, 1, (2,), np.float32)
+    env.reset(seed=0)
+    env.step(np.array([1.0, -1.0], dtype=np.float32))
+    assert env.last_command == pytest.approx((0.3, -0.8))
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(np.array([np.nan, 0.0], dtype=np.float32))
+    with pytest.raises(ValueError, match="outside the action space"):
+        env.step(np.array([1.5, 0.0], dtype=np.float32))
+
+
+def test_reset_with_a_given_pose_and_bad_options():
+    env = LocalizeEnv(config=LASER_ONLY)
+    env.reset(seed=0, options={"pose": [2.0, 6.0, 0.0]})
+    assert np.allclose(env.world.true_pose, [2.0, 6.0, 0.0])
+    with pytest.raises(ValueError, match="unknown key"):
+        env.reset(seed=0, options={"pos": [2.0, 6.0, 0.0]})
+    with pytest.raises(ValueError, match="wall"):
+        env.reset(seed=0, options={"pose": [0.0, 0.0, 0.0]})
+
+
+# ---------------------------------------------------------------------- spaces and info
+def test_observation_spaces_suit_sb3_multi_input_policy():
+    from stable_baselines3.common.preprocessing import is_image_space
+
+    env = LocalizeEnv(config=LASER_ONLY)
+    space = env.observation_space
+    assert isinstance(space, gym.spaces.Dict)
+    assert not any(isinstance(s, gym.spaces.Dict) for s in space.spaces.values())
+    assert is_image_space(space["raster"]) and min(space["raster"].shape[1:]) >= 36
+    for key in ("summary", "laser", "cameras"):
+        assert space[key].dtype == np.float32 and np.all(np.isfinite(space[key].low))
+    _, info = env.reset(seed=0)
+    assert set(info) >= {"is_success", "pose_error_m", "sample_error_m", "entropy", "ess", "time_s", "collisions"}
+    _, _, _, _, info = env.step(0)
+    assert set(info["reward_terms"]) == {"entropy", "step_cost", "collision", "success"}
+
+
+def test_vector_observation_type():
+    env = LocalizeEnv(config={"observation": {"type": "vector"}, **LASER_ONLY})
+    obs, _ = env.reset(seed=0)
+    assert isinstance(env.observation_space, gym.spaces.Box) and env.observation_space.contains(obs)
+
+
+def test_camera_models_are_the_robots_not_the_truth(calibration_dir):
+    from filters.cameras import CalibratedCamera
+
+    env = LocalizeEnv(config={"cameras": {"calibration_dir": calibration_dir}})
+    assert set(env.robot_cameras) == {"cam1", "cam2"}
+    for cid, model in env.robot_cameras.items():
+        assert isinstance(model, CalibratedCamera)
+        assert model is not env.world.cameras[cid].true_camera
+    assert env.filter.cameras.keys() == env.robot_cameras.keys()
+
+
+def test_localized_terminates_with_success(calibration_dir):
+    env = LocalizeEnv(config={"cameras": {"calibration_dir": calibration_dir}, "reward": {"success": 10.0}})
+    env.reset(seed=0, options={"pose": [2.0, 6.0, 0.0]})
+    env.filter.reset_tracking(env.world.true_pose, [1e-4, 1e-4, 1e-4], env.np_random)
+    env._refresh_belief()
+    _, _, term, trunc, info = env.step(0)
+    assert term and not trunc and info["is_success"] and info["reward_terms"]["success"] == 10.0
+
+
+def test_time_limit_truncates():
+    env = LocalizeEnv(config={"time_limit": 0.5, **LASER_ONLY})
+    env.reset(seed=0)
+    steps = 0
+    for _ in range(5):
+        _, _, term, trunc, info = env.step(3)
+        steps += 1
+        if term:
+            pytest.skip("localized within 0.5 s")
+    assert trunc and steps == 5 and info["time_s"] == pytest.approx(0.5)
+
+
+def test_calibrate_env_collects_pairs_in_the_view():
+    env = CalibrateEnv(
+        config={
+            "calibration": {"camera": "cam1", "pairs": 20, "min_spacing_m": 0.05},
+            "filter": {"laser_model": "likelihood_field"},
+        }
+    )
+    obs, info = env.reset(seed=0, options={"pose": [7.5, 6.0, 0.0]})
+    assert info["camera"] == "cam1" and info["pairs"] == 0 and obs["task"][0] == 1.0
+    total = 0.0
+    for i in range(400):
+        obs, _, term, trunc, info = env.step([0, 3, 0, 4][(i // 10) % 4])
+        total += info["reward_terms"]["pair"]
+        if term or trunc:
+            break
+    assert info["pairs"] > 0 and total == pytest.approx(0.05 * info["pairs"])
+    assert obs["raster"][5].max() == 255  # kept pairs drawn in the last channel
+
+
+def test_caches_are_read_only():
+    from coopmcl_env.envs.observations import static_channels
+
+    env = LocalizeEnv(config=LASER_ONLY)
+    layers = static_channels(env, 64)
+    assert not layers.flags.writeable
+    with pytest.raises(ValueError):
+        layers[0, 0, 0] = 1
+
+
+def test_given_camera_models_must_implement_the_protocol():
+    with pytest.raises(ValueError, match="CameraModel"):
+        LocalizeEnv(config={"filter": {"laser_model": "likelihood_field"}}, camera_models={"cam1": 1, "cam2": 2})
+
+
+def test_map_without_scenario_gets_cameras_placed(tmp_path):
+    src = Path(BUILTIN_MAPS["office"])
+    for f in ("office.yaml", "office.pgm"):
+        shutil.copy(src.parent / f, tmp_path / f)
+    env = LocalizeEnv(config={"map": str(tmp_path / "office.yaml"), **LASER_ONLY})
+    assert len(env.camera_ids) == 2 and "auto" in env.scenario.name

@@ -1,0 +1,255 @@
+"""``coopmcl bench env``: how fast the environments step, and what share of a PPO run they take.
+
+Rows (medians of ``repeats`` timed runs, each on one core — numba's threads are pinned to one):
+
+* ``steps_per_s`` of ``CoopMCL-Localize-v0`` with the default config (400 particles, both
+  cameras, positive and negative information) in ``"geometric"`` and ``"image"`` camera mode,
+  after a warm-up (the one-off builds — range table, camera scenes — are reported apart as
+  ``build_s``);
+* ``env_share`` of a fixed-length SB3 PPO ``MultiInputPolicy`` run: wall time spent inside
+  ``env.step`` / ``env.reset`` divided by the run's wall time (a ``DummyVecEnv`` of one env, so
+  the two are measured on the same core).
+
+Targets (issue 5): ≥ 2,000 steps/s geometric, ≥ 300 steps/s image, env ≤ 25 % of PPO's time.
+
+Until the robot's self-calibration (``coopmcl_env.calibration_runs``) ships calibrated models for
+the built-in office, the benchmark — like the tests — uses :func:`write_stand_in_calibrations`:
+a Tsai calibration fitted to synthetic pairs (true marker pixels with 0.5 px noise, robot
+positions with 2 cm noise). It goes through the same :class:`filters.cameras.CalibratedCamera`
+the robot's own calibration produces, so the filter's cost is the same.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+TARGETS = {"geometric_steps_per_s": 2000.0, "image_steps_per_s": 300.0, "env_share_max": 0.25}
+
+
+def write_stand_in_calibrations(scenario: Any, folder: str | Path, seed: int = 0, n_pairs: int = 200) -> Path:
+    """Write ``<camera id>.json`` robot camera models for every camera of ``scenario`` into
+    ``folder``: Tsai fitted to ``n_pairs`` synthetic pairs spread over each camera's true view.
+
+    A stand-in for the robot's self-calibration, for tests and benchmarks only (it reads the
+    true camera to make the pairs, as a simulated calibration drive would).
+    """
+    from coopmcl_env.world.appearance import DEFAULT_ROBOT
+    from coopmcl_env.world.visibility import visible_floor_mask
+    from filters.calibration.self_calibration import calibrate_marker_plane
+    from filters.calibration.tsai import CameraConstants
+    from filters.cameras import CalibratedCamera
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    h = float(DEFAULT_ROBOT.marker_height)
+    grid = scenario.grid
+    for spec in scenario.cameras:
+        true = spec.camera()
+        cells = np.argwhere(visible_floor_mask(true, grid, h))
+        if cells.shape[0] < n_pairs:
+            raise ValueError(f"camera {spec.id!r} sees only {cells.shape[0]} cells: too few for a stand-in calibration")
+        pick = cells[rng.choice(cells.shape[0], n_pairs, replace=False)]
+        xy = grid.cell_to_world(pick)
+        pixels = true.project(np.c_[xy, np.full(n_pairs, h)]) + 0.5 * rng.standard_normal((n_pairs, 2))
+        noisy_xy = xy + 0.02 * rng.standard_normal((n_pairs, 2))
+        intr = spec.intrinsics
+        constants = CameraConstants(
+            ncx=intr.ncx,
+            nfx=intr.nfx,
+            dx=intr.dx,
+            dy=intr.dy,
+            sx=intr.sx,
+            width=intr.width,
+            height=intr.height,
+            cx=(intr.width - 1) / 2.0,
+            cy=(intr.height - 1) / 2.0,
+        )
+        calibration = calibrate_marker_plane(noisy_xy, pixels, constants)
+        model = CalibratedCamera(
+            spec.id, calibration, grid, h, (0.15, 0.15), 0.95, provenance={"stand_in": True, "seed": int(seed)}
+        )
+        model.save(folder / f"{spec.id}.json")
+    return folder
+
+
+def _office_calibration_dir() -> str | None:
+    """None when the robot's own office calibration is shipped; else a stand-in folder."""
+    from coopmcl_env.assets import MAPS_DIR
+    from coopmcl_env.envs.base import shared_scenario
+
+    shipped = MAPS_DIR / "office" / "calibration"
+    if shipped.is_dir() and any(shipped.glob("*.json")):
+        return None
+    scenario, _ = shared_scenario("office", None, 0, 2)
+    folder = Path(tempfile.gettempdir()) / "coopmcl_bench_calibration"
+    if not all((folder / f"{c.id}.json").is_file() for c in scenario.cameras):
+        write_stand_in_calibrations(scenario, folder)
+    return str(folder)
+
+
+def _pin_one_core() -> None:
+    import numba
+
+    numba.set_num_threads(1)
+    if hasattr(os, "sched_setaffinity"):
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+
+
+def measure_steps_per_s(
+    camera_mode: str, steps: int = 2000, repeats: int = 3, seed: int = 0, config: dict | None = None
+) -> dict[str, Any]:
+    """Median env steps per second of ``CoopMCL-Localize-v0`` (default config, ``camera_mode``)
+    under a fixed cyclic action sequence, resetting when an episode ends."""
+    import gymnasium as gym
+
+    import coopmcl_env  # noqa: F401  (registers the ids)
+
+    cfg: dict[str, Any] = {"cameras": {"mode": camera_mode}}
+    calibration_dir = _office_calibration_dir()
+    if calibration_dir is not None:
+        cfg["cameras"]["calibration_dir"] = calibration_dir
+    for key, value in (config or {}).items():
+        cfg[key] = {**cfg.get(key, {}), **value} if isinstance(value, dict) else value
+    started = time.perf_counter()
+    env = gym.make("coopmcl_env:CoopMCL-Localize-v0", config=cfg)
+    env.reset(seed=seed)
+    build_s = time.perf_counter() - started
+    actions = [0] * 20 + [1] * 5 + [0] * 20 + [4] * 8
+    for i in range(100):  # warm-up: first scans, first detections
+        _, _, term, trunc, _ = env.step(actions[i % len(actions)])
+        if term or trunc:
+            env.reset()
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for i in range(steps):
+            _, _, term, trunc, _ = env.step(actions[i % len(actions)])
+            if term or trunc:
+                env.reset()
+        rates.append(steps / (time.perf_counter() - t0))
+    env.close()
+    return {"camera_mode": camera_mode, "steps_per_s": statistics.median(rates), "runs": rates, "build_s": build_s}
+
+
+def measure_ppo_env_share(timesteps: int = 2048, n_steps: int = 256, seed: int = 0) -> dict[str, Any]:
+    """Share of a PPO run's wall time spent inside the env (geometric mode, default config)."""
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    import coopmcl_env  # noqa: F401
+
+    cfg: dict[str, Any] = {"cameras": {"mode": "geometric"}}
+    calibration_dir = _office_calibration_dir()
+    if calibration_dir is not None:
+        cfg["cameras"]["calibration_dir"] = calibration_dir
+
+    class Timed(gym.Wrapper):
+        spent = 0.0
+
+        def step(self, action):  # type: ignore[no-untyped-def]
+            t0 = time.perf_counter()
+            out = self.env.step(action)
+            Timed.spent += time.perf_counter() - t0
+            return out
+
+        def reset(self, **kwargs):  # type: ignore[no-untyped-def]
+            t0 = time.perf_counter()
+            out = self.env.reset(**kwargs)
+            Timed.spent += time.perf_counter() - t0
+            return out
+
+    import torch
+
+    torch.set_num_threads(1)
+    vec = DummyVecEnv([lambda: Timed(gym.make("coopmcl_env:CoopMCL-Localize-v0", config=cfg))])
+    model = PPO("MultiInputPolicy", vec, n_steps=n_steps, batch_size=64, n_epochs=4, seed=seed, verbose=0, device="cpu")
+    vec.reset()
+    Timed.spent = 0.0
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=timesteps)
+    wall = time.perf_counter() - t0
+    vec.close()
+    return {
+        "timesteps": timesteps,
+        "n_steps": n_steps,
+        "wall_s": wall,
+        "env_s": Timed.spent,
+        "env_share": Timed.spent / wall,
+        "ppo_steps_per_s": timesteps / wall,
+    }
+
+
+def bench_env_report(
+    steps: int = 2000,
+    repeats: int = 3,
+    ppo_timesteps: int = 2048,
+    modes: tuple[str, ...] = ("geometric", "image"),
+    ppo: bool = True,
+) -> dict[str, Any]:
+    """The benchmark as a dict: ``rows`` (one per measurement, with its target and whether it
+    is met) and ``targets``; ``coopmcl bench env`` prints it and writes it with ``--json``."""
+    _pin_one_core()
+    rows: list[dict[str, Any]] = []
+    for mode in modes:
+        r = measure_steps_per_s(mode, steps=steps if mode == "geometric" else max(steps // 4, 100), repeats=repeats)
+        target = TARGETS[f"{mode}_steps_per_s"]
+        rows.append(
+            {
+                "name": f"steps_per_s[{mode}]",
+                "value": round(r["steps_per_s"], 1),
+                "target": f">= {target:g}",
+                "met": r["steps_per_s"] >= target,
+                "build_s": round(r["build_s"], 2),
+                "runs": [round(x, 1) for x in r["runs"]],
+            }
+        )
+    if ppo:
+        p = measure_ppo_env_share(timesteps=ppo_timesteps)
+        rows.append(
+            {
+                "name": "env_share_of_ppo",
+                "value": round(p["env_share"], 3),
+                "target": f"<= {TARGETS['env_share_max']:g}",
+                "met": p["env_share"] <= TARGETS["env_share_max"],
+                "ppo_steps_per_s": round(p["ppo_steps_per_s"], 1),
+                "wall_s": round(p["wall_s"], 2),
+            }
+        )
+    return {
+        "rows": rows,
+        "targets": TARGETS,
+        "one_core": True,
+        "note": "medians of repeated runs; steps/s after a warm-up, builds reported as build_s",
+    }
+
+
+def format_report(report: dict[str, Any]) -> str:
+    """The rows as a small text table."""
+    lines = [f"{'measurement':<24} {'value':>10} {'target':>10}  met"]
+    for row in report["rows"]:
+        value = row["value"]
+        shown = f"{value:.1%}" if row["name"] == "env_share_of_ppo" else f"{value:,.0f}"
+        lines.append(f"{row['name']:<24} {shown:>10} {row['target']:>10}  {'yes' if row['met'] else 'NO'}")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":  # python -m train.bench_env
+    import json
+    import sys
+
+    rep = bench_env_report(ppo="--no-ppo" not in sys.argv)
+    print(format_report(rep))
+    if "--json" in sys.argv:
+        print(json.dumps(rep, indent=2, default=lambda x: x if not isinstance(x, float) or math.isfinite(x) else None))
