@@ -114,3 +114,41 @@ def test_synchronisation_reduces_the_error_of_a_late_detection(latency):
     moved = 0.3 * latency
     assert errors[True] < 0.25 * moved
     assert errors[False] > 0.7 * moved
+
+
+def test_sensor_resetting_when_the_belief_missed_the_detected_position():
+    grid = box_grid()
+    camera = RectangleCamera(rect=(1.0, 1.0, 5.0, 3.0), sigma=(0.02, 0.02))
+    mcl = CoopMCL(grid, MCLConfig(n_particles=1000), cameras=[camera])
+    mcl.reset_tracking([1.5, 1.5, 0.0], [0.05**2, 0.05**2, 0.01], np.random.default_rng(0))
+    seen = np.array([4.0, 2.5])
+    result = mcl.update_detection(CameraDetection("cam0", 0.0, 0.1, camera.world_to_pixel(seen)))
+    near = np.hypot(*(mcl.poses[:, :2] - seen).T) < 3 * 0.05  # the σ floor (0.05 m) applies
+    assert result.injected == 300 and near.sum() == pytest.approx(300, abs=5)
+    assert mcl.weights[near].sum() == pytest.approx(0.3, abs=0.01)
+    # headings of the redrawn particles are uniform: the detection says nothing about them
+    assert abs(np.mean(np.exp(1j * mcl.poses[near, 2]))) < 0.2
+
+
+def test_no_resetting_when_the_belief_expected_the_detection():
+    grid = box_grid()
+    camera = RectangleCamera(rect=(1.0, 1.0, 5.0, 3.0), sigma=(0.05, 0.05))
+    mcl = CoopMCL(grid, MCLConfig(n_particles=1000), cameras=[camera])
+    mcl.reset_tracking([4.0, 2.5, 0.0], [0.3**2, 0.3**2, 0.01], np.random.default_rng(1))
+    result = mcl.update_detection(CameraDetection("cam0", 0.0, 0.1, camera.world_to_pixel([4.1, 2.4])))
+    assert result.injected == 0
+    disabled = CoopMCL(grid, MCLConfig(n_particles=500, detection_reset_fraction=0.0), cameras=[camera])
+    disabled.reset_tracking([1.5, 1.5, 0.0], [0.05**2, 0.05**2, 0.01], np.random.default_rng(0))
+    assert disabled.update_detection(CameraDetection("cam0", 0.0, 0.1, camera.world_to_pixel([4.0, 2.5]))).injected == 0
+
+
+def test_a_perfect_detector_is_trusted_only_up_to_the_configured_cap():
+    grid = box_grid()
+    camera = RectangleCamera(rect=(1.0, 1.0, 3.0, 3.0), p_detect=1.0)
+    mcl = CoopMCL(grid, MCLConfig(n_particles=2000, resample_threshold=0.0), cameras=[camera])
+    mcl.reset_global(np.random.default_rng(2))
+    inside = camera.sees(mcl.poses[:, :2])
+    before = mcl.weights.copy()
+    mcl.update_detection(CameraDetection("cam0", 0.0, 0.1, None))
+    ratio = (mcl.weights[inside] / before[inside]) / (mcl.weights[~inside] / before[~inside]).mean()
+    np.testing.assert_allclose(ratio, 0.05, rtol=1e-9)  # 1 − max_detection_probability (0.95)

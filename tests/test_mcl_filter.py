@@ -96,7 +96,7 @@ def test_not_reset_is_an_error():
 def test_all_zero_weights_trigger_recovery_not_nan(caplog):
     # A camera that sees the whole map and never misses: "not detected" excludes every particle.
     blind_everywhere = RectangleCamera("all", rect=(-1.0, -1.0, 10.0, 10.0), p_detect=1.0)
-    mcl = CoopMCL(GRID, MCLConfig(n_particles=300), cameras=[blind_everywhere])
+    mcl = CoopMCL(GRID, MCLConfig(n_particles=300, max_detection_probability=1.0), cameras=[blind_everywhere])
     mcl.reset_tracking([1.0, 1.0, 0.0], [0.01, 0.01, 0.01], np.random.default_rng(0))
     with caplog.at_level(logging.WARNING, logger="filters.mcl.filter"):
         result = mcl.update_detection(CameraDetection("all", 0.0, 0.1, None))

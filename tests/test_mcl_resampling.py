@@ -103,3 +103,15 @@ def test_no_recovery_when_disabled():
     mcl.reset_tracking([1.0, 1.0, 0.3], [0.05**2, 0.05**2, 0.02**2], np.random.default_rng(2))
     results = [mcl.update_laser(_scan(grid, np.array([5.0, 3.0, -2.5]))) for _ in range(10)]
     assert sum(r.injected for r in results if not r.recovered) == 0
+
+
+def test_scan_proposal_recovery_finds_the_kidnapped_pose():
+    grid = box_grid(obstacles=[(2.0, 1.0, 2.5, 2.0), (4.0, 2.5, 4.4, 3.5), (1.0, 3.0, 1.3, 3.5)])
+    here, kidnapped = np.array([1.0, 1.0, 0.3]), np.array([5.0, 3.0, -2.5])
+    mcl = CoopMCL(grid, MCLConfig(n_particles=1000, recovery_proposal="scan"))
+    mcl.reset_tracking(here, [0.05**2, 0.05**2, 0.02**2], np.random.default_rng(2))
+    for _ in range(30):
+        mcl.update_laser(_scan(grid, here))
+    after = [mcl.update_laser(_scan(grid, kidnapped)) for _ in range(40)]
+    assert sum(r.injected for r in after) > 100
+    assert np.hypot(*(mcl.estimate("cluster").mean[:2] - kidnapped[:2])) < 0.3

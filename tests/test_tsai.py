@@ -259,6 +259,28 @@ def test_kappa1_within_one_percent_when_the_data_determine_it():
     assert abs(result.f / F_MM - 1) < 0.001
 
 
+@pytest.mark.parametrize("pose", sorted(POSES))
+def test_the_one_percent_bar_at_half_a_pixel_of_noise_where_the_data_determine_kappa1(pose):
+    """Issue 4's bar at its stated noise, 0.5 px: f/Tz, κ1 and the angles within 1 %. How well
+    κ1 can be known at all is set by the data: with the simulator's default κ1 (5e-3 /mm², ≈ 4 px
+    of distortion in the corners) and 200 points its Cramér–Rao σ is ≈ 9 % — no estimator does
+    better. It shrinks as 1/√N and as 1/κ1: with 20,000 points (a few minutes of a camera
+    watching the robot) and a wide-angle lens's κ1 = 0.02 /mm² (≈ 16 px) it is ≈ 0.25 %, and the
+    bar holds with a 4σ margin."""
+    kappa1 = 0.02
+    camera = wall_camera(pose).with_intrinsics(kappa1=kappa1)
+    world, pixels = synthetic_points(camera, n=20_000, noise_px=NOISE_PX, seed=11)
+    result = calibrate_coplanar(world, pixels, CONSTANTS)
+    truth = _true(camera)
+    bound = _crlb(camera, world, full=False)
+    assert bound["kappa1"] / kappa1 < 0.0035
+    print(f"{pose}: kappa1 error {result.kappa1 / kappa1 - 1:+.2%} (Cramér–Rao σ {bound['kappa1'] / kappa1:.2%})")
+    assert abs(result.kappa1 / kappa1 - 1) < 0.01
+    assert abs((result.f / result.Tz) / (truth["f"] / truth["Tz"]) - 1) < 0.01
+    for name in ("Rx", "Ry", "Rz"):
+        assert abs(getattr(result, name) - truth[name]) < _angle_tolerance(truth[name])
+
+
 def test_errors_match_the_cramer_rao_bound_over_many_seeds():
     """The estimator is unbiased and close to efficient: over 60 seeds (≈ 0.4 s), the spread of κ1 and f
     is within [0.7, 1.5]× the Cramér–Rao σ and the mean error within 3 standard errors of 0."""

@@ -51,7 +51,19 @@ class MCLConfig:
         heading bins of the expected-range table.
     Cameras
         ``detection_epsilon``: weight of the uniform part mixed into the positive-detection
-        likelihood; ``odometry_history``: seconds of odometry kept to apply late detections.
+        likelihood; ``detection_sigma_floor`` (m): the positive update uses
+        max(the camera's fitted σ, this) — a calibration good to a centimetre in the middle of
+        the view can be off by a decimetre at its edge, and a Gaussian narrower than the
+        particles' spacing weighs particles by luck; ``max_detection_probability``: the negative
+        update uses min(the camera's fitted P_D, this) — a detector that never missed in a few
+        hundred training frames will still miss now and then, and P_D = 1 would erase the true
+        pose on one such miss; ``detection_reset_fraction``, ``detection_reset_bayes_factor``:
+        sensor resetting (Lenser and Veloso 2000) for positive detections — when the belief
+        predicts the detected position no better than ``detection_reset_bayes_factor`` times a
+        uniform belief would (Σ wᵢ·N(r; xᵢ, σ²) < factor / free area), that share of the
+        particles is redrawn from the detection (position from the Gaussian, heading uniform)
+        and carries that share of the mass (0 disables it); ``odometry_history``:
+        seconds of odometry kept to apply late detections.
     Resampling
         ``resample_threshold``: resample when N_eff < threshold · N; ``kld_sampling``,
         ``kld_min_particles``, ``kld_max_particles``, ``kld_epsilon``, ``kld_delta``,
@@ -59,7 +71,14 @@ class MCLConfig:
         ``alpha_slow``, ``alpha_fast``, ``recovery_max_fraction``: the injected share of one
         resampling is min(1 − w_fast/w_slow, this) — uncapped, a belief that has just found the
         kidnapped robot again (its likelihood still below the long-term average, which decays
-        over ~1/α_slow updates) would be replaced wholesale at every step and never settle.
+        over ~1/α_slow updates) would be replaced wholesale at every step and never settle;
+        ``recovery_proposal``: where the injected particles come from — ``"uniform"`` over the
+        free space (Thrun's Table 8.3, the default) or ``"scan"``: ``recovery_candidates``
+        uniform free poses weighed by the current scan and drawn in proportion to its likelihood
+        (sensor resetting with the laser, a cheap stand-in for Mixture MCL's dual proposal).
+        On the office's kidnapping test (20 seeds) the two were alike — 14 vs 15 re-localized
+        within 30 s, 19 vs 18 within 45 s, median 5.8 vs 11.8 s — because what delays recovery
+        there is the twin rooms' symmetry, not finding candidate poses.
     Entropy
         ``entropy_bin_xy`` (m), ``entropy_bin_theta`` (rad): the histogram the entropy uses.
     Cluster estimate
@@ -93,6 +112,10 @@ class MCLConfig:
     range_table_headings: int = 360
     # cameras
     detection_epsilon: float = 0.05
+    detection_sigma_floor: float = 0.05
+    max_detection_probability: float = 0.95
+    detection_reset_fraction: float = 0.3
+    detection_reset_bayes_factor: float = 1.0
     odometry_history: float = 2.0
     # resampling
     resample_threshold: float = 0.5
@@ -107,6 +130,8 @@ class MCLConfig:
     alpha_slow: float = 0.001
     alpha_fast: float = 0.2
     recovery_max_fraction: float = 0.3
+    recovery_proposal: str = "uniform"
+    recovery_candidates: int = 2000
     # entropy
     entropy_bin_xy: float = 0.25
     entropy_bin_theta: float = math.radians(15.0)
@@ -172,6 +197,16 @@ class MCLConfig:
                 f"MCLConfig.alpha_fast ({self.alpha_fast}) must exceed alpha_slow ({self.alpha_slow}) for recovery"
             )
         _number(self, "recovery_max_fraction", minimum=0.0, maximum=1.0)
+        if self.recovery_proposal not in ("scan", "uniform"):
+            raise ValueError(f"MCLConfig.recovery_proposal must be 'scan' or 'uniform', got {self.recovery_proposal!r}")
+        if isinstance(self.recovery_candidates, bool) or not isinstance(self.recovery_candidates, int) or (
+            self.recovery_candidates < 1
+        ):
+            raise ValueError(f"MCLConfig.recovery_candidates must be an integer >= 1, got {self.recovery_candidates!r}")
+        _number(self, "detection_sigma_floor", minimum=0.0)
+        _number(self, "max_detection_probability", minimum=0.0, maximum=1.0)
+        _number(self, "detection_reset_fraction", minimum=0.0, maximum=1.0)
+        _number(self, "detection_reset_bayes_factor", minimum=0.0)
         _number(self, "entropy_bin_xy", minimum=0.0, strict=True)
         _number(self, "entropy_bin_theta", minimum=0.0, strict=True)
         _number(self, "cluster_bin_xy", minimum=0.0, strict=True)

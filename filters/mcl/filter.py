@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from filters.geometry import compose
 from filters.maps import OccupancyGrid
 from filters.mcl.beam_model import BeamModelParams, ExpectedRanges, beam_log_likelihoods
 from filters.mcl.camera_interface import CameraModel
@@ -223,22 +224,42 @@ class CoopMCL:
         """Weight the particles by the scan (beam model or likelihood field, subsampled beams)."""
         self._require_reset()
         z, angles, range_max = self._check_scan(scan)
-        injected = self._inject()
+
+        def scan_loglik(poses: NDArray[np.float64]) -> NDArray[np.float64]:
+            return self._scan_log_likelihood(poses, z, angles, range_max)
+
+        injected = self._inject(scan_loglik)
+        return self._weigh(scan_loglik(self._poses), "laser scan", feeds_recovery=True, injected=injected)
+
+    def _scan_log_likelihood(
+        self, poses: NDArray[np.float64], z: NDArray[np.float64], angles: NDArray[np.float64], range_max: float
+    ) -> NDArray[np.float64]:
+        """log p(z | x) of the (subsampled, tempered) scan for each pose."""
         c = self.config
         if c.laser_model == "beam":
             params = BeamModelParams(c.z_hit, c.z_short, c.z_max, c.z_rand, c.sigma_hit, c.lambda_short,
                                      range_max, c.max_range_bin)
-            loglik = beam_log_likelihoods(self._expected_for(range_max), self._poses, z, angles, params,
-                                          c.laser_tempering, c.laser_pose, c.range_quantum)
-        else:
-            field = self._field
-            if field is None or field.max_range != range_max:
-                field = self._field = LikelihoodField.for_grid(
-                    self.grid, c.z_hit + c.z_short, c.z_rand, c.sigma_hit, range_max, c.likelihood_field_max_distance
-                )
-            loglik = likelihood_field_range_finder_model(field, self._poses, z, angles, c.z_max, c.z_rand,
-                                                         c.max_range_bin, c.laser_tempering, c.laser_pose)
-        return self._weigh(loglik, "laser scan", feeds_recovery=True, injected=injected)
+            return beam_log_likelihoods(self._expected_for(range_max), poses, z, angles, params,
+                                        c.laser_tempering, c.laser_pose, c.range_quantum)
+        field = self._field
+        if field is None or field.max_range != range_max:
+            field = self._field = LikelihoodField.for_grid(
+                self.grid, c.z_hit + c.z_short, c.z_rand, c.sigma_hit, range_max, c.likelihood_field_max_distance
+            )
+        return likelihood_field_range_finder_model(field, poses, z, angles, c.z_max, c.z_rand,
+                                                   c.max_range_bin, c.laser_tempering, c.laser_pose)
+
+    def _replace(self, mask: NDArray[np.bool_], poses: NDArray[np.float64], mass: float) -> None:
+        """Put ``poses`` in place of the particles in ``mask``; together they carry ``mass`` of the
+        belief, the others keep their relative weights and share the rest."""
+        self._poses = self._poses.copy()
+        self._poses[mask] = poses
+        logw = self._logw.copy()
+        kept = ~mask
+        log_kept = np.logaddexp.reduce(logw[kept]) if kept.any() else -math.inf
+        logw[kept] = logw[kept] - log_kept + math.log1p(-mass) if mass < 1.0 else -math.inf
+        logw[mask] = math.log(mass / np.count_nonzero(mask))
+        self._logw, _ = normalize_log_weights(logw)
 
     def _check_scan(self, scan: LaserScan) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
         ranges = np.asarray(scan.ranges, dtype=np.float64)
@@ -308,17 +329,25 @@ class CoopMCL:
                 log.warning("camera %r: marker pixel %s has no floor position in the calibrated model; ignored",
                             camera.camera_id, pixel.tolist())
                 return self._no_change(injected)
-            sigma = tuple(float(s) for s in camera.detection_sigma)
-            if len(sigma) != 2 or not all(math.isfinite(s) and s > 0 for s in sigma):
+            fitted = tuple(float(s) for s in camera.detection_sigma)
+            if len(fitted) != 2 or not all(math.isfinite(s) and s > 0 for s in fitted):
                 raise ValueError(
-                    f"camera {camera.camera_id!r}: detection_sigma must be two positive numbers, got {sigma}"
+                    f"camera {camera.camera_id!r}: detection_sigma must be two positive numbers, got {fitted}"
                 )
+            floor = self.config.detection_sigma_floor
+            sigma = (max(fitted[0], floor), max(fitted[1], floor))
+            # Bayes factor of the belief against a uniform one, for this detection
+            bayes_factor = self._predictive_density(xy, where, sigma) * self._free_area
             loglik = positive_detection_model(xy, where, sigma, self.config.detection_epsilon, 1.0 / self._free_area)
-            return self._weigh(loglik, f"positive detection by camera {camera.camera_id!r}", affected=self.n_particles,
-                               injected=injected)
+            result = self._weigh(loglik, f"positive detection by camera {camera.camera_id!r}",
+                                 affected=self.n_particles, injected=injected)
+            if bayes_factor < self.config.detection_reset_bayes_factor and not result.recovered:
+                result = self._reset_from_detection(result, where, sigma, float(detection.stamp))
+            return result
         p_detect = float(camera.detection_probability)
         if not (0.0 <= p_detect <= 1.0):
             raise ValueError(f"camera {camera.camera_id!r}: detection_probability must be in [0, 1], got {p_detect}")
+        p_detect = min(p_detect, self.config.max_detection_probability)
         foreground = detection.foreground
         if foreground is not None:
             foreground = np.asarray(foreground, dtype=bool)
@@ -331,6 +360,42 @@ class CoopMCL:
         loglik, affected = negative_detection_model(xy, camera, foreground, p_detect)
         return self._weigh(loglik, f"negative detection by camera {camera.camera_id!r}",
                            affected=int(np.count_nonzero(affected)), injected=injected)
+
+    def _predictive_density(
+        self, xy: NDArray[np.float64], where: NDArray[np.float64], sigma: tuple[float, float]
+    ) -> float:
+        """The belief's predictive density of the detected position, Σ wᵢ·N(r; xᵢ, σ²) (1/m²)."""
+        ux = (xy[:, 0] - where[0]) / sigma[0]
+        uy = (xy[:, 1] - where[1]) / sigma[1]
+        gauss = np.exp(-0.5 * (ux * ux + uy * uy)) / (2.0 * math.pi * sigma[0] * sigma[1])
+        return float(np.dot(self.weights, gauss))
+
+    def _reset_from_detection(
+        self, result: UpdateResult, where: NDArray[np.float64], sigma: tuple[float, float], stamp: float
+    ) -> UpdateResult:
+        """Sensor resetting: the belief explained the detection no better than a uniform belief
+        would — a kidnapped robot, or particles that never got there. Redraw ``detection_reset_fraction``
+        of the particles from the detection (position from its Gaussian, on free cells; heading
+        uniform, which the laser settles within a few scans), taken at the frame's stamp and
+        carried to now by the odometry since, carrying that share of the mass."""
+        fraction = self.config.detection_reset_fraction
+        k = round(fraction * self.n_particles)
+        if k == 0:
+            return result
+        rng = self._rng
+        draws = where + np.asarray(sigma) * rng.standard_normal((4 * k, 2))
+        free = ~self.grid.is_blocked(draws)
+        draws = draws[free][:k]
+        if draws.shape[0] == 0:
+            return result
+        k = draws.shape[0]
+        at_stamp = np.column_stack([draws, rng.uniform(-math.pi, math.pi, k)])
+        now = compose(at_stamp, self._history.motion_since(stamp))
+        mask = np.zeros(self.n_particles, dtype=bool)
+        mask[rng.choice(self.n_particles, size=k, replace=False)] = True
+        self._replace(mask, now, k / self.n_particles)
+        return UpdateResult(result.log_likelihood, effective_sample_size(self.weights), result.resampled,
+                            result.injected + k, False, self.n_particles, result.affected)
 
     def _camera_for(self, detection: CameraDetection, camera_model: CameraModel | None) -> CameraModel:
         if camera_model is not None:
@@ -391,23 +456,39 @@ class CoopMCL:
         self._set(self._poses[index])
         self._pending_injection = p_inject
 
-    def _inject(self) -> int:
-        """Augmented MCL's random particles, drawn for the resampling that asked for them.
+    def _inject(self, scan_loglik: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None) -> int:
+        """Augmented MCL's new particles, drawn for the resampling that asked for them.
 
         Deferred from the resampling to the start of the next measurement update (the weights
-        are still uniform then: every update calls this first), so that the new particles are
-        weighed by a measurement before any estimate, entropy or raster sees them — Thrun's
-        Table 8.3 reports them unweighted, which drags the mean toward the map's centre.
+        are still uniform then), so that the new particles are weighed by a measurement before
+        any estimate, entropy or raster sees them — Thrun's Table 8.3 reports them unweighted,
+        which drags the mean toward the map's centre. With ``recovery_proposal="scan"`` they are
+        drawn at the next *laser* update, from ``recovery_candidates`` free poses in proportion
+        to that scan's likelihood; the same scan then weighs them with everyone else, so the scan
+        counts twice for them — with the tempered beam likelihood, a deliberate mild sharpening
+        that lets a kidnapped robot's pose be found among thousands of candidates.
         """
-        p, self._pending_injection = self._pending_injection, 0.0
-        if p <= 0.0:
+        c = self.config
+        if self._pending_injection <= 0.0 or (c.recovery_proposal == "scan" and scan_loglik is None):
             return 0
+        p, self._pending_injection = self._pending_injection, 0.0
         rng = self._rng
         replace = rng.random(self.n_particles) < p
         injected = int(np.count_nonzero(replace))
-        if injected:
-            self._poses = self._poses.copy()
-            self._poses[replace] = uniform_free_space(self.grid, rng, injected, self.config.init_clearance)
+        if injected == 0:
+            return 0
+        if c.recovery_proposal == "scan":
+            candidates = uniform_free_space(self.grid, rng, c.recovery_candidates, c.init_clearance)
+            loglik = scan_loglik(candidates)
+            finite = np.isfinite(loglik)
+            if not finite.any():
+                return 0
+            w = np.where(finite, np.exp(loglik - loglik[finite].max()), 0.0)
+            new = candidates[low_variance_sampler(w / w.sum(), rng, injected)]
+        else:
+            new = uniform_free_space(self.grid, rng, injected, c.init_clearance)
+        self._poses = self._poses.copy()
+        self._poses[replace] = new
         return injected
 
     def _no_change(self, injected: int = 0) -> UpdateResult:

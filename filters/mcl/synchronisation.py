@@ -80,6 +80,12 @@ class OdometryHistory:
         out[2] = wrap_angle(a[2] + f * wrap_angle(b[2] - a[2]))
         return out
 
+    def motion_since(self, stamp: float) -> NDArray[np.float64]:
+        """The delta odom(stamp)⁻¹ ⊕ odom_now: compose a pose at ``stamp`` with it to carry it to now."""
+        if not self._stamps:
+            return np.zeros(3)
+        return relative(self.pose_at(stamp), self._poses[-1])
+
     def motion_back_to(self, stamp: float) -> NDArray[np.float64]:
         """The delta odom_now⁻¹ ⊕ odom(stamp): compose a current pose with it to get the pose at ``stamp``."""
         if not self._stamps:
