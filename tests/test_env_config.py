@@ -21,12 +21,9 @@ LASER_ONLY = {"cameras": {"enabled": False}, "filter": {"laser_model": "likeliho
 
 
 @pytest.fixture(scope="module")
-def calibration_dir(tmp_path_factory) -> str:
-    from coopmcl_env.envs.base import shared_scenario
-    from train.bench_env import write_stand_in_calibrations
-
-    scenario, _ = shared_scenario("office", None, 0, 2)
-    return str(write_stand_in_calibrations(scenario, tmp_path_factory.mktemp("calibration")))
+def calibration_dir() -> str:
+    """The robot's own (shipped) calibration of the office, handed over explicitly."""
+    return str(BUILTIN_MAPS["office"].parent / "calibration")
 
 
 # ---------------------------------------------------------------------- the config

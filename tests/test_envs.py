@@ -2,9 +2,8 @@
 ``CoopMCL-*`` id gets the API checkers, determinism, pickling, spec round trip, rendering,
 subprocess creation and the vector envs — a new id is tested without a new test.
 
-Camera models: the robot's own office calibration (``coopmcl_env/data/maps/office/calibration``)
-when shipped, else a stand-in Tsai calibration fitted to synthetic pairs
-(:func:`train.bench_env.write_stand_in_calibrations`), handed over as ``cameras.calibration_dir``.
+Camera models: the robot's own office calibration (``coopmcl_env/data/maps/office/calibration``),
+which the envs find by default.
 Subprocess tests use the likelihood-field laser model: a fresh process would otherwise spend
 ~10 s building the beam model's range table (once per process and map, by design).
 """
@@ -48,15 +47,11 @@ def test_registry_has_the_ids_of_the_issue():
 
 
 @pytest.fixture(scope="session")
-def calibration_dir(tmp_path_factory) -> str | None:
+def calibration_dir() -> str | None:
+    """The robot's own calibration of the office is shipped; the envs find it by default."""
     shipped = MAPS_DIR / "office" / "calibration"
-    if shipped.is_dir() and any(shipped.glob("*.json")):
-        return None
-    from coopmcl_env.envs.base import shared_scenario
-    from train.bench_env import write_stand_in_calibrations
-
-    scenario, _ = shared_scenario("office", None, 0, 2)
-    return str(write_stand_in_calibrations(scenario, tmp_path_factory.mktemp("calibration")))
+    assert sorted(p.name for p in shipped.glob("*.json")) == ["cam1.json", "cam2.json"]
+    return None
 
 
 def _config(calibration_dir: str | None, **extra) -> dict:

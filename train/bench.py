@@ -9,11 +9,13 @@ from typing import Any
 from train.reporting import add_json_option, emit, format_table, machine_info
 from train.timing import pin_to_one_core
 
-SUITES = ("sensors",)
+SUITES = ("sensors", "filter", "env")
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("bench", help="benchmarks: sensors (laser scans/s, camera frames/s)")
+    parser = subparsers.add_parser(
+        "bench", help="benchmarks: sensors (scans/s, frames/s), filter (update time vs amcl), env (steps/s)"
+    )
     parser.add_argument("suite", choices=SUITES, help="what to measure")
     parser.add_argument("--repeats", type=int, default=7, help="timed repeats per figure; the median is reported")
     add_json_option(parser)
@@ -23,8 +25,22 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.repeats < 1:
         raise SystemExit(f"--repeats must be >= 1, got {args.repeats}")
-    report = bench_sensors(args.repeats)
-    table = format_table(report["rows"], ("name", "value", "unit", "comparison"))
+    if args.suite == "sensors":
+        report = bench_sensors(args.repeats)
+        table = format_table(report["rows"], ("name", "value", "unit", "comparison"))
+    elif args.suite == "filter":
+        from train.bench_filter import bench_filter_report, format_report
+
+        report = bench_filter_report(repeats=max(args.repeats, 5))
+        table = format_report(report)
+    else:
+        from train.bench_env import bench_env_report
+        from train.bench_env import format_report as format_env
+
+        report = {"suite": "env", **bench_env_report(repeats=min(args.repeats, 3))}
+        table = format_env(report)
+    report.setdefault("machine", machine_info())
+    report.setdefault("affinity", "pinned to one core")
     machine = report["machine"]
     header = f"coopmcl bench {args.suite} — {machine['cpu']} ({machine['cores']} cores), {report['affinity']}"
     emit(report, f"{header}\n{table}\n{_verdict(report)}", args.json)
@@ -48,6 +64,8 @@ def bench_sensors(repeats: int = 7) -> dict[str, Any]:
 
 
 def _verdict(report: dict[str, Any]) -> str:
+    if report.get("suite") != "sensors":
+        return ""  # the filter and env tables state their targets themselves
     lines = []
     for name, t in report.get("targets", {}).items():
         lines.append(f"{name}: {t['measured']:,.0f} (target >= {t['target']:,.0f}) {'met' if t['met'] else 'NOT met'}")

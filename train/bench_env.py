@@ -12,11 +12,7 @@ Rows (medians of ``repeats`` timed runs, each on one core — numba's threads ar
 
 Targets (issue 5): ≥ 2,000 steps/s geometric, ≥ 300 steps/s image, env ≤ 25 % of PPO's time.
 
-Until the robot's self-calibration (``coopmcl_env.calibration_runs``) ships calibrated models for
-the built-in office, the benchmark — like the tests — uses :func:`write_stand_in_calibrations`:
-a Tsai calibration fitted to synthetic pairs (true marker pixels with 0.5 px noise, robot
-positions with 2 cm noise). It goes through the same :class:`filters.cameras.CalibratedCamera`
-the robot's own calibration produces, so the filter's cost is the same.
+The cameras are the robot's own calibrated models, shipped for the built-in office.
 """
 
 from __future__ import annotations
@@ -25,76 +21,10 @@ import contextlib
 import math
 import os
 import statistics
-import tempfile
 import time
-from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 TARGETS = {"geometric_steps_per_s": 2000.0, "image_steps_per_s": 300.0, "env_share_max": 0.25}
-
-
-def write_stand_in_calibrations(scenario: Any, folder: str | Path, seed: int = 0, n_pairs: int = 200) -> Path:
-    """Write ``<camera id>.json`` robot camera models for every camera of ``scenario`` into
-    ``folder``: Tsai fitted to ``n_pairs`` synthetic pairs spread over each camera's true view.
-
-    A stand-in for the robot's self-calibration, for tests and benchmarks only (it reads the
-    true camera to make the pairs, as a simulated calibration drive would).
-    """
-    from coopmcl_env.world.appearance import DEFAULT_ROBOT
-    from coopmcl_env.world.visibility import visible_floor_mask
-    from filters.calibration.self_calibration import calibrate_marker_plane
-    from filters.calibration.tsai import CameraConstants
-    from filters.cameras import CalibratedCamera
-
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    rng = np.random.default_rng(seed)
-    h = float(DEFAULT_ROBOT.marker_height)
-    grid = scenario.grid
-    for spec in scenario.cameras:
-        true = spec.camera()
-        cells = np.argwhere(visible_floor_mask(true, grid, h))
-        if cells.shape[0] < n_pairs:
-            raise ValueError(f"camera {spec.id!r} sees only {cells.shape[0]} cells: too few for a stand-in calibration")
-        pick = cells[rng.choice(cells.shape[0], n_pairs, replace=False)]
-        xy = grid.cell_to_world(pick)
-        pixels = true.project(np.c_[xy, np.full(n_pairs, h)]) + 0.5 * rng.standard_normal((n_pairs, 2))
-        noisy_xy = xy + 0.02 * rng.standard_normal((n_pairs, 2))
-        intr = spec.intrinsics
-        constants = CameraConstants(
-            ncx=intr.ncx,
-            nfx=intr.nfx,
-            dx=intr.dx,
-            dy=intr.dy,
-            sx=intr.sx,
-            width=intr.width,
-            height=intr.height,
-            cx=(intr.width - 1) / 2.0,
-            cy=(intr.height - 1) / 2.0,
-        )
-        calibration = calibrate_marker_plane(noisy_xy, pixels, constants)
-        model = CalibratedCamera(
-            spec.id, calibration, grid, h, (0.15, 0.15), 0.95, provenance={"stand_in": True, "seed": int(seed)}
-        )
-        model.save(folder / f"{spec.id}.json")
-    return folder
-
-
-def _office_calibration_dir() -> str | None:
-    """None when the robot's own office calibration is shipped; else a stand-in folder."""
-    from coopmcl_env.assets import MAPS_DIR
-    from coopmcl_env.envs.base import shared_scenario
-
-    shipped = MAPS_DIR / "office" / "calibration"
-    if shipped.is_dir() and any(shipped.glob("*.json")):
-        return None
-    scenario, _ = shared_scenario("office", None, 0, 2)
-    folder = Path(tempfile.gettempdir()) / "coopmcl_bench_calibration"
-    if not all((folder / f"{c.id}.json").is_file() for c in scenario.cameras):
-        write_stand_in_calibrations(scenario, folder)
-    return str(folder)
 
 
 def _pin_one_core() -> None:
@@ -116,9 +46,6 @@ def measure_steps_per_s(
     import coopmcl_env  # noqa: F401  (registers the ids)
 
     cfg: dict[str, Any] = {"cameras": {"mode": camera_mode}}
-    calibration_dir = _office_calibration_dir()
-    if calibration_dir is not None:
-        cfg["cameras"]["calibration_dir"] = calibration_dir
     for key, value in (config or {}).items():
         cfg[key] = {**cfg.get(key, {}), **value} if isinstance(value, dict) else value
     started = time.perf_counter()
@@ -151,9 +78,6 @@ def measure_ppo_env_share(timesteps: int = 2048, n_steps: int = 256, seed: int =
     import coopmcl_env  # noqa: F401
 
     cfg: dict[str, Any] = {"cameras": {"mode": "geometric"}}
-    calibration_dir = _office_calibration_dir()
-    if calibration_dir is not None:
-        cfg["cameras"]["calibration_dir"] = calibration_dir
 
     class Timed(gym.Wrapper):
         spent = 0.0

@@ -107,8 +107,10 @@ def run_once(
     n_particles: int = 400,
     camera_mode: str = "image",
     snapshots: bool = False,
+    filter_settings: dict[str, Any] | None = None,
 ) -> RunResult:
-    """One seeded run of ``configuration`` (a key of :data:`CONFIGURATIONS`)."""
+    """One seeded run of ``configuration`` (a key of :data:`CONFIGURATIONS`); ``filter_settings``
+    override :class:`MCLConfig` fields (unknown ones are refused, with the closest suggested)."""
     if configuration not in CONFIGURATIONS:
         raise ValueError(f"unknown configuration {configuration!r}; choose from {', '.join(CONFIGURATIONS)}")
     config = CONFIGURATIONS[configuration]
@@ -127,7 +129,8 @@ def run_once(
     messages = list(world.reset(world_rng, start))
 
     models = robot_cameras(map_name) if config.cameras else {}
-    mcl = CoopMCL(scenario.grid, MCLConfig(n_particles=n_particles), cameras=models)
+    settings = {"n_particles": n_particles, **(filter_settings or {})}
+    mcl = CoopMCL(scenario.grid, MCLConfig.from_dict(settings), cameras=models)
     mcl.reset_global(filter_rng)
     perception = {}
     if config.cameras and camera_mode == "image":
