@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 PYTEST := $(BIN)/python -m pytest -n 2 --dist loadfile
 
-.PHONY: setup demo test test-slow test-all lint bench clean
+.PHONY: setup reproduce demo test test-slow test-all bench clean
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -15,6 +15,9 @@ $(STAMP): pyproject.toml constraints.txt
 	touch $(STAMP)
 
 setup: $(STAMP)
+
+reproduce: setup
+	$(BIN)/coopmcl reproduce
 
 demo: setup
 	$(BIN)/coopmcl demo
@@ -31,6 +34,8 @@ test-all: setup
 
 bench: setup
 	$(BIN)/coopmcl bench sensors
+	$(BIN)/coopmcl bench filter
+	$(BIN)/coopmcl bench env
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -11,6 +11,7 @@ MAPS_DIR = DATA_DIR / "maps"
 #: Maps shipped with the package, by short name → map_server YAML.
 BUILTIN_MAPS: dict[str, Path] = {
     "office": MAPS_DIR / "office" / "office.yaml",
+    "intel-lab": MAPS_DIR / "intel-lab" / "intel-lab.yaml",
     "lse-arena": MAPS_DIR / "lse-arena" / "lse_arena.yaml",
     "nav2-depot": MAPS_DIR / "nav2-depot" / "depot.yaml",
     "nav2-turtlebot3-world": MAPS_DIR / "nav2-turtlebot3-world" / "turtlebot3_world.yaml",
@@ -18,7 +19,9 @@ BUILTIN_MAPS: dict[str, Path] = {
     "willow-garage-office": MAPS_DIR / "willow-garage-office" / "willow-2010-02-18-0.10.yaml",
 }
 
-REAL_MAPS = tuple(name for name in BUILTIN_MAPS if name != "office")
+#: Maps of real buildings shipped unchanged from public projects (the Intel lab map is coopmcl's
+#: own, built from a real log: see its SOURCE.md).
+REAL_MAPS = tuple(name for name in BUILTIN_MAPS if name not in ("office", "intel-lab"))
 
 
 def map_path(name_or_path: str | Path) -> Path:
