@@ -130,6 +130,25 @@ class OccupancyGrid:
         dist = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
         return _readonly((dist * self.resolution).astype(np.float32))
 
+    @cached_property
+    def surface(self) -> NDArray[np.bool_]:
+        """Blocked cells next to a free cell (8-neighbourhood): the surfaces a laser in free
+        space can actually hit — a wall's face, not the unexplored space behind it."""
+        free = self.free.astype(np.uint8)
+        near_free = cv2.dilate(free, np.ones((3, 3), np.uint8), borderValue=0).astype(bool)
+        return _readonly(self.blocked & near_free)
+
+    @cached_property
+    def surface_distance(self) -> NDArray[np.float32]:
+        """Metres from each cell centre to the nearest :attr:`surface` cell centre. Unlike
+        :attr:`distance` it grows again *behind* a wall, so a beam end point that overshoots a
+        wall into unknown space is scored as the miss it is (the likelihood field uses it)."""
+        not_surface = (~self.surface).astype(np.uint8)
+        if not_surface.all():
+            return _readonly(np.full(self.shape, np.inf, dtype=np.float32))
+        dist = cv2.distanceTransform(not_surface, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        return _readonly((dist * self.resolution).astype(np.float32))
+
     # ------------------------------------------------------------------ transforms
     def world_to_cell(self, xy: ArrayLike) -> NDArray[np.int64]:
         """(…, 2) world points → (…, 2) integer ``(row, col)``; may lie outside the grid."""

@@ -201,3 +201,14 @@ def test_invalid_grid_construction():
         OccupancyGrid(data=np.zeros((3, 3), np.int8), resolution=0.0)
     with pytest.raises(ValueError, match="values"):
         OccupancyGrid(data=np.full((3, 3), 101), resolution=0.1)
+
+
+def test_surface_distance_grows_behind_walls():
+    data = np.zeros((20, 20), np.int8)
+    data[:, 10:] = -1  # unknown beyond x = 10 cells
+    data[:, 10] = 100  # a wall at column 10
+    grid = OccupancyGrid(data=data, resolution=0.1)
+    assert grid.surface[:, 10].all() and not grid.surface[:, 15].any()
+    # on the free side both fields agree; behind the wall only the surface distance grows
+    assert grid.surface_distance[5, 5] == pytest.approx(grid.distance[5, 5], abs=1e-3)
+    assert grid.distance[5, 15] == 0.0 and grid.surface_distance[5, 15] == pytest.approx(0.5, abs=1e-3)

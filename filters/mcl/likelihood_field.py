@@ -1,7 +1,10 @@
-"""The likelihood-field range model (Probabilistic Robotics Table 6.3), on ``grid.distance``.
+"""The likelihood-field range model (Probabilistic Robotics Table 6.3), on ``grid.surface_distance``.
 
 A beam's end point is projected into the map; its likelihood depends only on the distance d from
-the end point to the nearest obstacle:
+the end point to the nearest obstacle *surface* — a blocked cell next to free space. (Distance to
+any blocked cell would score an end point deep in the unexplored space behind a wall as a perfect
+hit; amcl avoids it by using occupied cells only, which would lose the Willow map's mid-grey
+walls.)
 
     p(z | x) = z_hit·N(d; 0, σ_hit²) + z_rand / z_max_range          for z < z_max_range − w
     p(z | x) = z_max / w + z_rand / z_max_range                       for z in the max-range bin
@@ -47,7 +50,7 @@ class LikelihoodField:
         self.resolution = float(grid.resolution)
         self.origin = (float(grid.origin[0]), float(grid.origin[1]))
         self.max_range = float(max_range)
-        d = np.minimum(np.asarray(grid.distance, dtype=np.float64), max_distance)
+        d = np.minimum(np.asarray(grid.surface_distance, dtype=np.float64), max_distance)
         floor = z_rand / max_range
         density = z_hit * np.exp(-0.5 * (d / sigma_hit) ** 2) / (math.sqrt(2.0 * math.pi) * sigma_hit) + floor
         with np.errstate(divide="ignore"):
