@@ -188,3 +188,33 @@ def test_scan_of_the_wrong_length_names_both_lengths():
     mcl = _mcl(scan_beams=181)
     with pytest.raises(ValueError, match=r"has 60 beams, but the filter's laser has 181"):
         mcl.update_laser(_scan([1, 1, 0], n=60))
+
+
+def test_scans_are_used_only_after_the_robot_moved():
+    gated = MCLConfig(n_particles=200, global_init_candidates=0, update_min_distance=0.2, update_min_angle=0.5)
+    mcl = CoopMCL(GRID, gated)
+    mcl.reset_tracking([1.0, 1.0, 0.0], [0.01, 0.01, 0.01], np.random.default_rng(0))
+    scan = LaserScan(0.0, -math.pi / 2, math.pi / 180, 8.0, np.full(181, 2.0))
+    assert mcl.update_laser(scan).affected > 0  # the first scan is always used
+    assert mcl.update_laser(scan).affected == 0  # the same pose again: not new evidence
+    odom = OdometryIncrement(0.0, 0.1, np.zeros(3), np.array([0.25, 0.0, 0.0]))
+    mcl.predict(odom)
+    assert mcl.update_laser(scan).affected > 0  # moved 0.25 m >= update_min_distance
+
+
+def test_global_start_draws_the_particles_from_scan_weighted_candidates():
+    from mcl_fixtures import box_grid
+
+    grid = box_grid(obstacles=[(2.0, 1.0, 2.5, 2.0), (4.0, 2.5, 4.4, 3.5)])
+    truth = np.array([1.0, 3.0, 0.4])
+    from test_mcl_resampling import _scan
+
+    near = {}
+    for candidates in (0, 20_000):
+        mcl = CoopMCL(grid, MCLConfig(n_particles=300, global_init_candidates=candidates))
+        mcl.reset_global(np.random.default_rng(5))
+        mcl.update_laser(_scan(grid, truth))
+        distance = np.hypot(*(mcl.poses[:, :2] - truth[:2]).T)
+        heading_error = np.abs(np.angle(np.exp(1j * (mcl.poses[:, 2] - truth[2]))))
+        near[candidates] = int(np.count_nonzero((distance < 0.3) & (heading_error < 0.2)))
+    assert near[20_000] >= 10 * max(near[0], 1)

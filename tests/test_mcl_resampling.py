@@ -87,7 +87,7 @@ def _scan(grid, pose, n=181, max_range=8.0):
 def test_recovery_injects_particles_after_a_likelihood_collapse():
     grid = box_grid(obstacles=[(2.0, 1.0, 2.5, 2.0), (4.0, 2.5, 4.4, 3.5), (1.0, 3.0, 1.3, 3.5)])
     here, kidnapped = np.array([1.0, 1.0, 0.3]), np.array([5.0, 3.0, -2.5])
-    mcl = CoopMCL(grid, MCLConfig(n_particles=1000))
+    mcl = CoopMCL(grid, MCLConfig(n_particles=1000, update_min_distance=0.0, update_min_angle=0.0))
     mcl.reset_tracking(here, [0.05**2, 0.05**2, 0.02**2], np.random.default_rng(2))
     before = sum(mcl.update_laser(_scan(grid, here)).injected for _ in range(30))
     after = [mcl.update_laser(_scan(grid, kidnapped)) for _ in range(40)]
@@ -108,7 +108,9 @@ def test_no_recovery_when_disabled():
 def test_scan_proposal_recovery_finds_the_kidnapped_pose():
     grid = box_grid(obstacles=[(2.0, 1.0, 2.5, 2.0), (4.0, 2.5, 4.4, 3.5), (1.0, 3.0, 1.3, 3.5)])
     here, kidnapped = np.array([1.0, 1.0, 0.3]), np.array([5.0, 3.0, -2.5])
-    mcl = CoopMCL(grid, MCLConfig(n_particles=1000, recovery_proposal="scan"))
+    # the same scan over and over from a robot that does not move: every scan is used here
+    static = {"update_min_distance": 0.0, "update_min_angle": 0.0}
+    mcl = CoopMCL(grid, MCLConfig(n_particles=1000, recovery_proposal="scan", **static))
     mcl.reset_tracking(here, [0.05**2, 0.05**2, 0.02**2], np.random.default_rng(2))
     for _ in range(30):
         mcl.update_laser(_scan(grid, here))

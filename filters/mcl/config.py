@@ -32,7 +32,9 @@ class MCLConfig:
     Particles
         ``n_particles``: set size without KLD-sampling (the paper's 400);
         ``init_clearance``: global initialisation draws poses in free cells at least this far (m)
-        from any blocked cell.
+        from any blocked cell; ``global_init_candidates``: after ``reset_global`` the first scan
+        redraws the particles from this many uniform candidates in proportion to its likelihood
+        (importance-sampling start; 0: keep the uniform set).
     Motion (odometry model, variance form, Probabilistic Robotics Table 5.6)
         ``alpha1`` (rot ← rot), ``alpha2`` (rot ← trans), ``alpha3`` (trans ← trans),
         ``alpha4`` (trans ← rot).
@@ -45,6 +47,15 @@ class MCLConfig:
         range that stands for the point mass; ``laser_effective_beams``: the beams are treated as
         this many independent ones, i.e. the scan log-likelihood is multiplied by
         τ = min(1, laser_effective_beams / laser_beams) (``math.inf``: plain product);
+        ``update_min_distance`` (m), ``update_min_angle`` (rad): a scan is folded in only
+        once the odometry has moved this far or turned this much since the last one used, like
+        amcl's ``update_min_d``/``update_min_a`` (0.2 m, π/6 there): scans from one pose are not
+        independent evidence. Default 0, 0 (every scan): on the office's kidnapping test, amcl's
+        values re-localized 10 of 20 within 30 s against 16 of 20 with every scan;
+        ``laser_min_ess_fraction``: a scan's likelihood is further tempered, only as much as
+        needed, so that the belief keeps at least this share of N as effective sample size —
+        progressive correction against particle deprivation while the belief is spread (see
+        :func:`filters.mcl.particles.adaptive_tempering`; 0 disables it);
         ``range_quantum``: spacing (m) of the per-scan table of log p(z | z*) over z*, linearly
         interpolated; ``likelihood_field_max_distance``: distances to obstacles are capped here
         (m); ``laser_pose``: the laser's (x, y, θ) in the robot frame; ``range_table_headings``:
@@ -89,6 +100,7 @@ class MCLConfig:
     # particles
     n_particles: int = 400
     init_clearance: float = 0.0
+    global_init_candidates: int = 20000
     # motion
     alpha1: float = 0.2
     alpha2: float = 0.2
@@ -106,6 +118,9 @@ class MCLConfig:
     lambda_short: float = 0.1
     max_range_bin: float = 0.05
     laser_effective_beams: float = 10.0
+    laser_min_ess_fraction: float = 0.1
+    update_min_distance: float = 0.0
+    update_min_angle: float = 0.0
     range_quantum: float = 0.02
     likelihood_field_max_distance: float = 2.0
     laser_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -203,6 +218,15 @@ class MCLConfig:
             self.recovery_candidates < 1
         ):
             raise ValueError(f"MCLConfig.recovery_candidates must be an integer >= 1, got {self.recovery_candidates!r}")
+        _number(self, "laser_min_ess_fraction", minimum=0.0, maximum=1.0)
+        _number(self, "update_min_distance", minimum=0.0)
+        _number(self, "update_min_angle", minimum=0.0)
+        if isinstance(self.global_init_candidates, bool) or not isinstance(self.global_init_candidates, int) or (
+            self.global_init_candidates < 0
+        ):
+            raise ValueError(
+                f"MCLConfig.global_init_candidates must be an integer >= 0, got {self.global_init_candidates!r}"
+            )
         _number(self, "detection_sigma_floor", minimum=0.0)
         _number(self, "max_detection_probability", minimum=0.0, maximum=1.0)
         _number(self, "detection_reset_fraction", minimum=0.0, maximum=1.0)

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from filters.geometry import compose
+from filters.geometry import compose, relative
 from filters.maps import OccupancyGrid
 from filters.mcl.beam_model import BeamModelParams, ExpectedRanges, beam_log_likelihoods
 from filters.mcl.camera_interface import CameraModel
@@ -48,6 +48,7 @@ from filters.mcl.estimates import (
 from filters.mcl.likelihood_field import LikelihoodField, likelihood_field_range_finder_model
 from filters.mcl.motion import sample_motion_model_odometry
 from filters.mcl.particles import (
+    adaptive_tempering,
     gaussian_around,
     normalize_log_weights,
     uniform_free_space,
@@ -148,10 +149,13 @@ class CoopMCL:
 
     # ------------------------------------------------------------------ initialisation
     def reset_global(self, rng: np.random.Generator) -> None:
-        """Global localization: particles uniform over free space and heading."""
+        """Global localization: particles uniform over free space and heading — and, with
+        ``MCLConfig.global_init_candidates``, redrawn at the first scan from that many uniform
+        candidates in proportion to the scan's likelihood (see :meth:`_initialise_from_scan`)."""
         self._start(rng)
         n = self.config.kld_max_particles if self.config.kld_sampling else self.config.n_particles
         self._set(uniform_free_space(self.grid, self._rng, n, self.config.init_clearance))
+        self._initialise_at_first_scan = self.config.global_init_candidates > 0
 
     def reset_tracking(self, pose: ArrayLike, cov: ArrayLike, rng: np.random.Generator) -> None:
         """Position tracking: particles from N(pose, cov) (cov (3, 3) or (3,) variances)."""
@@ -168,6 +172,8 @@ class CoopMCL:
         self._history.clear()
         self._log_w_slow = self._log_w_fast = -math.inf
         self._pending_injection = 0.0
+        self._initialise_at_first_scan = False
+        self._since_laser: NDArray[np.float64] | None = None  # motion since the last scan used
 
     def _set(self, poses: NDArray[np.float64]) -> None:
         self._poses = np.ascontiguousarray(poses, dtype=np.float64)
@@ -218,18 +224,63 @@ class CoopMCL:
         alphas = (c.alpha1, c.alpha2, c.alpha3, c.alpha4)
         self._poses = sample_motion_model_odometry(self._poses, before, after, alphas, rng)
         self._history.add(float(odom.stamp_before), before, float(odom.stamp), after)
+        if self._since_laser is not None:
+            self._since_laser = compose(self._since_laser, relative(before, after))
 
     # ------------------------------------------------------------------ laser
     def update_laser(self, scan: LaserScan) -> UpdateResult:
         """Weight the particles by the scan (beam model or likelihood field, subsampled beams)."""
         self._require_reset()
         z, angles, range_max = self._check_scan(scan)
+        c = self.config
+        since = self._since_laser
+        if since is not None and math.hypot(since[0], since[1]) < c.update_min_distance and (
+            abs(since[2]) < c.update_min_angle
+        ):
+            # Scans taken from (almost) the same pose are not independent evidence: folding in
+            # each one would make the belief ever more certain of whatever the first one said.
+            return self._no_change()
+        self._since_laser = np.zeros(3)
 
         def scan_loglik(poses: NDArray[np.float64]) -> NDArray[np.float64]:
             return self._scan_log_likelihood(poses, z, angles, range_max)
 
+        if self._initialise_at_first_scan:
+            return self._initialise_from_scan(scan_loglik)
         injected = self._inject(scan_loglik)
-        return self._weigh(scan_loglik(self._poses), "laser scan", feeds_recovery=True, injected=injected)
+        loglik = scan_loglik(self._poses)
+        min_ess = self.config.laser_min_ess_fraction * self.n_particles
+        if min_ess > 0.0:
+            loglik = adaptive_tempering(self._logw, loglik, min_ess) * loglik
+        return self._weigh(loglik, "laser scan", feeds_recovery=True, injected=injected)
+
+    def _initialise_from_scan(
+        self, scan_loglik: Callable[[NDArray[np.float64]], NDArray[np.float64]]
+    ) -> UpdateResult:
+        """Global localization's first scan as an importance-sampling start: draw
+        ``global_init_candidates`` free poses, weigh them by the scan (tempered, so that the N
+        particles drawn are N distinct candidates' worth), and draw the particle set from them.
+
+        Why: N uniform particles over an office sit about a metre and tens of degrees apart, so
+        the true pose is rarely among them; the first scan's weighing then keeps a few lucky
+        particles elsewhere and the truth is lost before any camera can help. Drawn from many
+        candidates, the N particles cover the places that *look like* the robot's surroundings —
+        the hypotheses the paper's figures show — and the scan has been used exactly once.
+        """
+        self._initialise_at_first_scan = False
+        c = self.config
+        rng = self._rng
+        n = self.n_particles
+        candidates = uniform_free_space(self.grid, rng, max(c.global_init_candidates, n), c.init_clearance)
+        loglik = scan_loglik(candidates)
+        flat = np.zeros(candidates.shape[0])
+        loglik = adaptive_tempering(flat, loglik, float(n)) * np.where(np.isfinite(loglik), loglik, -np.inf)
+        logw, log_avg = normalize_log_weights(loglik)
+        if not math.isfinite(log_avg):
+            return self._no_change()
+        weights, ess = weights_and_ess(logw)
+        self._set(candidates[low_variance_sampler(weights, rng, n)])
+        return UpdateResult(log_avg - math.log(candidates.shape[0]), ess, True, 0, False, n, n)
 
     def _scan_log_likelihood(
         self, poses: NDArray[np.float64], z: NDArray[np.float64], angles: NDArray[np.float64], range_max: float

@@ -102,3 +102,40 @@ def weights_and_ess(log_weights: NDArray[np.float64]) -> tuple[NDArray[np.float6
     out = np.empty(log_weights.shape[0])
     total, squares = _weights_and_ess(np.ascontiguousarray(log_weights, dtype=np.float64), out)
     return out, (total * total / squares if squares > 0.0 else 0.0)
+
+
+def adaptive_tempering(
+    log_weights: NDArray[np.float64], loglik: NDArray[np.float64], min_ess: float, iterations: int = 30
+) -> float:
+    """The largest s in (0, 1] such that the weights ``w·L^s`` keep an effective sample size of at
+    least ``min_ess`` (1.0 when the full likelihood already does; bisection otherwise).
+
+    Why: a likelihood far sharper than the particles' spacing picks a few lucky particles and
+    erases every hypothesis between them (particle deprivation — 400 particles spread over an
+    office sit about a metre apart). Tempering it until the belief keeps ``min_ess`` particles'
+    worth of diversity is progressive correction (Oudjane and Musso 2000), in effect a
+    likelihood smoothed to the particles' resolution; once the belief concentrates, the full
+    likelihood passes unchanged.
+    """
+    finite = np.isfinite(log_weights) & np.isfinite(loglik)
+    if min_ess <= 0.0 or np.count_nonzero(finite) < 2:
+        return 1.0
+    base = log_weights[finite]
+    ll = loglik[finite] - loglik[finite].max()
+
+    def ess(scale: float) -> float:
+        lw = base + scale * ll
+        lw = lw - lw.max()
+        w = np.exp(lw)
+        return float(w.sum() ** 2 / (w * w).sum())
+
+    if ess(1.0) >= min_ess:
+        return 1.0
+    low, high = 0.0, 1.0
+    for _ in range(iterations):
+        mid = 0.5 * (low + high)
+        if ess(mid) >= min_ess:
+            low = mid
+        else:
+            high = mid
+    return low
