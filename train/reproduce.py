@@ -183,10 +183,15 @@ def summarise(
         entry["first_detection_s"] = median_ci(detections).as_dict() if detections else None
         entry["collisions"] = int(sum(r["collisions"] for r in mine))
         table[name] = entry
+    from filters.mcl import MCLConfig
+
+    defaults = MCLConfig()
     camera_info = {
         cid: {
             "detection_sigma_m": list(model.detection_sigma),
             "detection_probability": model.detection_probability,
+            "filter_sigma_m": [max(s, defaults.detection_sigma_floor) for s in model.detection_sigma],
+            "filter_detection_probability": min(model.detection_probability, defaults.max_detection_probability),
             "n_pairs": getattr(model, "n_pairs", None),
             "errors": getattr(model, "errors", None),
         }
@@ -263,9 +268,12 @@ def markdown(report: dict[str, Any]) -> str:
     lines.append("")
     for cid, cam in report["cameras"].items():
         sx, sy = cam["detection_sigma_m"]
+        fx, fy = cam["filter_sigma_m"]
         lines.append(
-            f"- camera {cid}: detection model σx = {sx * 100:.1f} cm, σy = {sy * 100:.1f} cm, "
-            f"P_D = {cam['detection_probability']:.3f}, calibration pairs = {cam['n_pairs']}"
+            f"- camera {cid}: self-calibrated from {cam['n_pairs']} pairs; fitted detection model "
+            f"σx = {sx * 100:.1f} cm, σy = {sy * 100:.1f} cm, P_D = {cam['detection_probability']:.3f}; "
+            f"the filter uses σ = ({fx * 100:.0f}, {fy * 100:.0f}) cm and P_D = "
+            f"{cam['filter_detection_probability']:.2f} (its floor and cap)"
         )
     lines += [f"- {line}" for line in report["findings"]]
     if report["interrupted"]:
