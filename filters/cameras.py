@@ -35,6 +35,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -59,6 +60,70 @@ def floor_frame_camera(plane_camera: TsaiCamera, plane_height: float) -> TsaiCam
         raise ValueError(f"plane height must be finite, got {plane_height!r}")
     r = plane_camera.rotation
     return TsaiCamera(plane_camera.intrinsics, r, plane_camera.translation - h * r[:, 2])
+
+
+@numba.njit(cache=True)
+def _marker_view_kernel(
+    xy: NDArray[np.float64],
+    region: NDArray[np.bool_],
+    grid_frame: NDArray[np.float64],
+    camera: NDArray[np.float64],
+    foreground: NDArray[np.bool_],
+    seen: NDArray[np.bool_],
+    occluded: NDArray[np.bool_],
+) -> None:
+    """:meth:`CalibratedCamera.sees` and, for the positions it sees, whether the marker's pixel
+    (rounded to the nearest pixel centre) is set in ``foreground`` — one pass, no temporaries.
+
+    ``grid_frame``: origin x, origin y, resolution; ``camera``: R (9, row-major), T (3), marker
+    height, f, κ1, sx, dpx, dpy, cx, cy, width, height. The projection is
+    :meth:`TsaiCamera.project`'s (the same formulas, Newton's method on the distortion cubic
+    run per point to 1e-12 mm, the same no-root rule), so pixels agree with it to ~1e-12 px;
+    only the comparisons against the image edges and the rounding to a pixel use them.
+    ``foreground`` of shape (0, 0) means no occlusion information (``occluded`` stays False).
+    """
+    ox, oy, res = grid_frame[0], grid_frame[1], grid_frame[2]
+    rows, cols = region.shape
+    h = camera[12]
+    f, kappa1, sx, dpx, dpy, cx, cy = camera[13], camera[14], camera[15], camera[16], camera[17], camera[18], camera[19]
+    width, height = camera[20], camera[21]
+    fg_rows, fg_cols = foreground.shape
+    for n in range(xy.shape[0]):
+        seen[n] = False
+        occluded[n] = False
+        x, y = xy[n, 0], xy[n, 1]
+        if not (math.isfinite(x) and math.isfinite(y)):
+            continue
+        col = math.floor((x - ox) / res)
+        row = math.floor((y - oy) / res)
+        if not (0 <= row < rows and 0 <= col < cols) or not region[int(row), int(col)]:
+            continue
+        xc = camera[0] * x + camera[1] * y + camera[2] * h + camera[9]
+        yc = camera[3] * x + camera[4] * y + camera[5] * h + camera[10]
+        zc = camera[6] * x + camera[7] * y + camera[8] * h + camera[11]
+        if not zc > 1e-9:
+            continue
+        xu = f * xc / zc
+        yu = f * yc / zc
+        ru = math.sqrt(xu * xu + yu * yu)
+        rd = ru
+        for _ in range(20):
+            step = (kappa1 * rd * rd * rd + rd - ru) / (3.0 * kappa1 * rd * rd + 1.0)
+            rd = rd - step
+            if abs(step) < 1e-12:
+                break
+        if not (math.isfinite(rd) and rd >= 0.0) or abs(kappa1 * rd * rd * rd + rd - ru) > 1e-9 * max(ru, 1.0):
+            continue
+        scale = rd / ru if ru > 0.0 else 1.0
+        u = sx * (xu * scale) / dpx + cx
+        v = (yu * scale) / dpy + cy
+        if not (-0.5 <= u <= width - 0.5 and -0.5 <= v <= height - 0.5):
+            continue
+        seen[n] = True
+        pu = round(u)  # np.rint: halves to even, as marker_occluded rounds
+        pv = round(v)
+        if 0 <= pv < fg_rows and 0 <= pu < fg_cols:
+            occluded[n] = foreground[int(pv), int(pu)]
 
 
 class CalibratedCamera:
@@ -134,6 +199,27 @@ class CalibratedCamera:
                 )
         region.flags.writeable = False
         self._region = region
+        cam = self._camera
+        intr = cam.intrinsics
+        self._grid_frame = np.array([grid.origin[0], grid.origin[1], grid.resolution], dtype=np.float64)
+        self._kernel_camera = np.array(
+            [
+                *cam.rotation.ravel(),
+                *cam.translation,
+                h,
+                intr.f,
+                intr.kappa1,
+                intr.sx,
+                intr.dpx,
+                intr.dpy,
+                intr.cx,
+                intr.cy,
+                intr.width,
+                intr.height,
+            ],
+            dtype=np.float64,
+        )
+        self._no_foreground = np.zeros((0, 0), dtype=bool)
 
     # ------------------------------------------------------------------ CameraModel
     @property
@@ -182,17 +268,21 @@ class CalibratedCamera:
 
     def sees(self, xy: NDArray[np.float64]) -> NDArray[np.bool_]:
         """(N, 2) → (N,): marker inside the image and the position's cell in the visible region."""
-        p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        out = np.zeros(p.shape[0], dtype=bool)
-        finite = np.all(np.isfinite(p), axis=1)
-        rc = self._grid.world_to_cell(p[finite])
-        inside = self._grid.in_bounds(rc)
-        in_region = np.zeros(rc.shape[0], dtype=bool)
-        in_region[inside] = self._region[rc[inside, 0], rc[inside, 1]]
-        idx = np.flatnonzero(finite)[in_region]
-        if idx.size:
-            out[idx] = self.in_image(p[idx])
-        return out
+        return self.marker_view(xy)[0]
+
+    def marker_view(
+        self, xy: ArrayLike, foreground: NDArray[np.bool_] | None = None
+    ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        """(N, 2) robot positions → ((N,) :meth:`sees`, (N,) whether the marker of a seen
+        position falls on a set pixel of the (height, width) ``foreground`` mask — what
+        :func:`filters.mcl.detection.marker_occluded` says — False without a mask), in one
+        compiled pass: the negative detection update's question for every particle."""
+        p = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
+        seen = np.empty(p.shape[0], dtype=bool)
+        occluded = np.empty(p.shape[0], dtype=bool)
+        mask = self._no_foreground if foreground is None else np.ascontiguousarray(foreground, dtype=bool)
+        _marker_view_kernel(p, self._region, self._grid_frame, self._kernel_camera, mask, seen, occluded)
+        return seen, occluded
 
     # ------------------------------------------------------------------ more of the model
     @property

@@ -158,3 +158,32 @@ def test_shipped_office_calibration_is_valid(office):
         xy = office.grid.cell_to_world(np.argwhere(visible_floor_mask(true, office.grid, H)))
         back = model.pixel_to_world(true.project(np.c_[xy, np.full(len(xy), H)]))
         assert np.sqrt(np.nanmean(np.sum((back - xy) ** 2, axis=1))) <= 0.05
+
+
+def test_marker_view_is_sees_and_marker_occluded_in_one_pass(office):
+    # The compiled pass of the negative update answers what sees() and marker_occluded() do,
+    # point for point, including points off the map, non-finite ones and the image's edges.
+    from filters.mcl.detection import marker_occluded
+
+    model, _, _ = _synthetic_model(office)
+    grid = office.grid
+    rng = np.random.default_rng(2)
+    x0, y0 = grid.origin
+    xy = np.c_[rng.uniform(x0 - 1, x0 + grid.width_m + 1, 20000), rng.uniform(y0 - 1, y0 + grid.height_m + 1, 20000)]
+    xy[:3] = [[np.nan, 1.0], [1.0, np.inf], [np.nan, np.nan]]
+    width, height = model.image_size
+    foreground = rng.random((height, width)) < 0.3
+    seen, occluded = model.marker_view(xy, foreground)
+    pixels = model.world_to_pixel(xy)
+    in_region = np.zeros(len(xy), dtype=bool)
+    finite = np.all(np.isfinite(xy), axis=1)
+    rc = grid.world_to_cell(xy[finite])
+    inside = grid.in_bounds(rc)
+    in_region[np.flatnonzero(finite)[inside]] = model.visible_region[rc[inside, 0], rc[inside, 1]]
+    expected_seen = in_region & model.camera.in_image(pixels)
+    assert expected_seen.sum() > 200
+    np.testing.assert_array_equal(seen, expected_seen)
+    np.testing.assert_array_equal(model.sees(xy), expected_seen)
+    np.testing.assert_array_equal(occluded[seen], marker_occluded(xy[seen], model, foreground))
+    assert not occluded[~seen].any()
+    assert not model.marker_view(xy)[1].any()

@@ -439,3 +439,51 @@ def test_default_intrinsics_have_a_few_pixels_of_distortion() -> None:
     xu, yu = intr.undistort(xd, yd)
     shift = np.hypot(xu - xd, yu - yd)[0] / intr.dpx
     assert 2.0 < shift < 8.0
+
+
+def _brute_force_people_mask(camera: SimCamera, people: np.ndarray) -> np.ndarray:
+    """Every pixel's ray tested against every person (no bounding boxes, no early outs)."""
+    ox, oy, oz = camera.true_camera.centre
+    rays, depth = camera.pixel_rays, camera.static_depth
+    mask = np.zeros(depth.shape, dtype=bool)
+    for v in range(depth.shape[0]):
+        for u in range(depth.shape[1]):
+            d = rays[v, u]
+            mask[v, u] = kernels.ray_blocked_by_people(
+                ox, oy, oz, d[0], d[1], d[2], float(depth[v, u]), people, camera._person_params
+            )
+    return mask
+
+
+def test_people_boxes_and_their_early_outs_miss_no_pixel(camera):
+    # The labels come from bounding boxes, and bodies outside the pyramid of the pixels' rays
+    # (behind the camera, beside its view) or behind the static scene are skipped: compare
+    # with testing every pixel against every person, people placed all around the camera.
+    from coopmcl_env.world.camera import people_geometry
+
+    rng = np.random.default_rng(4)
+    for xy in ([[0.4, 1.0]], [[-0.5, 0.2], [0.3, 2.5]], [[2.0, -0.5], [6.5, 5.0]], rng.uniform(-1, 9, (3, 2))):
+        people = people_geometry(xy)
+        labels = camera.labels(None, xy)
+        np.testing.assert_array_equal(labels >= kernels.LABEL_PERSON0, _brute_force_people_mask(camera, people))
+
+
+def test_geometric_truth_answers_as_marker_in_view_and_foreground_mask(camera):
+    # The geometric detector's one-pass truth equals the label-image queries it replaces.
+    from coopmcl_env.world.camera import people_geometry
+
+    rng = np.random.default_rng(7)
+    agree = 0
+    for _ in range(150):
+        pose = np.array([rng.uniform(0.5, 6.8), rng.uniform(0.5, 7.5), rng.uniform(-math.pi, math.pi)])
+        xy = rng.uniform([0.3, 0.3], [11.7, 7.7], (int(rng.integers(0, 4)), 2))
+        for min_pixels in (1, 6):
+            pixel, foreground = camera.geometric_truth(pose, people_geometry(xy), min_pixels)
+            in_view = camera.marker_in_view(pose, xy, min_pixels=min_pixels)
+            assert (pixel is not None) == in_view
+            if in_view:
+                np.testing.assert_array_equal(pixel, camera.marker_pixel(pose))
+                agree += 1
+            np.testing.assert_array_equal(foreground, camera.foreground_mask(pose, xy))
+            assert not foreground.flags.writeable
+    assert agree > 10

@@ -132,3 +132,49 @@ def test_fused_range_table_path_equals_the_two_pass_path():
     two_pass = beam_log_likelihoods(TwoPass(), poses, z, angles, PARAMS[0], 0.3)
     np.testing.assert_array_equal(fused, two_pass)
     assert np.all(np.isfinite(fused))
+
+
+def test_lazily_filled_table_equals_the_full_table_bit_for_bit():
+    # The scan table is filled on demand; the entries it computes are those of the full table
+    # (same formula), so the likelihoods equal an interpolation of beam_log_density_table, to
+    # the bit, whatever the order in which pose sets read it (the filter weighs augmented MCL's
+    # candidates and its particles with one scan).
+    from filters.mcl import beam_model
+    from filters.raycast import RangeTable
+
+    grid = box_grid(obstacles=[(2.0, 1.0, 2.5, 2.0)])
+    table = RangeTable.for_grid(grid, 8.0, 90)
+    rng = np.random.default_rng(5)
+    angles = np.linspace(-math.pi, math.pi, 41)
+    z = rng.uniform(0.0, 8.0, angles.size)
+    z[3] = 8.0
+    params, quantum = PARAMS[0], 0.02
+    full, inv_spacing = beam_model.beam_log_density_table(z, params, quantum)
+
+    def reference(poses):
+        ranges = table.ranges(poses, angles)
+        out = np.empty(poses.shape[0])
+        for n in range(poses.shape[0]):
+            acc = 0.0
+            for b in range(angles.size):
+                f = ranges[n, b] * inv_spacing
+                if not f > 0.0:
+                    acc += full[b, 0]
+                elif int(f) >= full.shape[1] - 1:
+                    acc += full[b, -1]
+                else:
+                    k, t = int(f), f - int(f)
+                    acc += full[b, k] * (1.0 - t) + full[b, k + 1] * t
+            out[n] = 0.4 * acc
+        return out
+
+    beam_model._LAST_SCAN.clear()
+    few = np.c_[rng.uniform(1, 1.2, 20), rng.uniform(1, 1.2, 20), rng.uniform(-3, 3, 20)]
+    many = np.c_[rng.uniform(-0.5, 6.5, 500), rng.uniform(-0.5, 4.5, 500), rng.uniform(-7, 7, 500)]
+    for poses in (few, many, few):
+        got = beam_log_likelihoods(table, poses, z, angles, params, 0.4, quantum=quantum)
+        np.testing.assert_array_equal(got, reference(poses))
+    lazy = beam_model.scan_log_table(z, params, quantum).table
+    computed = ~np.isnan(lazy)
+    assert 0 < computed.sum() < lazy.size
+    np.testing.assert_array_equal(lazy[computed], full[computed])

@@ -222,6 +222,11 @@ class SimCamera:
         )
         self._label = np.zeros((self.height, self.width), dtype=np.int16)
         self._no_offsets = np.zeros(self.height, dtype=np.int64)
+        self._robot_template = np.zeros(kernels.ROBOT_PARAMS_SIZE)
+        self._robot_template[:7] = [1.0, 0.0, 0.0, 0.0, robot.body_radius, robot.body_height, robot.marker_radius]
+        self._robot_template[7:] = np.concatenate([robot.body_bgr, robot.top_bgr, robot.bumper_bgr, robot.marker_bgr])
+        self._absent_robot = _readonly(np.zeros(kernels.ROBOT_PARAMS_SIZE))
+        self._empty_foreground = _readonly(np.zeros((self.height, self.width), dtype=bool))
 
     # ------------------------------------------------------------------ rendering
     def render(
@@ -338,25 +343,42 @@ class SimCamera:
         pixel = self.marker_pixel(robot_pose)
         if not bool(self.true_camera.in_image(pixel)):
             return False
-        pose = np.asarray(robot_pose, dtype=np.float64)
-        target = np.array([pose[0], pose[1], self.robot.marker_height])
-        centre = self.true_camera.centre
-        offset = target - centre
-        dist = float(np.linalg.norm(offset))
-        d = offset / dist
-        t_wall, *_ = kernels.march_static(
-            centre[0], centre[1], centre[2], d[0], d[1], d[2], self._blocked, *self._grid_frame(),
-        )
-        if t_wall < dist:
-            return False
         people, _ = self._people_arrays(people_xy, people_radius, people_height, None)
-        if kernels.ray_blocked_by_people(
-            centre[0], centre[1], centre[2], d[0], d[1], d[2], dist * (1.0 - 1e-9), people, self._person_params
-        ):
+        if self._marker_sight_blocked(np.asarray(robot_pose, dtype=np.float64), people):
             return False
         if labels is None:
             labels = self.labels(robot_pose, people_xy, people_radius, people_height)
         return int(np.count_nonzero(labels == kernels.LABEL_MARKER)) >= min_pixels
+
+    def geometric_truth(
+        self, robot_pose: NDArray[np.float64], people: NDArray[np.float64], min_marker_pixels: int = 1
+    ) -> tuple[NDArray[np.float64] | None, NDArray[np.bool_]]:
+        """What the geometric detector model needs from one frame, in one pass over the bodies'
+        bounding boxes (no label image): the marker's true pixel if :meth:`marker_in_view` holds
+        with ``min_marker_pixels`` (else None), and the read-only people mask
+        :meth:`foreground_mask` — the same answers as those methods give.
+
+        ``robot_pose`` is a finite (x, y, θ) and ``people`` the (N, 4) array of
+        :func:`people_geometry`, both checked by the caller (the simulator, once per tick).
+        A frame that shows no person gets one shared all-False mask."""
+        robot = self._robot_template.copy()
+        robot[1:4] = robot_pose
+        foreground = np.zeros((self.height, self.width), dtype=bool)
+        n_marker, n_person = kernels.truth_view(
+            self._camera_params, self._rays, self._static_depth, robot, people, self._person_params, foreground
+        )
+        if n_person == 0:
+            foreground = self._empty_foreground
+        else:
+            foreground.flags.writeable = False
+        # marker_in_view's tests, cheapest first (they are all required): enough marker pixels,
+        # the centre inside the image, no wall and no person on the line of sight to it.
+        if n_marker < min_marker_pixels:
+            return None, foreground
+        pixel = self.marker_pixel(robot_pose)
+        if not bool(self.true_camera.in_image(pixel)) or self._marker_sight_blocked(robot_pose, people):
+            return None, foreground
+        return pixel, foreground
 
     def foreground_mask(
         self,
@@ -395,6 +417,25 @@ class SimCamera:
         return self._rays
 
     # ------------------------------------------------------------------ internals
+    def _marker_sight_blocked(self, pose: NDArray[np.float64], people: NDArray[np.float64]) -> bool:
+        """Whether a wall or a person ((N, 4) rows x, y, radius, height) crosses the line of
+        sight from the optical centre to the centre of the marker of a robot at ``pose``."""
+        target = np.array([pose[0], pose[1], self.robot.marker_height])
+        centre = self.true_camera.centre
+        offset = target - centre
+        dist = float(np.linalg.norm(offset))
+        d = offset / dist
+        t_wall, *_ = kernels.march_static(
+            centre[0], centre[1], centre[2], d[0], d[1], d[2], self._blocked, *self._grid_frame(),
+        )
+        if t_wall < dist:
+            return True
+        return bool(
+            kernels.ray_blocked_by_people(
+                centre[0], centre[1], centre[2], d[0], d[1], d[2], dist * (1.0 - 1e-9), people, self._person_params
+            )
+        )
+
     def _row_offsets(self, rng: np.random.Generator) -> NDArray[np.int64]:
         """Where each image row's noise starts in the noise sequence: fresh per frame, so
         frames' noise is independent in practice, at the cost of one small draw."""
@@ -430,24 +471,30 @@ class SimCamera:
     def _camera_vector(self) -> NDArray[np.float64]:
         cam = self.true_camera
         intr = cam.intrinsics
+        # The pyramid around every pixel-centre ray (camera frame, slopes xc/zc and yc/zc), grown
+        # by a hair: the kernels skip bodies entirely outside it.
+        d = self._rays @ cam.rotation.T
+        slope_x, slope_y = d[..., 0] / d[..., 2], d[..., 1] / d[..., 2]
+        margin = 1e-6 * (1.0 + float(np.abs(slope_x).max() + np.abs(slope_y).max()))
+        frustum = [slope_x.min() - margin, slope_x.max() + margin, slope_y.min() - margin, slope_y.max() + margin]
         vector = np.concatenate(
             [
                 cam.rotation.ravel(), cam.translation, cam.centre,
                 [intr.f, intr.kappa1, intr.cx, intr.cy, intr.sx, intr.dpx, intr.dpy, intr.width, intr.height],
+                frustum,
             ]
         )
         assert vector.size == kernels.CAMERA_PARAMS_SIZE
         return vector
 
     def _robot_vector(self, robot_pose: ArrayLike | None) -> NDArray[np.float64]:
-        r = self.robot
-        vector = np.zeros(kernels.ROBOT_PARAMS_SIZE)
-        if robot_pose is not None:
-            pose = np.asarray(robot_pose, dtype=np.float64)
-            if pose.shape != (3,) or not np.all(np.isfinite(pose)):
-                raise ValueError(f"camera {self.spec.id!r}: robot_pose must be finite (x, y, theta), got {pose!r}")
-            vector[:7] = [1.0, pose[0], pose[1], pose[2], r.body_radius, r.body_height, r.marker_radius]
-            vector[7:] = np.concatenate([r.body_bgr, r.top_bgr, r.bumper_bgr, r.marker_bgr])
+        if robot_pose is None:
+            return self._absent_robot
+        pose = np.asarray(robot_pose, dtype=np.float64)
+        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+            raise ValueError(f"camera {self.spec.id!r}: robot_pose must be finite (x, y, theta), got {pose!r}")
+        vector = self._robot_template.copy()
+        vector[1:4] = pose
         return vector
 
     def _people_arrays(
@@ -458,14 +505,8 @@ class SimCamera:
         people_colours: ArrayLike | None,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         where = f"camera {self.spec.id!r}"
-        xy = np.zeros((0, 2)) if people_xy is None else np.asarray(people_xy, dtype=np.float64).reshape(-1, 2)
-        n = xy.shape[0]
-        people = np.empty((n, 4))
-        people[:, :2] = xy
-        people[:, 2] = np.broadcast_to(np.asarray(people_radius, dtype=np.float64), (n,))
-        people[:, 3] = np.broadcast_to(np.asarray(people_height, dtype=np.float64), (n,))
-        if not np.all(np.isfinite(people)) or np.any(people[:, 2:] <= 0):
-            raise ValueError(f"{where}: people positions must be finite, radii and heights > 0")
+        people = people_geometry(people_xy, people_radius, people_height, where)
+        n = people.shape[0]
         index = np.arange(n)
         colours = np.empty((n, 4, 3))
         if people_colours is None:
@@ -479,6 +520,26 @@ class SimCamera:
         colours[:, 2] = np.asarray(look.SKIN_PALETTE, dtype=np.float64)[(index * 3 + 1) % len(look.SKIN_PALETTE)]
         colours[:, 3] = np.asarray(look.HAIR_PALETTE, dtype=np.float64)[(index * 5 + 2) % len(look.HAIR_PALETTE)]
         return people, colours
+
+
+def people_geometry(
+    people_xy: ArrayLike | None,
+    people_radius: ArrayLike = look.PERSON_RADIUS,
+    people_height: ArrayLike = look.PERSON_HEIGHT,
+    where: str = "camera",
+) -> NDArray[np.float64]:
+    """(N, 4) rows x, y, radius, height of the people (per-person or shared radius and
+    height), as the kernels take them; ``ValueError`` unless positions are finite and radii and
+    heights > 0. The simulator builds it once per tick for all its cameras."""
+    xy = np.zeros((0, 2)) if people_xy is None else np.asarray(people_xy, dtype=np.float64).reshape(-1, 2)
+    n = xy.shape[0]
+    people = np.empty((n, 4))
+    people[:, :2] = xy
+    people[:, 2] = np.broadcast_to(np.asarray(people_radius, dtype=np.float64), (n,))
+    people[:, 3] = np.broadcast_to(np.asarray(people_height, dtype=np.float64), (n,))
+    if not np.all(np.isfinite(people)) or np.any(people[:, 2:] <= 0):
+        raise ValueError(f"{where}: people positions must be finite, radii and heights > 0")
+    return people
 
 
 def _textures(seed: int) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float32]]:

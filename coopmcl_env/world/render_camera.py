@@ -33,8 +33,9 @@ LABEL_PERSON0 = 3
 
 # Layout of the packed parameter vectors (kept as plain float arrays so one compiled signature
 # serves every call).
-# camera: R (9, row-major), T (3), centre (3), f, kappa1, cx, cy, sx, dpx, dpy, width, height
-CAMERA_PARAMS_SIZE = 24
+# camera: R (9, row-major), T (3), centre (3), f, kappa1, cx, cy, sx, dpx, dpy, width, height, then
+# the pyramid holding every pixel-centre ray: min and max of xc/zc, min and max of yc/zc (camera frame)
+CAMERA_PARAMS_SIZE = 28
 # robot: present, x, y, theta, body_radius, body_height, marker_radius, then 4 BGR colours
 # (body, top, bumper, marker)
 ROBOT_PARAMS_SIZE = 19
@@ -515,9 +516,32 @@ def _cylinder_bbox(
 ) -> tuple[int, int, int, int]:
     """Pixel bounding box (u0, u1, v0, v1, inclusive) of an upright cylinder (a polygon
     circumscribing it at three heights, padded by 3 px for the curvature of distorted edges);
-    the whole image if part of it is behind the camera, an empty box if none of it is seen."""
+    the whole image if part of it is behind the camera, an empty box if none of it is seen —
+    in particular when the whole polygon prism lies outside the pyramid of the pixels' rays
+    (behind the image plane, or beyond one side of the view: a person walking under, beside or
+    behind a wall camera), where no pixel's ray can reach it."""
     n_sides = 12
     r_out = radius / math.cos(math.pi / n_sides)
+    a_min, a_max, b_min, b_max = cam[24], cam[25], cam[26], cam[27]
+    # Bit k of `inside` stays set while some vertex lies on the pyramid's side of plane k
+    # (planes through the optical centre: zc = 0 and the four sides); a plane with every
+    # vertex beyond it separates the convex prism from every ray.
+    inside = 0
+    for level in range(3):
+        z = z1 * level / 2.0
+        for i in range(n_sides):
+            a = 2.0 * math.pi * i / n_sides
+            px = x + r_out * math.cos(a)
+            py = y + r_out * math.sin(a)
+            xc = cam[0] * px + cam[1] * py + cam[2] * z + cam[9]
+            yc = cam[3] * px + cam[4] * py + cam[5] * z + cam[10]
+            zc = cam[6] * px + cam[7] * py + cam[8] * z + cam[11]
+            inside |= (
+                (1 if zc > 0.0 else 0) | (2 if xc >= a_min * zc else 0) | (4 if xc <= a_max * zc else 0)
+                | (8 if yc >= b_min * zc else 0) | (16 if yc <= b_max * zc else 0)
+            )
+    if inside != 31:
+        return 0, -1, 0, -1
     u_lo = 1e18
     u_hi = -1e18
     v_lo = 1e18
@@ -539,6 +563,30 @@ def _cylinder_bbox(
     v0 = max(0, math.floor(v_lo - pad))
     v1 = min(height - 1, math.ceil(v_hi + pad))
     return u0, u1, v0, v1
+
+
+@njit(cache=True)
+def _body_near_bounds(
+    ox: float, oy: float, oz: float, robot: NDArray[np.float64], people: NDArray[np.float64],
+    geometry: NDArray[np.float64], n_bodies: int,
+) -> NDArray[np.float64]:
+    """Per body (people, then the robot), a lower bound of the distance from the optical centre
+    to any point of it: the distance to the upright cylinder bounding it, shrunk by a
+    rounding margin. A pixel whose nearest surface so far is no farther cannot show that body
+    (every hit is nearer than ``t_limit``), so the ray tests are skipped — for a person behind a
+    wall that is every pixel of the box. Skipping only rays that would miss changes no pixel."""
+    n_people = people.shape[0]
+    near = np.empty(n_bodies)
+    for b in range(n_bodies):
+        if b < n_people:
+            x, y, height = people[b, 0], people[b, 1], people[b, 3]
+            radius = max(people[b, 2], geometry[1] * people[b, 2], geometry[2] * height)
+        else:
+            x, y, radius, height = robot[1], robot[2], robot[4], robot[5]
+        horizontal = max(math.sqrt((ox - x) ** 2 + (oy - y) ** 2) - radius, 0.0)
+        vertical = max(oz - height, -oz, 0.0)
+        near[b] = math.sqrt(horizontal * horizontal + vertical * vertical) * (1.0 - 1e-6) - 1e-6
+    return near
 
 
 @njit(cache=True, inline="always")
@@ -636,6 +684,7 @@ def render_frame(
         boxes[b, 1] = u1
         boxes[b, 2] = v0
         boxes[b, 3] = v1
+    near = _body_near_bounds(ox, oy, oz, robot, people, person_params, n_bodies)
     for b in range(n_bodies):
         for v in range(boxes[b, 2], boxes[b, 3] + 1):
             for u in range(boxes[b, 0], boxes[b, 1] + 1):
@@ -653,7 +702,7 @@ def render_frame(
                 cg = 0.0
                 cr = 0.0
                 for i in range(b, n_bodies):
-                    if not (boxes[i, 0] <= u <= boxes[i, 1] and boxes[i, 2] <= v <= boxes[i, 3]):
+                    if best <= near[i] or not (boxes[i, 0] <= u <= boxes[i, 1] and boxes[i, 2] <= v <= boxes[i, 3]):
                         continue
                     if i == n_people:
                         t, lab, nx, ny, nz, slot = _hit_robot(ox, oy, oz, dx, dy, dz, robot, best)
@@ -691,6 +740,77 @@ def render_frame(
                         out[v, u, 0] = _to_uint8(cb * gain)
                         out[v, u, 1] = _to_uint8(cg * gain)
                         out[v, u, 2] = _to_uint8(cr * gain)
+
+
+@njit(cache=True)
+def truth_view(
+    cam: NDArray[np.float64],
+    rays: NDArray[np.float64],
+    static_depth: NDArray[np.float32],
+    robot: NDArray[np.float64],
+    people: NDArray[np.float64],
+    person_params: NDArray[np.float64],
+    foreground: NDArray[np.bool_],
+) -> tuple[int, int]:
+    """The two truth figures the geometric detector needs, without a label image: marks the
+    pixels that show a person in ``foreground`` (all False on entry) and returns (marker pixels,
+    person pixels) — exactly the pixels whose label :func:`render_frame` sets to
+    ``LABEL_MARKER`` / ``LABEL_PERSON0 + i``. The same boxes and the same per-pixel nearest-hit
+    test as there (keep the two loops in step), minus the shading; only the bodies' bounding
+    boxes are visited, so a frame with no body in view costs the boxes alone."""
+    height, width = rays.shape[0], rays.shape[1]
+    ox, oy, oz = cam[12], cam[13], cam[14]
+    n_people = people.shape[0]
+    has_robot = robot[0] > 0.5
+    n_bodies = n_people + (1 if has_robot else 0)
+    boxes = np.empty((n_bodies, 4), dtype=np.int64)
+    for b in range(n_bodies):
+        if b < n_people:
+            u0, u1, v0, v1 = _cylinder_bbox(cam, people[b, 0], people[b, 1], people[b, 2], people[b, 3], width, height)
+        else:
+            u0, u1, v0, v1 = _cylinder_bbox(cam, robot[1], robot[2], robot[4], robot[5], width, height)
+        boxes[b, 0] = u0
+        boxes[b, 1] = u1
+        boxes[b, 2] = v0
+        boxes[b, 3] = v1
+    near = _body_near_bounds(ox, oy, oz, robot, people, person_params, n_bodies)
+    n_marker = 0
+    n_person = 0
+    for b in range(n_bodies):
+        for v in range(boxes[b, 2], boxes[b, 3] + 1):
+            for u in range(boxes[b, 0], boxes[b, 1] + 1):
+                seen_before = False
+                for e in range(b):
+                    if boxes[e, 0] <= u <= boxes[e, 1] and boxes[e, 2] <= v <= boxes[e, 3]:
+                        seen_before = True
+                        break
+                if seen_before:
+                    continue
+                dx, dy, dz = rays[v, u, 0], rays[v, u, 1], rays[v, u, 2]
+                best = float(static_depth[v, u])
+                best_label = LABEL_STATIC
+                for i in range(b, n_bodies):
+                    if best <= near[i] or not (boxes[i, 0] <= u <= boxes[i, 1] and boxes[i, 2] <= v <= boxes[i, 3]):
+                        continue
+                    if i == n_people:
+                        t, lab, _, _, _, _ = _hit_robot(ox, oy, oz, dx, dy, dz, robot, best)
+                        if lab != LABEL_STATIC:
+                            best = t
+                            best_label = lab
+                    else:
+                        t, _, _, _, slot = _hit_person(
+                            ox, oy, oz, dx, dy, dz, people[i, 0], people[i, 1], people[i, 2], people[i, 3],
+                            person_params, best,
+                        )
+                        if slot >= 0:
+                            best = t
+                            best_label = LABEL_PERSON0 + i
+                if best_label >= LABEL_PERSON0:
+                    foreground[v, u] = True
+                    n_person += 1
+                elif best_label == LABEL_MARKER:
+                    n_marker += 1
+    return n_marker, n_person
 
 
 @njit(cache=True)

@@ -28,11 +28,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from coopmcl_env.world.camera import SimCamera
+from coopmcl_env.world.camera import SimCamera, people_geometry
 from coopmcl_env.world.laser import LaserConfig, LaserSimulator
 from coopmcl_env.world.odometry import OdometryConfig, OdometrySimulator
 from coopmcl_env.world.people import People
-from coopmcl_env.world.render_camera import LABEL_PERSON0
 from coopmcl_env.world.robot import DiffDriveRobot, RobotConfig
 from coopmcl_env.world.scenario import Scenario
 from filters.messages import CameraDetection, CameraFrame, LaserScan, OdometryIncrement
@@ -271,6 +270,7 @@ class World:
         tick and carry its time as their stamp."""
         rng = self._rng
         xy, radii, heights, colours = self.people_state()
+        people = None  # the (N, 4) geometry of the geometric mode, built on the first frame
         for cid, camera in self.cameras.items():
             if camera.frame_times(t0, t1).size == 0:
                 continue
@@ -282,7 +282,9 @@ class World:
                     stamp, self._pose, xy, radii, heights, colours, rng, lighting=self._lighting[cid]
                 )
             else:
-                message = self._geometric_detection(camera, stamp, arrival, xy, radii, heights)
+                if people is None:
+                    people = people_geometry(xy, radii, heights, "world")
+                message = self._geometric_detection(camera, stamp, arrival, people)
             self._sequence += 1
             heapq.heappush(self._queue, (arrival, self._sequence, message))
 
@@ -291,25 +293,24 @@ class World:
         camera: SimCamera,
         stamp: float,
         arrival: float,
-        xy: NDArray[np.float64],
-        radii: NDArray[np.float64],
-        heights: NDArray[np.float64],
+        people: NDArray[np.float64],
     ) -> CameraDetection:
+        """The detector's report reproduced from the truth: ``marker_in_view`` (with
+        ``min_marker_pixels``) and the people mask (``foreground_mask``) come from one pass over
+        the bodies' bounding boxes (:meth:`SimCamera.geometric_truth`), no label image."""
         model = self.config.geometric
         rng = self._rng
-        labels = camera.labels(self._pose, xy, radii, heights)
-        in_view = camera.marker_in_view(self._pose, xy, radii, heights, model.min_marker_pixels, labels)
+        true_pixel, foreground = camera.geometric_truth(self._pose, people, model.min_marker_pixels)
+        in_view = true_pixel is not None
         pixel = None
         confidence = 0.0
         draw = rng.random(3)
         if in_view and draw[0] < model.detection_probability:
-            pixel = camera.marker_pixel(self._pose) + model.pixel_sigma * rng.standard_normal(2)
+            pixel = true_pixel + model.pixel_sigma * rng.standard_normal(2)
             confidence = 1.0
         elif not in_view and draw[1] < model.false_detection_rate:
             pixel = np.array([draw[2] * camera.width, rng.random() * camera.height]) - 0.5
             confidence = 0.3
-        foreground = labels >= LABEL_PERSON0
-        foreground.flags.writeable = False
         return CameraDetection(camera.spec.id, stamp, arrival, pixel, confidence, foreground)
 
     def _advance_lighting(self, camera_id: str) -> None:

@@ -24,7 +24,9 @@ textbook product. No ``p += p³`` heuristics.
 
 Fast path. For a scan, log p(z_b | z*) depends on the particle only through z*; so the filter
 first tabulates, per beam, log p on a grid of z* (spacing ``range_quantum``, ~400 entries at
-8 m, exact at the grid points), then one compiled loop over the particles finds each
+8 m, exact at the grid points) — lazily, each entry the first time a particle reads it
+(:class:`ScanLogTable`), so a concentrated belief pays for a few entries per beam —, then one
+compiled loop over the particles finds each
 particle's cell in the ray-cast :class:`~filters.raycast.RangeTable` once
 (``raycast.lookup_cell``), and for each beam decodes the expected range
 (``raycast.lookup_range_in_cell``), reads the log table with linear interpolation and sums — no
@@ -128,21 +130,40 @@ def _expected_grid(params: BeamModelParams, quantum: float) -> tuple[NDArray[np.
     return e, hit_norm, short_norm, (n - 1) / params.max_range
 
 
+@numba.njit(cache=True, inline="always")
+def _beam_constants(z, lam, z_max, z_rand, max_range, bin_width):
+    """Per beam: the clipped reading z, the part of p that does not depend on z* (p_max and
+    p_rand, weighted) and e^{−λz}, the reading's factor of p_short."""
+    zb = min(max(z, 0.0), max_range)
+    constant = z_rand / max_range + (z_max / bin_width if zb >= max_range - bin_width else 0.0)
+    return zb, constant, math.exp(-lam * zb)
+
+
+@numba.njit(cache=True, inline="always")
+def _log_entry(zb, constant, short_shape, z_exp, hit_norm, short_norm, inv_sigma):
+    """log p(z | z*) at one grid point z* (``hit_norm``, ``short_norm``: its normalisers)."""
+    u = (zb - z_exp) * inv_sigma
+    p = constant
+    if u * u < 100.0:  # exp(-50) ≈ 2e-22: below every other term's floor
+        p += hit_norm * math.exp(-0.5 * u * u)
+    if zb <= z_exp:
+        p += short_norm * short_shape
+    return math.log(p) if p > 0.0 else -math.inf
+
+
 @numba.njit(cache=True)
 def _fill_log_table(z, z_exp, hit_norm, short_norm, sigma, lam, z_max, z_rand, max_range, bin_width, table):
     inv_sigma = 1.0 / sigma
     for b in range(z.shape[0]):
-        zb = min(max(z[b], 0.0), max_range)
-        constant = z_rand / max_range + (z_max / bin_width if zb >= max_range - bin_width else 0.0)
-        short_shape = math.exp(-lam * zb)
+        zb, constant, short_shape = _beam_constants(z[b], lam, z_max, z_rand, max_range, bin_width)
         for k in range(z_exp.shape[0]):
-            u = (zb - z_exp[k]) * inv_sigma
-            p = constant
-            if u * u < 100.0:  # exp(-50) ≈ 2e-22: below every other term's floor
-                p += hit_norm[k] * math.exp(-0.5 * u * u)
-            if zb <= z_exp[k]:
-                p += short_norm[k] * short_shape
-            table[b, k] = math.log(p) if p > 0.0 else -math.inf
+            table[b, k] = _log_entry(zb, constant, short_shape, z_exp[k], hit_norm[k], short_norm[k], inv_sigma)
+
+
+@numba.njit(cache=True)
+def _fill_beam_constants(z, lam, z_max, z_rand, max_range, bin_width, beams):
+    for b in range(z.shape[0]):
+        beams[b, 0], beams[b, 1], beams[b, 2] = _beam_constants(z[b], lam, z_max, z_rand, max_range, bin_width)
 
 
 def beam_log_density_table(
@@ -158,40 +179,99 @@ def beam_log_density_table(
     return table, inv_spacing
 
 
-@numba.njit(cache=True, inline="always")
-def _interpolate(table, b, r, inv_spacing):
-    f = r * inv_spacing
-    if not f > 0.0:  # also catches NaN
-        return table[b, 0]
-    last = table.shape[1] - 1
-    k = int(f)
-    if k >= last:
-        return table[b, last]
-    t = f - k
-    return table[b, k] * (1.0 - t) + table[b, k + 1] * t
+class ScanLogTable(NamedTuple):
+    """The table of :func:`beam_log_density_table` for one scan, filled *lazily*: an entry is
+    computed (by the same formula, so to the same bits) the first time a particle's expected
+    range reads it, and NaN until then. A tracked robot's particles read a few entries per beam
+    out of ~400, so most of the exp/log work of a full table is never done. ``beams`` (B, 3)
+    holds each beam's :func:`_beam_constants`."""
+
+    table: NDArray[np.float64]
+    beams: NDArray[np.float64]
+    z_exp: NDArray[np.float64]
+    hit_norm: NDArray[np.float64]
+    short_norm: NDArray[np.float64]
+    inv_sigma: float
+    inv_spacing: float
+
+
+_LAST_SCAN: list[tuple[tuple, ScanLogTable]] = []
+
+
+def scan_log_table(z: NDArray[np.float64], params: BeamModelParams, quantum: float) -> ScanLogTable:
+    """The lazily filled table of one scan's beams ``z``. The last scan's is kept: the filter
+    may weigh several pose sets with one scan (its particles and augmented MCL's candidates),
+    and they share the entries already computed."""
+    z = np.ascontiguousarray(z, dtype=np.float64)
+    key = (params, float(quantum), z.tobytes())
+    if _LAST_SCAN and _LAST_SCAN[0][0] == key:
+        return _LAST_SCAN[0][1]
+    z_exp, hit_norm, short_norm, inv_spacing = _expected_grid(params, float(quantum))
+    beams = np.empty((z.shape[0], 3))
+    _fill_beam_constants(
+        z, params.lambda_short, params.z_max, params.z_rand, params.max_range, params.max_range_bin, beams
+    )
+    table = np.full((z.shape[0], z_exp.shape[0]), np.nan)
+    scan = ScanLogTable(table, beams, z_exp, hit_norm, short_norm, 1.0 / params.sigma_hit, inv_spacing)
+    _LAST_SCAN[:] = [(key, scan)]
+    return scan
 
 
 # ---------------------------------------------------------------------- scan likelihood
+@numba.njit(cache=True, inline="always")
+def _grid_position(f, last):
+    """Where a fractional grid index ``f`` = z*/spacing falls: (k, t) to interpolate between
+    entries k and k + 1 with weight t, or (k, −1) to take entry k alone — the first entry for
+    f ≤ 0 or NaN, the last one at and beyond the grid's end."""
+    if not f > 0.0:  # also catches NaN
+        return 0, -1.0
+    k = int(f)
+    if k >= last:
+        return last, -1.0
+    return k, f - k
+
+
+# The kernels below read the lazily filled table inline — a helper taking the arrays would
+# cost more per call than the lookup itself. Each entry they need is first computed if it is
+# still NaN (a computed entry is finite or −inf), then read:
+#
+#     for j in range(k, k + (1 if t < 0 else 2)):
+#         if isnan(log_table[b, j]): log_table[b, j] = _log_entry(beam b's constants, grid point j)
+#     value = log_table[b, k] if t < 0 else log_table[b, k]·(1 − t) + log_table[b, k + 1]·t
+
+
 @numba.njit(cache=True)
-def _beam_scan_from_expected(expected, log_table, inv_spacing, tempering, out):
+def _beam_scan_from_expected(expected, log_table, beams, z_exp, hit_norm, short_norm, inv_sigma, inv_spacing,
+                             tempering, out):
+    last = log_table.shape[1] - 1
     for n in range(expected.shape[0]):
         acc = 0.0
         for b in range(expected.shape[1]):
-            acc += _interpolate(log_table, b, expected[n, b], inv_spacing)
+            k, t = _grid_position(expected[n, b] * inv_spacing, last)
+            for j in range(k, k + (1 if t < 0.0 else 2)):
+                if math.isnan(log_table[b, j]):
+                    log_table[b, j] = _log_entry(beams[b, 0], beams[b, 1], beams[b, 2], z_exp[j], hit_norm[j],
+                                                 short_norm[j], inv_sigma)
+            acc += log_table[b, k] if t < 0.0 else log_table[b, k] * (1.0 - t) + log_table[b, k + 1] * t
         out[n] = tempering * acc
 
 
 @numba.njit(cache=True)
 def _beam_scan_fused(table, cell_index, inv_direction, origin_x, origin_y, resolution, max_range,
-                     poses, beam_angles, log_table, inv_spacing, tempering, out):
+                     poses, beam_angles, log_table, beams, z_exp, hit_norm, short_norm, inv_sigma, inv_spacing,
+                     tempering, out):
     """τ·Σ_b log p(z_b | z*_b) per particle, the expected ranges read from the range table on
     the fly (one cell lookup per particle). A blocked or off-map particle, or a non-finite
     heading, sees every expected range as 0, as :meth:`RangeTable.ranges` reports it."""
     n_beams = beam_angles.shape[0]
+    last = log_table.shape[1] - 1
     bins_per_radian = table.shape[1] / (2.0 * math.pi)
     beam_bins = beam_angles * bins_per_radian
     at_zero = 0.0
     for b in range(n_beams):
+        if math.isnan(log_table[b, 0]):
+            log_table[b, 0] = _log_entry(beams[b, 0], beams[b, 1], beams[b, 2], z_exp[0], hit_norm[0], short_norm[0],
+                                         inv_sigma)
         at_zero += log_table[b, 0]
     for n in range(poses.shape[0]):
         index, offset_x, offset_y = lookup_cell(cell_index, origin_x, origin_y, resolution, poses[n, 0], poses[n, 1])
@@ -203,7 +283,12 @@ def _beam_scan_fused(table, cell_index, inv_direction, origin_x, origin_y, resol
         acc = 0.0
         for b in range(n_beams):
             r = lookup_range_in_cell(table, inv_direction, max_range, index, offset_x, offset_y, base + beam_bins[b])
-            acc += _interpolate(log_table, b, r, inv_spacing)
+            k, t = _grid_position(r * inv_spacing, last)
+            for j in range(k, k + (1 if t < 0.0 else 2)):
+                if math.isnan(log_table[b, j]):
+                    log_table[b, j] = _log_entry(beams[b, 0], beams[b, 1], beams[b, 2], z_exp[j], hit_norm[j],
+                                                 short_norm[j], inv_sigma)
+            acc += log_table[b, k] if t < 0.0 else log_table[b, k] * (1.0 - t) + log_table[b, k + 1] * t
         out[n] = tempering * acc
 
 
@@ -236,17 +321,21 @@ def beam_log_likelihoods(
     (tests use analytic ones), whose particles go through in chunks of :data:`CHUNK_PARTICLES`,
     so the expected ranges of a chunk stay in cache between the two compiled passes.
     """
-    log_table, inv_spacing = beam_log_density_table(z, params, quantum)
+    scan = scan_log_table(z, params, quantum)
+    lazy = (scan.table, scan.beams, scan.z_exp, scan.hit_norm, scan.short_norm, scan.inv_sigma, scan.inv_spacing)
     angles = np.ascontiguousarray(beam_angles, dtype=np.float64)
     p = np.ascontiguousarray(laser_poses(np.asarray(poses, dtype=np.float64), laser_pose))
     n = p.shape[0]
     out = np.empty(n)
-    if isinstance(expected, RangeTable):
-        _beam_scan_fused(*expected.kernel_args(), p, angles, log_table, inv_spacing, float(tempering), out)
+    # A backend that only wraps a RangeTable (e.g. one shared between envs) may expose it as
+    # ``range_table``, and gets the fused pass too.
+    table = expected if isinstance(expected, RangeTable) else getattr(expected, "range_table", None)
+    if isinstance(table, RangeTable):
+        _beam_scan_fused(*table.kernel_args(), p, angles, *lazy, float(tempering), out)
         return out
     buffer = np.empty((min(n, CHUNK_PARTICLES), angles.shape[0]))
     for start in range(0, n, CHUNK_PARTICLES):
         stop = min(start + CHUNK_PARTICLES, n)
         ranges = expected.ranges(p[start:stop], angles, out=buffer[: stop - start])
-        _beam_scan_from_expected(ranges, log_table, inv_spacing, float(tempering), out[start:stop])
+        _beam_scan_from_expected(ranges, *lazy, float(tempering), out[start:stop])
     return out

@@ -72,15 +72,24 @@ def negative_detection_model(
     """log T(r̄ | particle) for particles at ``xy`` (N, 2), and the mask of particles it affects.
 
     ``foreground`` is the frame's occupied-pixel mask (``None``: no occlusion information).
+    A camera model with a ``marker_view(xy, foreground)`` method (as
+    :class:`filters.cameras.CalibratedCamera`) answers both questions — seen, and marker on a
+    foreground pixel — in one compiled pass; any other goes through ``sees`` and
+    :func:`marker_occluded`, with the same result.
     """
-    seen = np.asarray(camera.sees(xy), dtype=bool).reshape(-1)
+    marker_view = getattr(camera, "marker_view", None)
+    if marker_view is not None:
+        seen, occluded = marker_view(xy, foreground)
+        affected = seen & ~occluded
+    else:
+        seen = np.asarray(camera.sees(xy), dtype=bool).reshape(-1)
+        affected = seen.copy()
+        if foreground is not None and seen.any() and seen.shape[0] == xy.shape[0]:
+            affected[seen] = ~marker_occluded(xy[seen], camera, foreground)
     if seen.shape[0] != xy.shape[0]:
         raise ValueError(
             f"camera {camera.camera_id!r}: sees() returned {seen.shape[0]} values for {xy.shape[0]} points"
         )
-    affected = seen.copy()
-    if foreground is not None and seen.any():
-        affected[seen] = ~marker_occluded(xy[seen], camera, foreground)
     with np.errstate(divide="ignore"):
         log_miss = math.log1p(-detection_probability) if detection_probability < 1.0 else -math.inf
     log_t = np.where(affected, log_miss, 0.0)

@@ -34,10 +34,14 @@ class OdometryHistory:
         self.duration = float(duration)
         self._stamps: deque[float] = deque()
         self._poses: deque[NDArray[np.float64]] = deque()
+        # motion_back_to(stamp) of the history as it is now: the cameras' frames of one tick
+        # share their stamp, so the second asks for the same delta. Dropped on every change.
+        self._back_to: dict[float, NDArray[np.float64]] = {}
 
     def clear(self) -> None:
         self._stamps.clear()
         self._poses.clear()
+        self._back_to.clear()
 
     @property
     def latest_stamp(self) -> float | None:
@@ -47,6 +51,7 @@ class OdometryHistory:
         self, stamp_before: float, pose_before: NDArray[np.float64], stamp: float, pose: NDArray[np.float64]
     ) -> None:
         """Append one increment (its poses in the odometry frame)."""
+        self._back_to.clear()
         if not self._stamps:
             self._stamps.append(float(stamp_before))
             self._poses.append(np.asarray(pose_before, dtype=np.float64).copy())
@@ -90,7 +95,12 @@ class OdometryHistory:
         """The delta odom_now⁻¹ ⊕ odom(stamp): compose a current pose with it to get the pose at ``stamp``."""
         if not self._stamps:
             return np.zeros(3)
-        return relative(self._poses[-1], self.pose_at(stamp))
+        delta = self._back_to.get(stamp)
+        if delta is None:
+            delta = relative(self._poses[-1], self.pose_at(stamp))
+            delta.flags.writeable = False
+            self._back_to[stamp] = delta
+        return delta
 
 
 def poses_at_stamp(poses: NDArray[np.float64], history: OdometryHistory, stamp: float) -> NDArray[np.float64]:
