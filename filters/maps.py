@@ -189,7 +189,7 @@ class OccupancyGrid:
         blocked cell, uniform within the cell and in heading."""
         if n < 0:
             raise ValueError(f"n must be >= 0, got {n}")
-        rows, cols = np.nonzero(self.free & (self.distance >= clearance))
+        rows, cols = self._free_cells(float(clearance))
         if rows.size == 0:
             raise ValueError(f"map {self.name!r} has no free cell with clearance >= {clearance} m")
         pick = rng.integers(0, rows.size, size=n)
@@ -199,6 +199,15 @@ class OccupancyGrid:
         poses[:, 1] = self.origin[1] + (rows[pick] + jitter[:, 1]) * self.resolution
         poses[:, 2] = rng.uniform(-np.pi, np.pi, size=n)
         return poses
+
+    def _free_cells(self, clearance: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """(rows, cols) of the free cells with at least ``clearance``, found once per clearance
+        (recovery samples free poses often; a scan of the whole grid each time is wasted)."""
+        cache = self.__dict__.setdefault("_free_cells_cache", {})
+        if clearance not in cache:
+            rows, cols = np.nonzero(self.free & (self.distance >= clearance))
+            cache[clearance] = (_readonly(rows), _readonly(cols))
+        return cache[clearance]
 
     # ------------------------------------------------------------------ I/O
     @classmethod
