@@ -39,6 +39,7 @@ from filters.maps import OccupancyGrid
 
 _SAMPLE_STEP = 0.05  # m, along a leg's line when clipping it to free space
 _STALL_TICKS = 50  # commands without 3 cm of progress: the robot is stuck, re-plan
+_SNAP_DISTANCE = 0.75  # m: a sweep centre further than this from every detection is moved onto one
 
 
 @dataclass
@@ -310,6 +311,14 @@ class ZigZagCalibrator:
         origin = self._coverage_target(pose)
         if origin is None:
             origin = np.mean(self._detections[-400:], axis=0) if self._detections else self._sweep.origin
+        elif self._detections:
+            # The homography extrapolates: a least-covered image cell can map to floor the camera
+            # sees only through a door (camera 1's view reaches into room S2), where a sweep
+            # finds almost nothing. Keep the new sweep on floor where the robot was detected.
+            seen = np.asarray(self._detections[-400:])
+            gap = np.hypot(*(seen - origin).T)
+            if float(gap.min()) > _SNAP_DISTANCE:
+                origin = seen[int(np.argmin(gap))]
         self._leg_pursuit = None
         along2 = along
         if self._free_interval_for(origin, along) is None:

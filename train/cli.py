@@ -10,9 +10,9 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from train import bench, calibrate_points, demo, replay_log, reproduce
+from train import bench, calibrate_points, demo, evaluate, replay_log, reproduce
 
-JOBS = (reproduce, demo, calibrate_points, replay_log, bench)
+JOBS = (reproduce, evaluate, demo, calibrate_points, replay_log, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

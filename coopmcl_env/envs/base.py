@@ -31,6 +31,7 @@ import math
 import numbers
 import threading
 from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -354,8 +355,62 @@ class SharedRangeTable:
     def ranges(self, poses: Any, beam_angles: Any, out: Any = None) -> Any:
         return self._get().ranges(poses, beam_angles, out=out)
 
+    @property
+    def range_table(self) -> RangeTable:
+        """The table itself: the beam model reads it in its fused pass (no (N, B) ranges)."""
+        return self._get()
+
     def __getstate__(self) -> dict[str, Any]:
         return {"grid": self.grid, "max_range": self.max_range, "n_headings": self.n_headings, "_table": None}
+
+
+# ---------------------------------------------------------------------- the robot's side
+@dataclass(frozen=True)
+class RobotState:
+    """What the robot itself knows at this step — for scripted policies that plan on the robot's
+    own models (returned by :meth:`CoopMCLEnv.robot_state`). Never the world's truth: no true
+    pose, no true camera, no simulator object; everything here is computed from the robot's
+    messages and its own models, so a policy that uses it could run on the real robot.
+
+    ``particles`` (N, 3) and ``weights`` (N,) are read-only copies of the filter's belief;
+    ``grid`` the map the robot knows; ``cameras`` its *calibrated* camera models
+    (:class:`filters.mcl.camera_interface.CameraModel`, e.g. :class:`filters.cameras.CalibratedCamera`);
+    ``filter_config`` its filter's settings (beam-model parameters, bins); ``scan`` the latest
+    laser scan it received (None before the first); ``frames_now`` the cameras that reported a
+    frame in this step and ``detections`` the marker pixel each camera's latest report gave (None:
+    the latest frame did not see the marker; a camera without any report is absent);
+    ``commands`` the (v, ω) of each discrete action (None for a continuous action space) and
+    ``command_scale`` the (linear, angular) speeds a continuous action in [−1, 1] is scaled by;
+    ``step_s`` the duration of one env step; ``robot_radius`` the robot's own size;
+    ``places`` / ``paths`` the named places of the map and its named paths as (K, 2) waypoints
+    (annotations the robot is given, e.g. the paper's A → B → C); ``task`` task-specific
+    robot-side state (Calibrate: the camera being calibrated and the pair collector holding the
+    robot's *estimated* positions and marker pixels — read it, do not change it).
+    """
+
+    time: float
+    particles: NDArray[np.float64]
+    weights: NDArray[np.float64]
+    grid: Any
+    cameras: Mapping[str, CameraModel]
+    camera_ids: tuple[str, ...]
+    filter_config: MCLConfig
+    scan: LaserScan | None
+    frames_now: frozenset[str]
+    detections: Mapping[str, NDArray[np.float64] | None]
+    commands: tuple[tuple[float, float], ...] | None
+    command_scale: tuple[float, float]
+    step_s: float
+    robot_radius: float
+    places: Mapping[str, tuple[float, float, float]]
+    paths: Mapping[str, NDArray[np.float64]]
+    task: Mapping[str, Any] = field(default_factory=dict)
+
+
+def _readonly_copy(a: NDArray[Any]) -> NDArray[Any]:
+    out = np.array(a, copy=True)
+    out.flags.writeable = False
+    return out
 
 
 # ---------------------------------------------------------------------- the env
@@ -675,6 +730,10 @@ class CoopMCLEnv(gym.Env):
         if model is None:
             return
         cams = self.config["cameras"]
+        # The filter was built with these very models: let it look the camera up itself rather
+        # than check a handed-in model against the CameraModel protocol on every frame.
+        if self.filter.cameras.get(detection.camera_id) is model:
+            model = None
         if detection.detected:
             if cams["positive"]:
                 self.filter.update_detection(detection, model)
@@ -695,6 +754,50 @@ class CoopMCLEnv(gym.Env):
         self.estimate_cov = weighted_covariance(poses, w, self.estimate_mean)
         self.entropy = belief_entropy(poses, w, f.config.entropy_bin_xy, f.config.entropy_bin_theta)
         self.ess = effective_sample_size(w)
+
+    # ------------------------------------------------------------------ the robot's side
+    def robot_state(self) -> RobotState:
+        """The robot's own state and models (:class:`RobotState`) — the one accessor through which
+        scripted policies may look past the Gym observation. It exposes the belief, the map, the
+        calibrated cameras and the latest sensor reports, never the world's truth."""
+        f = self.filter
+        detections: dict[str, NDArray[np.float64] | None] = {}
+        for k, cid in enumerate(self.camera_ids):
+            if cid in self.cam_last_pixel or self.cam_frame_now[k] or self.cam_detected[k]:
+                pixel = self.cam_last_pixel.get(cid) if self.cam_detected[k] else None
+                detections[cid] = None if pixel is None else _readonly_copy(pixel)
+        action = self.action_type
+        commands = tuple(action.commands) if hasattr(action, "commands") else None
+        speeds = (float(self.config["action"]["linear_speed"]), float(self.config["action"]["angular_speed"]))
+        scenario = self.scenario
+        return RobotState(
+            time=float(self.time),
+            particles=_readonly_copy(f.poses),
+            weights=_readonly_copy(self.weights if self.weights.size == f.n_particles else f.weights),
+            grid=scenario.grid,
+            cameras=dict(self.robot_cameras),
+            camera_ids=tuple(self.camera_ids),
+            filter_config=f.config,
+            scan=self.last_scan,
+            frames_now=frozenset(cid for k, cid in enumerate(self.camera_ids) if self.cam_frame_now[k]),
+            detections=detections,
+            commands=commands,
+            command_scale=speeds,
+            step_s=float(self.config["dt"] * self.config["action_repeat"]),
+            robot_radius=float(self.world.config.robot.radius),
+            places={name: tuple(float(v) for v in pose) for name, pose in scenario.places.items()},
+            paths={name: _readonly_copy(scenario.path_points(name)) for name in scenario.paths},
+            task=self._robot_task_state(),
+        )
+
+    def _robot_task_state(self) -> dict[str, Any]:
+        """Task-specific robot-side state for :meth:`robot_state`. The default covers the
+        Calibrate task's pair collector by duck typing (``collector``/``target``; the robot's own
+        estimated positions and marker pixels); a task may override it."""
+        collector = getattr(self, "collector", None)
+        if collector is None:
+            return {}
+        return {"camera": getattr(self, "target", None), "collector": collector}
 
     # ------------------------------------------------------------------ scoring (truth)
     def pose_errors(self) -> tuple[float, float]:

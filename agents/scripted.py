@@ -1,0 +1,778 @@
+"""The scripted agents: baselines a learned policy must beat, all behind :class:`agents.base.Policy`.
+
+Each one computes a (v, ω) command from the robot's own state (:class:`~coopmcl_env.envs.base.RobotState`:
+its belief, map, calibrated cameras and latest scan — never the truth), passes it through the
+laser shield (:class:`agents.navigation.LaserShield`: commands that the current scan shows would
+hit something are replaced by the nearest safe one) and encodes it for the env's action space
+(:class:`agents.base.CommandEncoder`).
+
+===================  ==========================================================================
+``random-walk``      forward; turns in place by a random angle when the laser shows an obstacle
+                     ahead, and now and then at random (Poisson), toward the more open side
+``wall-follower``    keeps the wall on its right at 0.7 m (proportional control on the laser's
+                     right-hand ranges), turns left in place at a wall ahead
+``path-follower``    the scenario's named path (A → B → C on the office, then back), followed
+                     by pure pursuit from the *believed* pose (see :class:`PathFollower`)
+``entropy-greedy``   one-step look-ahead on the expected entropy of the belief (Active Markov
+                     Localization, Fox, Burgard and Thrun 1998; see :class:`EntropyGreedy`)
+``lookahead``        target-point planner: the reachable target whose path best separates the
+                     belief's hypotheses (laser at the target, camera views on the way) per
+                     second of travel, driven by Dijkstra + pure pursuit (see :class:`LookAheadPlanner`)
+``zigzag``           the paper's Figure 2 calibration drive for ``CoopMCL-Calibrate-v0``
+                     (:class:`agents.zigzag.ZigZagCalibrator` behind the policy interface)
+===================  ==========================================================================
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.base import CommandEncoder, Policy, register_policy, wrap
+from agents.control import PurePursuit
+from agents.navigation import (
+    CostGrid,
+    Hypotheses,
+    LaserShield,
+    ShortestPaths,
+    denoised_ranges,
+    hypotheses,
+    propagate_any,
+    thin_path,
+)
+from agents.zigzag import ZigZagCalibrator, ZigZagConfig
+from filters.geometry import compose, relative
+from filters.mcl.estimates import cluster_estimate
+from filters.mcl.resampling import low_variance_sampler
+from filters.raycast import RangeTable
+
+if TYPE_CHECKING:
+    import gymnasium as gym
+
+    from coopmcl_env.envs.base import RobotState
+
+
+class ScriptedPolicy(Policy):
+    """Common plumbing: robot state in, (v, ω) out, through the laser shield and the encoder."""
+
+    uses_robot_state: ClassVar[bool] = True
+
+    def __init__(self, env: gym.Env, shield: LaserShield | None = None) -> None:
+        super().__init__()
+        state = env.unwrapped.robot_state()
+        self.encoder = CommandEncoder(env.action_space, state.commands, state.command_scale)
+        self.shield = shield if shield is not None else LaserShield(radius=state.robot_radius)
+        self.speed = float(state.command_scale[0])
+        self.turn_rate = float(state.command_scale[1])
+        self.step_s = state.step_s
+        self.last_command = (0.0, 0.0)
+        self._scans: list[Any] = []
+        self._blocked = 0
+        self._escape = 0
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self.encoder.reset()
+        self.last_command = (0.0, 0.0)
+        self._scans = []
+        self._blocked = 0
+        self._escape = 0
+
+    def act(self, observation: Any, robot_state: RobotState | None = None) -> Any:
+        if robot_state is None:
+            raise ValueError(f"policy {self.name!r} plans on the robot's state: pass env.unwrapped.robot_state()")
+        scans = self._scans = [*self._scans[-(self.SCAN_MEMORY - 1) :], robot_state.scan]
+        v, w = self._escape_command(robot_state) if self._escape > 0 else self.command(observation, robot_state)
+        allowed = self.shield.safe(self.encoder.candidates(), scans)
+        wanted_safe = bool(self.shield.safe([[v, w]], scans)[0])
+        # Blocked for a while (a person waiting for the robot to pass, a door the belief
+        # misplaces): turn to the open side and drive clear of it.
+        self._blocked = 0 if wanted_safe or v <= 0 else self._blocked + 1
+        if self._blocked >= self.ESCAPE_AFTER:
+            self._blocked = 0
+            self._escape = self.ESCAPE_STEPS
+        action = self.encoder.encode(v, w, allowed, wanted_safe)
+        self.last_command = self.encoder.command_of(action)
+        return action
+
+    #: Scans the shield looks at together; steps of blocked forward motion before escaping; its length.
+    SCAN_MEMORY: ClassVar[int] = 3
+    ESCAPE_AFTER: ClassVar[int] = 25
+    ESCAPE_STEPS: ClassVar[int] = 30
+
+    def _escape_command(self, state: RobotState) -> tuple[float, float]:
+        self._escape -= 1
+        if _front_range(state, math.radians(20.0)) < 1.2 and self._escape > self.ESCAPE_STEPS // 2:
+            return 0.0, self.turn_rate * self.shield.open_side(state.scan)
+        return self.speed, 0.0
+
+    def command(self, observation: Any, state: RobotState) -> tuple[float, float]:
+        raise NotImplementedError
+
+    def turn_to(self, heading_error: float) -> tuple[float, float]:
+        return 0.0, math.copysign(self.turn_rate, heading_error)
+
+
+# ====================================================================== laser-only baselines
+class RandomWalk(ScriptedPolicy):
+    """Forward until the laser shows an obstacle within ``clearance`` ahead (or a random moment,
+    rate ``turn_rate_hz``); then turn in place by a random angle (45–180°), toward the more
+    open side when blocked. Uses the laser only (no belief)."""
+
+    name = "random-walk"
+
+    def __init__(self, env: gym.Env, clearance: float = 0.7, turn_rate_hz: float = 0.08) -> None:
+        super().__init__(env)
+        self.clearance = clearance
+        self.turn_rate_hz = turn_rate_hz
+        self._turn_left = 0.0  # radians of in-place turning still to do (signed)
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self._turn_left = 0.0
+
+    def command(self, observation: Any, state: RobotState) -> tuple[float, float]:
+        if abs(self._turn_left) > 1e-6:
+            step = math.copysign(min(abs(self._turn_left), self.turn_rate * self.step_s), self._turn_left)
+            self._turn_left -= step
+            return 0.0, math.copysign(self.turn_rate, step)
+        blocked = _front_range(state, math.radians(35.0)) < self.clearance + self.shield.radius
+        if blocked or self.rng.random() < self.turn_rate_hz * self.step_s:
+            side = self.shield.open_side(state.scan) if blocked else (1.0 if self.rng.random() < 0.5 else -1.0)
+            self._turn_left = side * self.rng.uniform(math.radians(45.0), math.pi)
+            return self.command(observation, state)
+        return self.speed, 0.0
+
+
+class WallFollower(ScriptedPolicy):
+    """Right-hand wall following on the laser: hold ``distance`` to the wall on the right
+    (proportional on the shortest range in the right sector), turn left in place when the
+    front is closer than ``front_stop``, curve right when the wall is lost."""
+
+    name = "wall-follower"
+
+    def __init__(self, env: gym.Env, distance: float = 0.7, front_stop: float = 0.75, gain: float = 1.5) -> None:
+        super().__init__(env)
+        self.distance = distance
+        self.front_stop = front_stop
+        self.gain = gain
+
+    def command(self, observation: Any, state: RobotState) -> tuple[float, float]:
+        if state.scan is None:
+            return 0.0, 0.0
+        r, a = _scan_arrays(state)
+        front = _sector_min(r, a, -math.radians(25.0), math.radians(25.0))
+        right = _sector_min(r, a, -math.radians(110.0), -math.radians(45.0))
+        if front < self.front_stop:
+            return 0.0, self.turn_rate
+        if right > 2.0 * self.distance:
+            return self.speed, -0.45 * self.turn_rate  # wall lost: curve right to find it again
+        w = float(np.clip(self.gain * (self.distance - right), -0.6 * self.turn_rate, 0.6 * self.turn_rate))
+        return self.speed, w
+
+
+def _scan_arrays(state: RobotState) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    scan = state.scan
+    r = denoised_ranges(scan)
+    a = scan.angle_min + scan.angle_increment * np.arange(r.size)
+    return r, a
+
+
+def _sector_min(r: NDArray[np.float64], a: NDArray[np.float64], lo: float, hi: float) -> float:
+    sel = (a >= lo) & (a <= hi)
+    return float(r[sel].min()) if sel.any() else math.inf
+
+
+def _front_range(state: RobotState, half_width: float) -> float:
+    if state.scan is None:
+        return math.inf
+    r, a = _scan_arrays(state)
+    return _sector_min(r, a, -half_width, half_width)
+
+
+# ====================================================================== belief-driven navigation
+class BeliefNavigator(ScriptedPolicy):
+    """Shared by the path follower and the planner: a plan is a world path under the believed
+    pose (the heaviest cluster's mean, :func:`filters.mcl.estimates.cluster_estimate`), followed
+    by pure pursuit from that estimate; a jump of the estimate (another hypothesis became the
+    heaviest) or a stall re-plans."""
+
+    def __init__(self, env: gym.Env, lookahead: float = 0.45, jump_m: float = 0.6) -> None:
+        super().__init__(env)
+        state = env.unwrapped.robot_state()
+        self.costs = CostGrid(state.grid, radius=state.robot_radius + 0.08)
+        self.lookahead = lookahead
+        self.jump_m = jump_m
+        self.min_replan_s = 1.0
+        self._pursuit: PurePursuit | None = None
+        self._estimate: NDArray[np.float64] | None = None
+        self._planned_at = -math.inf
+        self._stall: list[NDArray[np.float64]] = []
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self._pursuit = None
+        self._estimate = None
+        self._planned_at = -math.inf
+        self._stall = []
+
+    def believed_pose(self, state: RobotState) -> NDArray[np.float64]:
+        c = state.filter_config
+        return cluster_estimate(state.particles, state.weights, c.cluster_bin_xy, c.cluster_bin_theta).mean
+
+    def needs_plan(self, state: RobotState, pose: NDArray[np.float64], every_s: float) -> bool:
+        jumped = self._estimate is not None and float(np.hypot(*(pose[:2] - self._estimate[:2]))) > self.jump_m
+        self._estimate = pose.copy()
+        self._stall = [*self._stall[-29:], pose[:2].copy()]
+        stalled = len(self._stall) == 30 and float(np.hypot(*(self._stall[-1] - self._stall[0]))) < 0.05
+        if stalled:
+            self._stall = []
+        since = state.time - self._planned_at
+        # A diffuse belief's heaviest cluster hops between hypotheses from tick to tick: re-plan on
+        # a jump at most once a second, or the robot dithers on the spot.
+        jumped = jumped and since >= self.min_replan_s
+        return self._pursuit is None or jumped or stalled or since >= every_s or self._pursuit.done(pose)
+
+    def follow(self, path: NDArray[np.float64], state: RobotState) -> None:
+        self._planned_at = state.time
+        pts = thin_path(path)
+        if len(pts) < 2:
+            pts = np.vstack([pts, pts]) if len(pts) else None
+        self._pursuit = (
+            None
+            if pts is None
+            else PurePursuit(pts, speed=self.speed, lookahead=self.lookahead, max_angular_speed=self.turn_rate)
+        )
+
+    def pursue(self, pose: NDArray[np.float64]) -> tuple[float, float]:
+        if self._pursuit is None:
+            return 0.0, self.turn_rate * 0.5
+        return self._pursuit.command(pose)
+
+
+class PathFollower(BeliefNavigator):
+    """Drives the scenario's named path (default its first: A → B → C on the office), then back
+    along it, again and again — the paper's localization runs as an agent.
+
+    How it follows without knowing where it is: the path is given in the map frame, and the
+    robot's only pose is its belief. Each plan takes the believed pose (heaviest cluster), finds
+    the path point nearest to it *ahead of the progress made so far*, routes there on the map
+    (Dijkstra on the clearance grid) and continues along the rest of the path; pure pursuit
+    tracks that route from the believed pose. While the belief is still wrong the robot drives
+    a route that is right for a hypothesis only — the laser shield keeps it off the walls — and
+    when the belief jumps to another hypothesis it re-plans. (Started at A with the belief
+    already there, as in ``coopmcl reproduce``, this is the paper's drive: the path in the
+    odometry frame of a robot that knows its start.)
+    """
+
+    name = "path-follower"
+
+    def __init__(self, env: gym.Env, path: str | None = None, replan_s: float = 4.0) -> None:
+        super().__init__(env)
+        state = env.unwrapped.robot_state()
+        if not state.paths:
+            raise ValueError("path-follower: the scenario has no named path")
+        if path is not None and path not in state.paths:
+            raise ValueError(f"path-follower: no path {path!r}; the scenario has {sorted(state.paths)}")
+        self.path = np.asarray(state.paths[path or next(iter(state.paths))], dtype=np.float64)
+        self.replan_s = replan_s
+        self._forward = True
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self._forward = True
+
+    def command(self, observation: Any, state: RobotState) -> tuple[float, float]:
+        pose = self.believed_pose(state)
+        if self.needs_plan(state, pose, self.replan_s):
+            self.follow(self._route(pose), state)
+        return self.pursue(pose)
+
+    def _route(self, pose: NDArray[np.float64]) -> NDArray[np.float64]:
+        path = self.path if self._forward else self.path[::-1]
+        dense = _densify(path, 0.2)
+        # The nearest path point, ahead of where this direction's run has got to.
+        d = np.hypot(*(dense[:, :2] - pose[:2]).T)
+        i = int(np.argmin(d))
+        if i >= len(dense) - 2:  # at the end: turn back
+            self._forward = not self._forward
+            path = path[::-1]
+            dense = _densify(path, 0.2)
+            i = int(np.argmin(np.hypot(*(dense[:, :2] - pose[:2]).T)))
+        tree = self.costs.dijkstra(pose[:2])
+        head = tree.path_to(int(self.costs.cell_of(dense[i])[0]))
+        return np.vstack([head if len(head) else pose[None, :2], dense[i + 1 :]])
+
+
+def _densify(points: NDArray[np.float64], step: float) -> NDArray[np.float64]:
+    out = [points[:1]]
+    for a, b in itertools.pairwise(points):
+        n = max(1, math.ceil(float(np.hypot(*(b - a))) / step))
+        out.append(a + (b - a) * (np.arange(1, n + 1) / n)[:, None])
+    return np.vstack(out)
+
+
+# ====================================================================== sensor models on particles
+class _Predictor:
+    """The robot's sensor models on hypothetical poses: expected laser ranges (the filter's
+    range table for the map), the beam model's log-density (its Gaussian hit part plus the
+    random floor, from the filter's own parameters), and camera visibility (the calibrated
+    models' :meth:`sees`)."""
+
+    def __init__(self, state: RobotState, beams: int) -> None:
+        c = state.filter_config
+        scan = state.scan
+        self.range_max = float(scan.range_max) if scan is not None else 8.0
+        self.table = RangeTable.for_grid(state.grid, self.range_max, c.range_table_headings)
+        fov = (scan.angle_increment * (len(scan.ranges) - 1)) if scan is not None else math.pi
+        start = scan.angle_min if scan is not None else -math.pi / 2
+        self.angles = start + np.linspace(0.0, fov, beams)
+        self.sigma = float(c.sigma_hit)
+        self.z_hit, self.z_rand = float(c.z_hit), float(c.z_rand)
+        self.tempering = min(1.0, float(c.laser_effective_beams) / beams)
+        self.cameras = dict(state.cameras)
+        self.p_miss = {
+            cid: 1.0 - min(m.detection_probability, c.max_detection_probability) for cid, m in self.cameras.items()
+        }
+        self.sigma_det = {cid: max(max(m.detection_sigma), c.detection_sigma_floor) for cid, m in self.cameras.items()}
+
+    def ranges(self, poses: NDArray[np.float64]) -> NDArray[np.float64]:
+        return self.table.ranges(np.ascontiguousarray(poses, dtype=np.float64), self.angles)
+
+    def log_density(
+        self, z: NDArray[np.float64], z_exp: NDArray[np.float64], sigma: float | None = None
+    ) -> NDArray[np.float64]:
+        s = self.sigma if sigma is None else sigma
+        u = (z - z_exp) / s
+        hit = self.z_hit * np.exp(-0.5 * u * u) / (math.sqrt(2 * math.pi) * s)
+        return np.log(hit + self.z_rand / self.range_max)
+
+    def seen(self, xy: NDArray[np.float64]) -> dict[str, NDArray[np.bool_]]:
+        flat = xy.reshape(-1, 2)
+        return {cid: m.sees(flat).reshape(xy.shape[:-1]) for cid, m in self.cameras.items()}
+
+
+def _arc(poses: NDArray[np.float64], v: float, w: float, t: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(T, M, 3) poses after driving (v, ω) for each time of ``t`` from each of ``poses`` (M, 3)."""
+    th0 = poses[None, :, 2]
+    tt = t[:, None]
+    if abs(w) < 1e-6:
+        dx, dy, dth = v * tt * np.cos(th0), v * tt * np.sin(th0), np.zeros_like(tt * th0)
+    else:
+        dth = w * tt + 0.0 * th0
+        dx = v / w * (np.sin(th0 + dth) - np.sin(th0))
+        dy = -v / w * (np.cos(th0 + dth) - np.cos(th0))
+    return np.stack([poses[None, :, 0] + dx, poses[None, :, 1] + dy, wrap(th0 + dth)], axis=-1)
+
+
+def _histogram_entropy(
+    poses: NDArray[np.float64], post: NDArray[np.float64], bin_xy: float, bin_theta: float
+) -> NDArray[np.float64]:
+    """Entropy (nats) of the weighted (x, y, θ) histogram of ``poses`` (M, 3), one weight row of
+    ``post`` (J, M) per scenario — the filter's entropy estimator, vectorised over the rows."""
+    n_theta = max(1, round(2 * math.pi / bin_theta))
+    ix = np.floor(poses[:, 0] / bin_xy).astype(np.int64)
+    iy = np.floor(poses[:, 1] / bin_xy).astype(np.int64)
+    it = np.floor((poses[:, 2] + math.pi) / (2 * math.pi) * n_theta).astype(np.int64) % n_theta
+    key = ((ix - ix.min()) * (iy.max() - iy.min() + 1) + (iy - iy.min())) * n_theta + it
+    _, inv = np.unique(key, return_inverse=True)
+    onehot = np.zeros((poses.shape[0], int(inv.max()) + 1))
+    onehot[np.arange(poses.shape[0]), inv] = 1.0
+    mass = post @ onehot
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h = -np.sum(np.where(mass > 0, mass * np.log(mass), 0.0), axis=1)
+    return h + math.log(bin_xy * bin_xy * 2 * math.pi / n_theta)
+
+
+class EntropyGreedy(ScriptedPolicy):
+    """One-step look-ahead on the expected entropy of the belief (Active Markov Localization,
+    Fox, Burgard and Thrun 1998), with the robot's own models only.
+
+    Every ``decide_s`` it draws ``samples`` particles from the belief (low-variance resampling,
+    seeded), and for each candidate action (the discrete table) moves them along the arc the
+    action drives for ``horizon`` s. Each moved particle stands in turn for the truth: the
+    observations it would produce — the expected laser scan at its end pose (``beams`` beams of
+    the range table) and, per camera, whether its path enters the calibrated view — are
+    weighed under every particle with the filter's models (beam model; positive detection:
+    a Gaussian of σ around the detected position; negative: (1 − P_D) per view frame); the
+    posterior's histogram entropy, averaged over the stand-ins, is the action's expected
+    entropy. Particles whose arc runs into a wall add ``collision_cost`` times their mass.
+    The action of least expected entropy wins; actions within ``tolerance`` nats of it (the
+    estimator's sampling noise) count as ties, broken toward driving straight on. One (S, S, B)
+    array per action: no loop over particles.
+
+    One step ahead is its weakness, by design: between two symmetric hypotheses every action
+    looks alike (the entropy stays at ln 2), and a camera three metres away is invisible to it.
+    """
+
+    name = "entropy-greedy"
+
+    def __init__(
+        self,
+        env: gym.Env,
+        samples: int = 120,
+        beams: int = 16,
+        horizon: float = 2.0,
+        decide_s: float = 0.5,
+        collision_cost: float = 3.0,
+        tolerance: float = 0.05,
+    ) -> None:
+        super().__init__(env)
+        self.tolerance = tolerance
+        self.samples = samples
+        self.beams = beams
+        self.horizon = horizon
+        self.decide_s = decide_s
+        self.collision_cost = collision_cost
+        self._predictor: _Predictor | None = None
+        self._choice: tuple[float, float] = (self.speed, 0.0)
+        self._decided_at = -math.inf
+        self.last_scores: NDArray[np.float64] | None = None
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self._decided_at = -math.inf
+        self._choice = (self.speed, 0.0)
+
+    def command(self, observation: Any, state: RobotState) -> tuple[float, float]:
+        if state.time - self._decided_at >= self.decide_s - 1e-9:
+            self._decided_at = state.time
+            if self._predictor is None:
+                self._predictor = _Predictor(state, self.beams)
+            cands = self.encoder.candidates()
+            scores = self.expected_entropies(state, cands)
+            self.last_scores = scores
+            # Within the estimator's noise of the best, prefer driving on (straight first): with
+            # nothing to gain anywhere (one confident hypothesis), a greedy choice among equal
+            # scores would dither on the spot.
+            motion = cands[:, 0] - 0.1 * np.abs(cands[:, 1]) / max(self.turn_rate, 1e-9)
+            near_best = np.flatnonzero(scores <= scores.min() + self.tolerance)
+            self._choice = tuple(cands[near_best[int(np.argmax(motion[near_best]))]])
+        return self._choice
+
+    def expected_entropies(self, state: RobotState, commands: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(K,) expected posterior entropy after driving each command for ``horizon`` s."""
+        pred = self._predictor
+        c = state.filter_config
+        idx = low_variance_sampler(state.weights / state.weights.sum(), self.rng, self.samples)
+        start = state.particles[idx]
+        t = np.linspace(self.horizon / 5, self.horizon, 5)
+        grid = state.grid
+        out = np.empty(len(commands))
+        for k, (v, w) in enumerate(commands):
+            arc = _arc(start, float(v), float(w), t)  # (T, S, 3)
+            hit = (grid.clearance(arc[..., :2].reshape(-1, 2)) < state.robot_radius).reshape(arc.shape[:2])
+            collided = hit.any(axis=0)
+            # a particle whose arc hits a wall stops at its last free sample
+            first_hit = np.where(collided, hit.argmax(axis=0), len(t))
+            stop = np.clip(first_hit - 1, 0, len(t) - 1)
+            end = np.where((first_hit == 0)[:, None], start, arc[stop, np.arange(len(start))])
+            z = pred.ranges(end)  # (S, B)
+            loglik = pred.tempering * pred.log_density(z[:, None, :], z[None, :, :]).sum(axis=2)  # (truth, particle)
+            for cid, seen in pred.seen(arc[..., :2]).items():
+                seen &= ~hit
+                frames = seen.sum(axis=0) * (self.horizon / len(t)) * 10.0  # ~10 Hz frames in view
+                any_seen = frames > 0
+                # truth seen: positive detection at its position; truth unseen: negative on the others
+                where = arc[:, :, :2][np.clip(seen.argmax(axis=0), 0, len(t) - 1), np.arange(len(start))]
+                d2 = np.sum((where[:, None, :] - where[None, :, :]) ** 2, axis=2)
+                s2 = pred.sigma_det[cid] ** 2
+                pos = np.logaddexp(math.log(0.95) - 0.5 * d2 / s2, math.log(0.05 * 1e-2))
+                neg = frames[None, :] * math.log(pred.p_miss[cid])
+                loglik += np.where(any_seen[:, None], np.where(any_seen[None, :], pos, math.log(0.05 * 1e-2)), neg)
+            loglik -= loglik.max(axis=1, keepdims=True)
+            post = np.exp(loglik)
+            post /= post.sum(axis=1, keepdims=True)
+            h = _histogram_entropy(end, post, c.entropy_bin_xy, c.entropy_bin_theta)
+            out[k] = float(h.mean()) + self.collision_cost * float(collided.mean())
+        return out
+
+
+# ====================================================================== the target-point planner
+class LookAheadPlanner(BeliefNavigator):
+    """Target-point planning on the belief's hypotheses (Fox, Burgard and Thrun 1998's
+    target points, with the paper's cameras as the strongest evidence) — the strongest scripted
+    baseline.
+
+    Every ``replan_s`` (or when the believed pose jumps, the robot stalls or the target is
+    reached):
+
+    1. the belief's modes (:func:`agents.navigation.hypotheses`): up to ``modes`` hypotheses
+       x_k with masses π_k; the heaviest, x_1, is the frame the robot drives in;
+    2. a Dijkstra search on the clearance grid from x_1 gives every reachable target g and its
+       path; a target is a *relative* motion: under hypothesis k the same motion ends at
+       T_k(g) = x_k ⊕ (x_1⁻¹ ⊕ g) and follows the transformed path;
+    3. for each target (a 0.5 m lattice) and each pair (truth t, hypothesis k) the planner
+       predicts with the robot's models whether they will be told apart: a camera view
+       entered on the way under t or under k (positive detection on one, negative on the
+       other — positions differ, so even twin paths through the same view separate), a wall
+       in the way under exactly one of them, and the laser's expected log-likelihood ratio at
+       the target (expected scans at T_t(g) and T_k(g), the filter's beam model);
+    4. the target's score is the expected entropy of the hypotheses afterwards,
+       Σ_t π_t H(π · exp(−separation_t)), plus ``time_cost`` nats per second of travel and
+       ``risk_cost`` times the mass of hypotheses under which its path hits a wall; the laser's
+       separation counts with ``laser_weight`` (one expected scan at the target over-claims
+       what a noisy, tempered filter will make of it, and the scans on the way already were
+       counted where the robot stands), and targets nearer than ``min_travel_m`` are
+       penalised (what the laser shows here it is showing already);
+    5. the best target's path is followed by pure pursuit from x_1, through the laser shield.
+
+    The hypotheses are the belief's modes *and* the laser's aliases of the current scan (see
+    :meth:`hypotheses`): the filter's 400 particles often collapse onto the wrong one of two
+    twin rooms within two seconds, and a planner that trusted them would never go and check.
+    With a single hypothesis left (the belief may still be wide, or confidently wrong), the
+    target is the nearest camera view — a positive detection tightens it, a negative one
+    exposes a wrong belief.
+    """
+
+    name = "lookahead"
+
+    def __init__(
+        self,
+        env: gym.Env,
+        modes: int = 8,
+        beams: int = 24,
+        lattice_m: float = 0.5,
+        max_travel_m: float = 14.0,
+        time_cost: float = 0.015,
+        risk_cost: float = 0.5,
+        replan_s: float = 2.5,
+        camera_separation: float = 6.0,
+        wall_separation: float = 3.0,
+        alias_mass: float = 0.3,
+        alias_window: float = 2.5,
+        laser_weight: float = 0.3,
+        min_travel_m: float = 1.5,
+    ) -> None:
+        super().__init__(env)
+        self.laser_weight = laser_weight
+        self.min_travel_m = min_travel_m
+        self.alias_mass = alias_mass
+        self.alias_window = alias_window
+        self._alias_poses: NDArray[np.float64] | None = None
+        state = env.unwrapped.robot_state()
+        self.modes = modes
+        self.beams = beams
+        self.max_travel_m = max_travel_m
+        self.time_cost = time_cost
+        self.risk_cost = risk_cost
+        self.replan_s = replan_s
+        self.camera_separation = camera_separation
+        self.wall_separation = wall_separation
+        self._predictor: _Predictor | None = None
+        cg = self.costs
+        stride = max(1, round(lattice_m / cg.resolution))
+        rows, cols = cg.shape
+        lattice = np.zeros(cg.shape, dtype=bool)
+        lattice[stride // 2 :: stride, stride // 2 :: stride] = True
+        self._lattice = np.flatnonzero(lattice.reshape(-1) & cg.passable)
+        # the calibrated views on the planning grid: any camera would see the marker there
+        seen = np.zeros(rows * cols, dtype=bool)
+        for model in state.cameras.values():
+            seen |= model.sees(cg.centres_flat)
+        self._view_cells = seen
+        self._passable = cg.passable
+        self.target: NDArray[np.float64] | None = None
+        self.last_plan: dict[str, Any] = {}
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self.target = None
+        self.last_plan = {}
+
+    def info(self) -> dict[str, Any]:
+        return dict(self.last_plan)
+
+    def command(self, observation: Any, state: RobotState) -> tuple[float, float]:
+        pose = self.believed_pose(state)
+        if self.needs_plan(state, pose, self.replan_s):
+            if self._predictor is None:
+                self._predictor = _Predictor(state, self.beams)
+            path = self.plan(state)
+            self.follow(path, state)
+        return self.pursue(pose)
+
+    # ------------------------------------------------------------------ planning
+    def plan(self, state: RobotState) -> NDArray[np.float64]:
+        hyp = self.hypotheses(state)
+        if len(hyp.mass) == 0:
+            return np.zeros((0, 2))
+        x1 = hyp.poses[0]
+        tree = self.costs.dijkstra(x1[:2], max_cost=self.max_travel_m)
+        if len(hyp.mass) == 1:
+            goal = self._nearest_view(tree)
+            self.last_plan = {
+                "hypotheses": 1,
+                "target": None if goal is None else self.costs.centres_flat[goal].tolist(),
+            }
+            return tree.path_to(goal) if goal is not None else np.zeros((0, 2))
+        scores, goals = self.score_targets(state, hyp, tree)
+        best = int(np.argmin(scores))
+        goal = int(goals[best])
+        self.target = self.costs.centres_flat[goal]
+        self.last_plan = {
+            "hypotheses": len(hyp.mass),
+            "top_mass": float(hyp.mass[0]),
+            "target": self.target.tolist(),
+            "score": float(scores[best]),
+        }
+        return tree.path_to(goal)
+
+    def hypotheses(self, state: RobotState) -> Hypotheses:
+        """The belief's modes, plus the laser's *aliases* of the current scan: poses of the map
+        (a 0.3 m × 15° lattice) where the robot's beam model explains the scan about as well as
+        at the best one, and which no mode of the belief covers. Why: 400 particles collapse
+        within seconds onto one of the office's twin rooms, often the wrong one, and a planner
+        that believed them would never look for the camera that tells the twins apart. The
+        aliases share ``alias_mass`` of the plan's prior, in proportion to their likelihood."""
+        hyp = hypotheses(state.particles, state.weights, max_modes=self.modes)
+        if state.scan is None or self.alias_mass <= 0 or len(hyp.mass) >= self.modes:
+            return hyp
+        pred = self._predictor
+        if self._alias_poses is None:
+            cg = self.costs
+            lattice = np.zeros(cg.shape, dtype=bool)
+            step = max(1, round(0.3 / cg.resolution))
+            lattice[step // 2 :: step, step // 2 :: step] = True
+            cells = cg.centres_flat[lattice.reshape(-1) & cg.passable]
+            th = np.linspace(-math.pi, math.pi, 24, endpoint=False)
+            self._alias_poses = np.c_[np.repeat(cells, th.size, axis=0), np.tile(th, cells.shape[0])]
+        scan = state.scan
+        idx = np.round(np.linspace(0, len(scan.ranges) - 1, pred.angles.size)).astype(np.int64)
+        z = np.minimum(np.asarray(scan.ranges, dtype=np.float64)[idx], pred.range_max)
+        loglik = pred.tempering * pred.log_density(z[None, :], pred.ranges(self._alias_poses), sigma=0.3).sum(axis=1)
+        keep = loglik >= loglik.max() - self.alias_window
+        cand, w = self._alias_poses[keep], np.exp(loglik[keep] - loglik.max())
+        alias = hypotheses(cand, w, max_modes=2 * self.modes, min_mass=0.0)
+        near = np.hypot(*(alias.poses[:, None, :2] - hyp.poses[None, :, :2]).transpose(2, 0, 1)) <= 1.0
+        near &= np.abs(wrap(alias.poses[:, None, 2] - hyp.poses[None, :, 2])) <= math.radians(45.0)
+        new = ~near.any(axis=1)
+        if not new.any():
+            return hyp
+        extra = np.flatnonzero(new)[: self.modes - len(hyp.mass)]
+        share = alias.mass[extra] / alias.mass[extra].sum()
+        mass = np.r_[hyp.mass / hyp.mass.sum() * (1.0 - self.alias_mass), self.alias_mass * share]
+        return Hypotheses(np.vstack([hyp.poses, alias.poses[extra]]), mass, hyp.labels)
+
+    def _nearest_view(self, tree: ShortestPaths) -> int | None:
+        reach = np.flatnonzero(np.isfinite(tree.dist) & self._view_cells)
+        if reach.size == 0:
+            return None
+        # a little inside the view (not its first cell): the path follows on through it
+        d = tree.dist[reach]
+        return int(reach[np.argmin(np.abs(d - (d.min() + 1.0)))])
+
+    def score_targets(
+        self, state: RobotState, hyp: Any, tree: ShortestPaths
+    ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        """(C,) scores of the lattice targets reachable under the heaviest hypothesis, and their cells."""
+        pred = self._predictor
+        cg = self.costs
+        goals = self._lattice[np.isfinite(tree.dist[self._lattice])]
+        if goals.size == 0:
+            return np.zeros(1), np.array([tree.start])
+        pi = hyp.mass / hyp.mass.sum()
+        k_modes = len(pi)
+        x1 = hyp.poses[0]
+        # the motion to each cell, relative to x1, mapped into every hypothesis' frame
+        cells = cg.centres_flat
+        rel = relative(x1, np.c_[cells, np.zeros(len(cells))])  # (n, 3)
+        parent = tree.parent
+        arrive = np.where(parent >= 0, parent, np.arange(len(cells)))
+        heading = np.arctan2(*(cells - cells[arrive]).T[::-1])  # arrival direction at each cell
+        cam_any = np.zeros((k_modes, goals.size), dtype=bool)
+        wall_any = np.zeros((k_modes, goals.size), dtype=bool)
+        end_poses = np.zeros((k_modes, goals.size, 3))
+        for k in range(k_modes):
+            xy_k = compose(hyp.poses[k], rel)[:, :2]
+            idx = cg.cell_of(xy_k)
+            in_view = self._view_cells[idx]
+            wall = ~self._passable[idx]
+            cam_any[k] = propagate_any(in_view, parent, tree.order)[goals]
+            wall_any[k] = propagate_any(wall, parent, tree.order)[goals]
+            g_rel = np.c_[rel[goals, :2], wrap(heading[goals] - x1[2])]
+            end_poses[k] = compose(hyp.poses[k], g_rel)
+        z = pred.ranges(end_poses.reshape(-1, 3)).reshape(k_modes, goals.size, -1)  # (K, C, B)
+        # expected log-likelihood ratio of truth t against hypothesis k at the target (≥ 0)
+        own = pred.log_density(z, z).sum(axis=2)  # (K, C)
+        cross = pred.log_density(z[:, None], z[None, :]).sum(axis=3)  # (t, k, C)
+        sep = self.laser_weight * pred.tempering * np.maximum(own[:, None, :] - cross, 0.0)
+        sep += self.camera_separation * (cam_any[:, None, :] | cam_any[None, :, :])
+        sep += self.wall_separation * (wall_any[:, None, :] ^ wall_any[None, :, :])
+        eye = np.eye(k_modes, dtype=bool)[:, :, None]
+        sep = np.where(eye, 0.0, sep)
+        logpost = np.log(pi)[None, :, None] - sep  # (t, k, C)
+        logpost -= logpost.max(axis=1, keepdims=True)
+        post = np.exp(logpost)
+        post /= post.sum(axis=1, keepdims=True)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            h = -np.sum(np.where(post > 0, post * np.log(post), 0.0), axis=1)  # (t, C)
+        expected = pi @ h
+        travel = tree.dist[goals] / max(self.speed, 1e-6)
+        risk = pi @ wall_any
+        score = expected + self.time_cost * travel + self.risk_cost * risk
+        # What the laser shows where the robot stands it is showing already: go somewhere.
+        score = np.where(tree.dist[goals] < self.min_travel_m, score + 1.0, score)
+        return score, goals
+
+
+# ====================================================================== calibration
+class ZigZagPolicy(ScriptedPolicy):
+    """The paper's zig-zag calibration drive (:class:`agents.zigzag.ZigZagCalibrator`) for
+    ``CoopMCL-Calibrate-v0``: it approaches along the scenario's first path until the camera
+    being calibrated (the task's camera) detects the robot, then sweeps its view. The pose is
+    the filter's weighted mean (position tracking: the belief is unimodal); ``detected`` is the
+    camera's report of this step; the pairs steering later sweeps are the robot's own
+    (``robot_state().task["collector"]``). Commands go through the laser shield, which keeps
+    the robot off the walls of camera 1's 2 m corridor where the sweep's legs and turns run
+    close to them."""
+
+    name = "zigzag"
+
+    def __init__(self, env: gym.Env, config: ZigZagConfig | None = None) -> None:
+        super().__init__(env, shield=None)
+        state = env.unwrapped.robot_state()
+        self.config = config
+        self.approach = next(iter(state.paths.values())) if state.paths else None
+        self.grid = state.grid
+        self.radius = state.robot_radius
+        self.driver: ZigZagCalibrator | None = None
+        self._collector: Any = None
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self.driver = None
+        self._collector = None
+
+    def command(self, observation: Any, state: RobotState) -> tuple[float, float]:
+        camera = state.task.get("camera")
+        collector = state.task.get("collector")
+        if camera is None:
+            raise ValueError("zigzag: the env has no camera to calibrate (use CoopMCL-Calibrate-v0)")
+        if self.driver is None or collector is not self._collector:
+            self._collector = collector
+            self.driver = ZigZagCalibrator(
+                self.grid,
+                approach_path=self.approach,
+                collector=collector,
+                config=self.config,
+                robot_radius=self.radius,
+            )
+        w = state.weights / state.weights.sum()
+        mean = np.array(
+            [
+                w @ state.particles[:, 0],
+                w @ state.particles[:, 1],
+                math.atan2(w @ np.sin(state.particles[:, 2]), w @ np.cos(state.particles[:, 2])),
+            ]
+        )
+        detected = camera in state.frames_now and state.detections.get(camera) is not None
+        return self.driver.command(mean, detected)
+
+
+for _policy in (RandomWalk, WallFollower, PathFollower, EntropyGreedy, LookAheadPlanner, ZigZagPolicy):
+    register_policy(_policy.name, _policy)

@@ -1,0 +1,145 @@
+"""``coopmcl evaluate``: its statistics on hand-made episode records, an end-to-end run, bad input."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+import pytest
+
+from train import evaluate
+
+
+def _record(policy: str, seed: int, t: float | None, collisions: int = 0, error: float = 0.1) -> dict:
+    end = 60.0 if t is None else t
+    times = [float(k) for k in range(int(end) + 1)]
+    return {
+        "policy": policy,
+        "env": "CoopMCL-Localize-v0",
+        "seed": seed,
+        "success": t is not None,
+        "terminated": t is not None,
+        "time_s": end,
+        "time_to_success_s": math.inf if t is None else t,
+        "final_pose_error_m": error,
+        "final_heading_error_deg": 1.0,
+        "final_sample_error_m": error,
+        "collisions": collisions,
+        "wall_collisions": collisions,
+        "person_collisions": 0,
+        "steps": int(end * 10),
+        "times": times,
+        "sample_error": [max(5.0 - k, 0.2) for k in range(len(times))],
+        "wall_s": 1.0,
+    }
+
+
+def test_summary_statistics_on_known_records():
+    # 10 episodes: 7 successes at 1..7 s, 3 censored (never localized, ∞).
+    records = [_record("a", s, float(s + 1)) for s in range(7)] + [_record("a", s, None) for s in range(7, 10)]
+    entry = evaluate.summarise(records)["a @ CoopMCL-Localize-v0"]
+    assert entry["episodes"] == 10
+    assert entry["success_rate"]["estimate"] == pytest.approx(0.7)
+    # Wilson 95 % interval of 7/10: [0.3968, 0.8922]
+    assert entry["success_rate"]["low"] == pytest.approx(0.3968, abs=1e-3)
+    assert entry["success_rate"]["high"] == pytest.approx(0.8922, abs=1e-3)
+    # sorted times 1..7, ∞, ∞, ∞: median (5 + 6) / 2; for n = 10 the 95 % interval is [x(1), x(8)] (0-based 1, 8)
+    tl = entry["time_to_success_s"]
+    assert tl["estimate"] == pytest.approx(5.5)
+    assert tl["low"] == 2.0 and math.isinf(tl["high"])
+    assert entry["final_pose_error_m"]["estimate"] == pytest.approx(0.1)
+
+
+def test_censored_majority_gives_an_infinite_median():
+    records = [_record("b", 0, 3.0)] + [_record("b", s, None) for s in range(1, 4)]
+    assert math.isinf(evaluate.summarise(records)["b @ CoopMCL-Localize-v0"]["time_to_success_s"]["estimate"])
+
+
+def test_mean_curve_carries_the_last_value_forward():
+    short = _record("c", 0, 2.0)  # ends at 2 s with error 3.0
+    long = _record("c", 1, None)
+    curve = evaluate.mean_curve([short, long], 5.0)
+    assert curve["t"] == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
+    assert curve["mean"][4] == pytest.approx((3.0 + 1.0) / 2)
+    assert curve["low"][0] <= curve["mean"][0] <= curve["high"][0]
+
+
+def test_wilson_interval_edges():
+    assert evaluate.wilson_interval(0, 20)[0] == 0.0
+    assert evaluate.wilson_interval(20, 20)[1] == 1.0
+    low, high = evaluate.wilson_interval(10, 20)
+    assert low == pytest.approx(1 - high)
+
+
+def _args(**kw) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    evaluate.add_parser(parser.add_subparsers())
+    argv = ["evaluate"]
+    for key, value in kw.items():
+        argv += [f"--{key.replace('_', '-')}", str(value)]
+    return parser.parse_args(argv)
+
+
+def test_end_to_end_two_episodes(tmp_path, capsys):
+    out = tmp_path / "eval.json"
+    config = json.dumps({"time_limit": 6.0, "particles": 200})
+    code = evaluate.run(
+        _args(
+            policy="random-walk,lookahead",
+            env="CoopMCL-Localize-v0",
+            config=config,
+            episodes=2,
+            seed=0,
+            json=str(out),
+            plots=str(tmp_path / "plots"),
+        )
+    )
+    assert code == 0
+    report = json.loads(out.read_text())
+    assert report["episodes_finished"] == 4 and not report["interrupted"]
+    for name in ("random-walk @ CoopMCL-Localize-v0", "lookahead @ CoopMCL-Localize-v0"):
+        entry = report["summary"][name]
+        assert entry["episodes"] == 2 and entry["seeds"] == [0, 1]
+        assert 0.0 <= entry["success_rate"]["estimate"] <= 1.0
+    assert (tmp_path / "plots" / "sample_error_CoopMCL-Localize-v0.png").stat().st_size > 0
+    assert (tmp_path / "eval.json.episodes.jsonl").read_text().count("\n") == 4
+    assert "median time" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("kw", "message"),
+    [
+        ({"policy": "nope"}, r"--policy: unknown \['nope'\]; choose from .*lookahead"),
+        ({"policy": "lookahead", "env": "CoopMCL-Nope-v0"}, r"--env: unknown .*CoopMCL-Localize-v0"),
+        ({"policy": "lookahead", "episodes": 0}, r"--episodes must be >= 1"),
+        ({"policy": "lookahead", "jobs": 0}, r"--jobs must be >= 1"),
+        ({"policy": "lookahead", "config": "{not json"}, r"--config: not valid JSON"),
+        ({"policy": "lookahead", "config": '{"partcles": 10}'}, r"did you mean 'particles'"),
+    ],
+)
+def test_bad_input_is_a_clear_error(kw, message):
+    with pytest.raises(SystemExit, match=message):
+        evaluate.run(_args(**kw))
+
+
+def test_unwritable_output_folder_is_a_clear_error(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    with pytest.raises(SystemExit, match=r"--plots .*cannot write"):
+        evaluate.run(_args(policy="lookahead", episodes=1, plots=str(blocker / "sub")))
+
+
+def test_interrupt_keeps_the_finished_episodes(monkeypatch):
+    calls = {"n": 0}
+
+    def fake(task):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return _record(task[0], task[2], 2.0)
+
+    monkeypatch.setattr(evaluate, "_task", fake)
+    report = evaluate.evaluate(["a"], ["CoopMCL-Localize-v0"], None, 5, 0, 1)
+    assert report["interrupted"] and report["episodes_finished"] == 2
+    assert report["summary"]["a @ CoopMCL-Localize-v0"]["episodes"] == 2

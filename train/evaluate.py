@@ -1,0 +1,419 @@
+"""``coopmcl evaluate``: score policies on environments over seeded episodes, paired across policies.
+
+Every policy runs on every env for the same seeds S … S+N−1 (a paired comparison: policy A and
+policy B meet the same start poses, people and sensor noise up to where their actions differ),
+in ``--jobs`` spawned processes, with a progress bar. Per (policy, env) it reports:
+
+* the success rate (``info["is_success"]`` at the episode's end) with a 95 % Wilson interval;
+* the median time to localize with the distribution-free 95 % interval
+  (:func:`train.statistics.median_ci`); an episode that never succeeds counts as ∞ (censored,
+  not dropped), so a policy that fails often cannot look fast;
+* the final pose error (mean and t interval), collisions (total and per episode), and, for
+  ``CoopMCL-Calibrate-v0``, the floor RMS of the calibration, the pairs and the time;
+* the paper's sample error over time (the weighted mean distance of the particles from the true
+  position, once a second; after an episode ends its last value is carried forward), as a mean
+  curve with its 95 % band — plotted per env in ``--plots DIR``.
+
+Output: a table on the terminal, ``--json PATH`` (the figures and every episode's record) and
+``--plots DIR``. Episodes are written to ``<json>.episodes.jsonl`` as they finish when ``--json``
+names a file, and Ctrl-C reports the episodes already finished.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import multiprocessing
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from train.reporting import add_json_option, emit, format_table
+from train.statistics import mean_ci, median_ci
+
+RECORD_EVERY_S = 1.0
+
+
+# ---------------------------------------------------------------------- one episode
+def run_episode(policy_name: str, env_id: str, seed: int, config: dict[str, Any] | None = None) -> dict[str, Any]:
+    """One seeded episode of ``policy_name`` on ``env_id``; the record of :func:`summarise`.
+
+    The env is reset with ``seed`` and the policy with the same seed (its own Generator), so the
+    record is reproducible. Truth is read from ``info`` only, to score.
+    """
+    import gymnasium as gym
+
+    from agents.base import make_policy
+
+    started = time.perf_counter()
+    env = gym.make(f"coopmcl_env:{env_id}", config=config or None)
+    try:
+        policy = make_policy(policy_name, env)
+        obs, info = env.reset(seed=seed)
+        policy.reset(seed)
+        base = env.unwrapped
+        times, sample_error = [0.0], [float(info["sample_error_m"])]
+        next_record = RECORD_EVERY_S
+        terminated = truncated = False
+        steps = 0
+        person_contacts = 0
+        while not (terminated or truncated):
+            state = base.robot_state() if policy.uses_robot_state else None
+            obs, _, terminated, truncated, info = env.step(policy.act(obs, state))
+            steps += 1
+            if info["collided"] and _touching_person(base):
+                person_contacts += 1
+            if info["time_s"] + 1e-9 >= next_record:
+                times.append(round(float(info["time_s"]), 6))
+                sample_error.append(float(info["sample_error_m"]))
+                next_record += RECORD_EVERY_S
+        if times[-1] < float(info["time_s"]) - 1e-9:  # the last step, between two records
+            times.append(round(float(info["time_s"]), 6))
+            sample_error.append(float(info["sample_error_m"]))
+        success = bool(info["is_success"])
+        record: dict[str, Any] = {
+            "policy": policy_name,
+            "env": env_id,
+            "seed": int(seed),
+            "success": success,
+            "terminated": bool(terminated),
+            "time_s": float(info["time_s"]),
+            "time_to_success_s": float(info["time_s"]) if success else math.inf,
+            "final_pose_error_m": float(info["pose_error_m"]),
+            "final_heading_error_deg": float(info["heading_error_deg"]),
+            "final_sample_error_m": float(info["sample_error_m"]),
+            "collisions": int(info["collisions"]),
+            "wall_collisions": int(info["collisions"]) - person_contacts,
+            "person_collisions": person_contacts,
+            "steps": steps,
+            "times": times,
+            "sample_error": sample_error,
+            "wall_s": 0.0,
+        }
+        for key in ("floor_rms_m", "pairs", "calibrated", "lost", "camera", "reprojection_rms_px"):
+            if key in info:
+                record[key] = info[key]
+        record["wall_s"] = round(time.perf_counter() - started, 3)
+        return record
+    finally:
+        env.close()
+
+
+def _touching_person(env: Any, slack: float = 0.05) -> bool:
+    """Scoring only (truth): whether a contact of this step was with a person, not a wall — a
+    walker that yields too late can touch a robot that did nothing wrong, a wall cannot."""
+    people = getattr(env.world, "people", None)
+    if people is None or len(people) == 0:
+        return False
+    xy = env.world.true_pose[:2]
+    gap = np.hypot(*(people.positions - xy).T) - people.radii - env.world.config.robot.radius
+    return bool(np.min(gap) <= slack)
+
+
+def _task(args: tuple[str, str, int, dict[str, Any] | None]) -> dict[str, Any]:
+    return run_episode(*args)
+
+
+# ---------------------------------------------------------------------- statistics
+def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion (sound at 0 % and 100 %, unlike Wald's)."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def mean_curve(records: list[dict[str, Any]], horizon_s: float) -> dict[str, list[float]]:
+    """Mean sample error per second over episodes (an episode's value at its last step carried
+    forward after it ends) with the 95 % t band."""
+    grid = np.arange(0.0, horizon_s + 1e-9, RECORD_EVERY_S)
+    rows = []
+    for r in records:
+        t = np.asarray(r["times"], dtype=np.float64)
+        e = np.asarray(r["sample_error"], dtype=np.float64)
+        idx = np.clip(np.searchsorted(t, grid + 1e-6, side="right") - 1, 0, len(t) - 1)
+        rows.append(e[idx])
+    values = np.asarray(rows)
+    mean, low, high = [], [], []
+    for column in values.T:
+        ci = mean_ci(column)
+        mean.append(ci.estimate)
+        low.append(ci.low)
+        high.append(ci.high)
+    return {"t": grid.tolist(), "mean": mean, "low": low, "high": high}
+
+
+def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per (policy, env) figures of a list of episode records (see the module docstring)."""
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in records:
+        groups.setdefault((r["policy"], r["env"]), []).append(r)
+    out: dict[str, Any] = {}
+    for (policy, env_id), mine in sorted(groups.items()):
+        mine = sorted(mine, key=lambda r: r["seed"])
+        n = len(mine)
+        wins = sum(r["success"] for r in mine)
+        low, high = wilson_interval(wins, n)
+        entry: dict[str, Any] = {
+            "policy": policy,
+            "env": env_id,
+            "episodes": n,
+            "seeds": [r["seed"] for r in mine],
+            "success_rate": {"estimate": wins / n, "low": low, "high": high, "n": n},
+            "time_to_success_s": median_ci([r["time_to_success_s"] for r in mine]).as_dict(),
+            "final_pose_error_m": mean_ci([r["final_pose_error_m"] for r in mine]).as_dict(),
+            "collisions_total": int(sum(r["collisions"] for r in mine)),
+            "collisions_per_episode": float(np.mean([r["collisions"] for r in mine])),
+            "episodes_with_collisions": int(sum(r["collisions"] > 0 for r in mine)),
+            "wall_collisions_total": int(sum(r.get("wall_collisions", r["collisions"]) for r in mine)),
+            "person_collisions_total": int(sum(r.get("person_collisions", 0) for r in mine)),
+            "sample_error_curve": mean_curve(mine, max(max(r["time_s"] for r in mine), RECORD_EVERY_S)),
+            "wall_s": float(sum(r["wall_s"] for r in mine)),
+        }
+        rms = [r["floor_rms_m"] for r in mine if r.get("floor_rms_m") is not None]
+        if any("pairs" in r for r in mine):
+            entry["calibrated"] = int(sum(bool(r.get("calibrated")) for r in mine))
+            entry["floor_rms_m"] = mean_ci(rms).as_dict() if rms else None
+            entry["floor_rms_max_m"] = max(rms) if rms else None
+            entry["pairs"] = mean_ci([r.get("pairs", 0) for r in mine]).as_dict()
+        out[f"{policy} @ {env_id}"] = entry
+    return out
+
+
+def table_rows(summary: dict[str, Any]) -> list[dict[str, Any]]:
+    def fmt(x: float) -> str:
+        return "∞" if math.isinf(x) else f"{x:.1f}"
+
+    rows = []
+    for entry in summary.values():
+        sr, tl, fe = entry["success_rate"], entry["time_to_success_s"], entry["final_pose_error_m"]
+        row = {
+            "policy": entry["policy"],
+            "env": entry["env"],
+            "n": entry["episodes"],
+            "success": f"{sr['estimate']:.0%} [{sr['low']:.0%}, {sr['high']:.0%}]",
+            "median time (s) [95% CI]": f"{fmt(tl['estimate'])} [{fmt(tl['low'])}, {fmt(tl['high'])}]",
+            "final error (m)": f"{fe['estimate']:.2f} ± {max(fe['high'] - fe['estimate'], 0):.2f}",
+            "collisions wall/person": f"{entry['wall_collisions_total']}/{entry['person_collisions_total']} "
+            f"({entry['episodes_with_collisions']} ep)",
+        }
+        if entry.get("floor_rms_m"):
+            row["floor RMS (cm)"] = (
+                f"{100 * entry['floor_rms_m']['estimate']:.2f} (max {100 * entry['floor_rms_max_m']:.2f})"
+            )
+            row["pairs"] = f"{entry['pairs']['estimate']:.0f}"
+        rows.append(row)
+    return rows
+
+
+# ---------------------------------------------------------------------- the job
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("evaluate", help="score policies on environments over seeded episodes")
+    parser.add_argument("--policy", required=True, help="policy name(s), comma-separated (see --list)")
+    parser.add_argument("--env", default="CoopMCL-Localize-v0", help="env id(s), comma-separated")
+    parser.add_argument("--config", default=None, help="JSON object merged into every env's config")
+    parser.add_argument("--episodes", type=int, default=50, help="episodes per policy and env (default 50)")
+    parser.add_argument("--seed", type=int, default=0, help="first seed (episodes use seed … seed+N−1)")
+    parser.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    parser.add_argument("--plots", default=None, metavar="DIR", help="write the sample-error plots into DIR")
+    add_json_option(parser)
+    parser.set_defaults(run=run)
+
+
+def parse_request(args: argparse.Namespace) -> tuple[list[str], list[str], dict[str, Any] | None]:
+    """Validated policy names, env ids and config; a SystemExit with a message otherwise."""
+    from agents.base import available_policies
+    from coopmcl_env.registration import ENV_SPECS
+
+    known = available_policies()
+    policies = [p.strip() for p in str(args.policy).split(",") if p.strip()]
+    bad = [p for p in policies if p not in known]
+    if bad or not policies:
+        raise SystemExit(f"--policy: unknown {bad or policies}; choose from {', '.join(known)}")
+    envs = [e.strip().removeprefix("coopmcl_env:") for e in str(args.env).split(",") if e.strip()]
+    bad = [e for e in envs if e not in ENV_SPECS]
+    if bad or not envs:
+        raise SystemExit(f"--env: unknown {bad or envs}; choose from {', '.join(ENV_SPECS)}")
+    if args.episodes < 1:
+        raise SystemExit(f"--episodes must be >= 1, got {args.episodes}")
+    if args.jobs < 1:
+        raise SystemExit(f"--jobs must be >= 1, got {args.jobs}")
+    config = None
+    if args.config:
+        try:
+            config = json.loads(args.config)
+        except json.JSONDecodeError as exc:
+            raise SystemExit(f"--config: not valid JSON ({exc})") from exc
+        if not isinstance(config, dict):
+            raise SystemExit("--config: must be a JSON object")
+    # Each env must accept the config (unknown keys refused with a suggestion) before any worker starts.
+    for env_id in envs:
+        entry, variant = ENV_SPECS[env_id]
+        module, name = entry.split(":")
+        try:
+            getattr(importlib.import_module(module), name).configure(config, variant)
+        except ValueError as exc:
+            raise SystemExit(f"--config for {env_id}: {exc}") from exc
+    return policies, envs, config
+
+
+def _writable_dir(path: str, option: str) -> Path:
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise SystemExit(f"{option} {path}: cannot write there ({exc.strerror or exc})") from exc
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    policies, envs, config = parse_request(args)
+    plots = _writable_dir(args.plots, "--plots") if args.plots else None
+    log_path = None
+    if args.json and args.json != "-":
+        target = Path(args.json)
+        _writable_dir(str(target.parent), "--json")
+        log_path = target.with_name(target.name + ".episodes.jsonl")
+    report = evaluate(policies, envs, config, args.episodes, args.seed, args.jobs, log_path)
+    if plots is not None and report["episodes"]:
+        draw_curves(report, plots)
+        report["plots"] = str(plots)
+    rows = table_rows(report["summary"])
+    columns = ["policy", "env", "n", "success", "median time (s) [95% CI]", "final error (m)", "collisions wall/person"]
+    if any("floor RMS (cm)" in r for r in rows):
+        columns += ["floor RMS (cm)", "pairs"]
+    table = format_table(rows, columns)
+    table += f"\n{report['episodes_finished']} episodes in {report['wall_s']:.0f} s wall time ({args.jobs} jobs)"
+    if report["interrupted"]:
+        table += f"\nINTERRUPTED: {report['episodes_finished']} of {report['episodes_planned']} episodes finished"
+    emit(_strict_json(report), table, args.json)
+    return 130 if report["interrupted"] else 0
+
+
+def evaluate(
+    policies: list[str],
+    envs: list[str],
+    config: dict[str, Any] | None,
+    episodes: int,
+    seed: int,
+    jobs: int,
+    log_path: Path | None = None,
+) -> dict[str, Any]:
+    """Run every (policy, env, seed) episode; the report (also after Ctrl-C: the finished ones)."""
+    started = time.perf_counter()
+    tasks = [(p, e, s, config) for s in range(seed, seed + episodes) for e in envs for p in policies]
+    records: list[dict[str, Any]] = []
+    interrupted = False
+    log = log_path.open("w") if log_path is not None else None
+    bar = _progress(len(tasks))
+
+    def keep(record: dict[str, Any]) -> None:
+        records.append(record)
+        if log is not None:
+            log.write(json.dumps(_strict_json(record)) + "\n")
+            log.flush()
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix_str(f"{record['policy']} seed {record['seed']}: {'ok' if record['success'] else 'fail'}")
+
+    try:
+        if jobs == 1:
+            for task in tasks:
+                keep(_task(task))
+        else:
+            context = multiprocessing.get_context("spawn")  # numba's threads do not survive fork
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+                futures = [pool.submit(_task, task) for task in tasks]
+                try:
+                    for future in as_completed(futures):
+                        keep(future.result())
+                except KeyboardInterrupt:
+                    for future in futures:
+                        future.cancel()
+                    raise
+    except KeyboardInterrupt:
+        interrupted = True
+        print(f"\ninterrupted: reporting the {len(records)} finished episodes", file=sys.stderr)
+    finally:
+        if log is not None:
+            log.close()
+        if bar is not None:
+            bar.close()
+    records.sort(key=lambda r: (r["policy"], r["env"], r["seed"]))
+    return {
+        "policies": policies,
+        "envs": envs,
+        "config": config,
+        "seeds": [seed, seed + episodes - 1],
+        "episodes_planned": len(tasks),
+        "episodes_finished": len(records),
+        "interrupted": interrupted,
+        "wall_s": round(time.perf_counter() - started, 1),
+        "summary": summarise(records) if records else {},
+        "episodes": records,
+    }
+
+
+def _progress(total: int) -> Any:
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover - tqdm is a dependency
+        return None
+    return tqdm(total=total, desc="episodes", unit="ep", file=sys.stderr)
+
+
+def draw_curves(report: dict[str, Any], out: Path) -> list[Path]:
+    """One plot per env: each policy's mean sample error over time with its 95 % band."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    for env_id in report["envs"]:
+        entries = [e for e in report["summary"].values() if e["env"] == env_id]
+        if not entries:
+            continue
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for entry in entries:
+            c = entry["sample_error_curve"]
+            ax.plot(c["t"], c["mean"], label=f"{entry['policy']} (n={entry['episodes']})")
+            ax.fill_between(c["t"], c["low"], c["high"], alpha=0.2)
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("sample error (m)")
+        ax.set_title(f"{env_id}: mean sample error, 95 % band")
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        path = out / f"sample_error_{env_id}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+    return written
+
+
+def _strict_json(value: Any) -> Any:
+    """JSON-safe: numpy to plain, inf/NaN to null (strict parsers reject Infinity)."""
+    if isinstance(value, dict):
+        return {str(k): _strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_strict_json(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _strict_json(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
