@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from train.reporting import add_json_option, emit, format_table
+from train.reporting import add_json_option, emit, format_table, strict_json
 from train.statistics import mean_ci, median_ci
 
 RECORD_EVERY_S = 1.0
@@ -297,7 +297,7 @@ def run(args: argparse.Namespace) -> int:
     table += f"\n{report['episodes_finished']} episodes in {report['wall_s']:.0f} s wall time ({args.jobs} jobs)"
     if report["interrupted"]:
         table += f"\nINTERRUPTED: {report['episodes_finished']} of {report['episodes_planned']} episodes finished"
-    emit(_strict_json(report), table, args.json)
+    emit(strict_json(report), table, args.json)
     return 130 if report["interrupted"] else 0
 
 
@@ -321,7 +321,7 @@ def evaluate(
     def keep(record: dict[str, Any]) -> None:
         records.append(record)
         if log is not None:
-            log.write(json.dumps(_strict_json(record)) + "\n")
+            log.write(json.dumps(strict_json(record)) + "\n")
             log.flush()
         if bar is not None:
             bar.update(1)
@@ -404,16 +404,3 @@ def draw_curves(report: dict[str, Any], out: Path) -> list[Path]:
     return written
 
 
-def _strict_json(value: Any) -> Any:
-    """JSON-safe: numpy to plain, inf/NaN to null (strict parsers reject Infinity)."""
-    if isinstance(value, dict):
-        return {str(k): _strict_json(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_strict_json(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _strict_json(value.tolist())
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value

@@ -72,7 +72,7 @@ def format_table(rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> str:
 def emit(report: dict[str, Any], table: str, json_target: str | None) -> None:
     """Print ``table`` (unless JSON goes to stdout) and write ``report`` as JSON where asked."""
     if json_target == "-":
-        json.dump(report, sys.stdout, indent=2, default=_jsonable)
+        json.dump(strict_json(report), sys.stdout, indent=2, allow_nan=False)
         sys.stdout.write("\n")
         return
     print(table)
@@ -80,19 +80,29 @@ def emit(report: dict[str, Any], table: str, json_target: str | None) -> None:
         path = Path(json_target)
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps(report, indent=2, default=_jsonable) + "\n")
+            path.write_text(json.dumps(strict_json(report), indent=2, allow_nan=False) + "\n")
         except OSError as exc:
             raise SystemExit(f"--json {json_target}: cannot write ({exc.strerror})") from exc
         print(f"figures written to {path}")
 
 
-def _jsonable(value: Any) -> Any:
+def strict_json(value: Any) -> Any:
+    """Plain JSON values: numpy scalars and arrays as numbers and lists, paths as strings, ``inf``
+    (a run that never settled) and NaN as ``null`` — strict parsers reject ``Infinity``."""
+    import math
+
     import numpy as np
 
-    if isinstance(value, np.generic):
-        return value.item()
+    if isinstance(value, dict):
+        return {str(k): strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v) for v in value]
     if isinstance(value, np.ndarray):
-        return value.tolist()
+        return strict_json(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
     if isinstance(value, Path):
         return str(value)
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from train.experiments import CONFIGURATIONS, robot_cameras, run_task
+from train.reporting import strict_json
 from train.statistics import mean_ci, median_ci, time_to_stay_below
 
 REPORT_TIMES = (5.0, 10.0, 20.0, 30.0)
@@ -284,7 +285,7 @@ def markdown(report: dict[str, Any]) -> str:
 def write_outputs(report: dict[str, Any], results: list[dict[str, Any]], out: Path) -> None:
     from train.reproduce_plots import draw_beliefs, draw_figure10
 
-    document = _strict_json({k: v for k, v in report.items() if k != "markdown"})
+    document = strict_json({k: v for k, v in report.items() if k != "markdown"})
     (out / "results.json").write_text(json.dumps(document, indent=2, allow_nan=False) + "\n")
     (out / "results.md").write_text(report["markdown"] + "\n")
     if results:
@@ -292,17 +293,3 @@ def write_outputs(report: dict[str, Any], results: list[dict[str, Any]], out: Pa
         draw_beliefs(out / "beliefs.png", results)
 
 
-def _strict_json(value: Any) -> Any:
-    """Plain JSON: numpy scalars and arrays as numbers and lists, ``inf`` (never settled) and NaN
-    as ``null`` — strict parsers reject ``Infinity``."""
-    if isinstance(value, dict):
-        return {str(k): _strict_json(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_strict_json(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _strict_json(value.tolist())
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
