@@ -33,6 +33,7 @@ import os
 import sys
 import time
 import zlib
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -40,6 +41,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from agents.navigation import LaserShield
 from agents.zigzag import ZigZagCalibrator, ZigZagConfig
 from coopmcl_env.assets import MAPS_DIR
 from coopmcl_env.world.appearance import DEFAULT_ROBOT
@@ -133,9 +135,16 @@ def self_calibrate(
     counters = {"frames": 0, "detections": 0, "collisions": 0}
     events: dict[str, float | None] = {"first_detection_s": None, "collector_full_s": None}
 
+    shield = LaserShield(radius=world.config.robot.radius)
+    recent_scans: deque[LaserScan] = deque(maxlen=3)
+
     def run_tick(v: float, w: float) -> list[tuple[CameraDetection, NDArray[np.float64]]]:
         """One world tick through the robot's pipeline; returns this tick's detections (all
-        frames, detected or not) with the robot's estimated pose at each frame's stamp."""
+        frames, detected or not) with the robot's estimated pose at each frame's stamp. The
+        zig-zag's command passes the laser shield first: a command the last scans show would
+        touch a wall is replaced by a turn toward the open side."""
+        if recent_scans and not bool(shield.safe([[v, w]], list(recent_scans))[0]):
+            v, w = 0.0, math.copysign(0.6, shield.open_side(recent_scans[-1]))
         step = world.step(v, w)
         counters["collisions"] += int(step.collided)
         truth_log[round(step.time, 6)] = world.true_pose
@@ -146,6 +155,7 @@ def self_calibrate(
                 sync.add_odometry(message)
             elif isinstance(message, LaserScan):
                 mcl.update_laser(message)
+                recent_scans.append(message)
             elif isinstance(message, CameraFrame):
                 found = detector.detect(message.image)
                 pixel = None if found is None else np.asarray(found.pixel, dtype=np.float64)

@@ -25,8 +25,9 @@ def test_reproduce_two_runs_writes_valid_results_and_plots(tmp_path, capsys):
             assert interval["low"] <= interval["estimate"] <= interval["high"]
             assert 0.0 <= interval["estimate"] < 40.0
     assert set(results["cameras"]) == {"cam1", "cam2"}
-    for name in ("figure10.png", "beliefs.png", "results.md"):
+    for name in ("figure10.png", "beliefs.png"):
         assert (tmp_path / name).stat().st_size > 5_000
+    assert "| + positive and negative (4.2) | 2 |" in (tmp_path / "results.md").read_text()
     assert len((tmp_path / "runs.jsonl").read_text().splitlines()) == 8
     assert "| configuration |" in capsys.readouterr().out
 
