@@ -270,6 +270,6 @@ def test_self_calibration_end_to_end_in_the_office(office, camera_id):
     assert report["floor_rms_m"] <= 0.05
     assert 0.0 < report["sigma_x"] < 0.15 and 0.0 < report["sigma_y"] < 0.15
     assert 0.8 <= report["detection_probability"] <= 1.0
-    assert report["collisions"] <= 0.05 * report["sim_time_s"] / 0.1  # brief wall contacts at tight turns
+    assert report["collisions"] == 0  # the laser shield keeps the zig-zag off the walls
     assert model.detection_sigma == (report["sigma_x"], report["sigma_y"])
     assert math.isfinite(report["wall_time_s"])
