@@ -108,10 +108,10 @@ def test_global_localization_with_2000_particles_converges_within_60_s_in_80_per
 
 @pytest.mark.slow
 def test_kidnapped_robot_is_relocalized():
-    """Issue 3's bar is 95 % within 30 s; it is NOT met (measured 14/20 = 70 %, median 5.8 s):
+    """Issue 3's bar is 95 % within 30 s; it is NOT met (measured 16/20 = 80 %, 19/20 within 45 s):
     a robot dropped into the twin rooms or the corridor's middle must drive to a view of a
     corridor end or the hall before any filter can tell it from its half-turned twin, which
-    takes 30–45 s from some poses. Asserted: the measured floor (≥ 65 % within 30 s) and
+    takes 30–45 s from some poses. Asserted: the measured floor (≥ 75 % within 30 s) and
     19 of 20 within 45 s, so a regression shows."""
     world = office_world()
     runs = [kidnap_run(world, seed) for seed in SEEDS]
@@ -124,7 +124,7 @@ def test_kidnapped_robot_is_relocalized():
         f"kidnapping: {within_30}/{len(settle)} re-localized within 30 s (bar 95 %: not met), {within_45} within "
         f"45 s, median {np.median(times):.1f} s, per seed {[None if t is None else round(t, 1) for t in settle]}"
     )
-    assert within_30 >= 0.65 * len(settle)
+    assert within_30 >= 0.75 * len(settle)
     assert within_45 >= 0.95 * len(settle)
 
 
