@@ -40,7 +40,6 @@ def run(args: argparse.Namespace) -> int:
         report = {"suite": "env", **bench_env_report(repeats=min(args.repeats, 3))}
         table = format_env(report)
     report.setdefault("machine", machine_info())
-    report.setdefault("affinity", "pinned to one core")
     machine = report["machine"]
     header = f"coopmcl bench {args.suite} — {machine['cpu']} ({machine['cores']} cores), {report['affinity']}"
     emit(report, f"{header}\n{table}\n{_verdict(report)}", args.json)

@@ -17,23 +17,14 @@ The cameras are the robot's own calibrated models, shipped for the built-in offi
 
 from __future__ import annotations
 
-import contextlib
 import math
-import os
 import statistics
 import time
 from typing import Any
 
+from train.timing import pin_to_one_core
+
 TARGETS = {"geometric_steps_per_s": 2000.0, "image_steps_per_s": 300.0, "env_share_max": 0.25}
-
-
-def _pin_one_core() -> None:
-    import numba
-
-    numba.set_num_threads(1)
-    if hasattr(os, "sched_setaffinity"):
-        with contextlib.suppress(OSError):
-            os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
 
 
 def measure_steps_per_s(
@@ -124,7 +115,7 @@ def bench_env_report(
 ) -> dict[str, Any]:
     """The benchmark as a dict: ``rows`` (one per measurement, with its target and whether it
     is met) and ``targets``; ``coopmcl bench env`` prints it and writes it with ``--json``."""
-    _pin_one_core()
+    affinity = pin_to_one_core()
     rows: list[dict[str, Any]] = []
     for mode in modes:
         r = measure_steps_per_s(mode, steps=steps if mode == "geometric" else max(steps // 4, 100), repeats=repeats)
@@ -154,7 +145,7 @@ def bench_env_report(
     return {
         "rows": rows,
         "targets": TARGETS,
-        "one_core": True,
+        "affinity": affinity,
         "note": "medians of repeated runs; steps/s after a warm-up, builds reported as build_s",
     }
 
