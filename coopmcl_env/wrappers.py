@@ -6,6 +6,15 @@
   same shape on every map. Replaces (or, with ``keep_global=True``, adds beside) the global
   ``raster``.
 
+Training-time changes of the task, also as wrappers so that the registered envs stay the spec:
+
+* :class:`ShapedReward` — adds a per-step time cost and a success bonus to the env's reward
+  (both reported in ``info["reward_terms"]``), the shaping PPO trains with (``train/hyperparams``).
+* :class:`HoldAction` — each action held for k env steps (a frame skip): a learned policy decides
+  every k·dt s, which shortens its credit-assignment horizon k-fold and divides the cost of its
+  network per simulated second by k. A policy trained so must act so when evaluated
+  (:class:`agents.ppo.PPOPolicy` reads k from the model).
+
 Gymnasium's own wrappers cover the rest: ``FilterObservation`` (keep some keys),
 ``FlattenObservation`` (one vector), ``FrameStackObservation``.
 """
@@ -80,3 +89,60 @@ class EgocentricRaster(gym.ObservationWrapper):
         out = raster.reshape(self.channels, -1)[:, flat]
         out[:, ~inside.reshape(-1)] = self._fill
         return out.reshape(self.channels, self.size, self.size)
+
+
+class ShapedReward(gym.Wrapper):
+    """The env's reward plus ``-step_cost`` every step and ``+success_bonus`` on success.
+
+    Args:
+        env: a coopmcl env.
+        step_cost: subtracted every step (≥ 0): the pressure to localize *soon*, which the pure
+            entropy-drop reward gives only through the discount.
+        success_bonus: added on the step that ends the episode with ``info["is_success"]`` (≥ 0).
+
+    The terms are added to ``info["reward_terms"]`` as ``shaping_step_cost`` and
+    ``shaping_success``, so that the sum of the terms stays the reward.
+    """
+
+    def __init__(self, env: gym.Env, step_cost: float = 0.0, success_bonus: float = 0.0) -> None:
+        super().__init__(env)
+        for name, value in (("step_cost", step_cost), ("success_bonus", success_bonus)):
+            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"ShapedReward: {name} must be a finite number >= 0, got {value!r}")
+        self.step_cost = float(step_cost)
+        self.success_bonus = float(success_bonus)
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        bonus = self.success_bonus if terminated and info.get("is_success", False) else 0.0
+        terms = dict(info.get("reward_terms", {}))
+        terms["shaping_step_cost"] = -self.step_cost
+        terms["shaping_success"] = bonus
+        info = {**info, "reward_terms": terms}
+        return observation, float(reward) - self.step_cost + bonus, terminated, truncated, info
+
+
+class HoldAction(gym.Wrapper):
+    """Each action applied for ``steps`` consecutive env steps (fewer if the episode ends).
+
+    The reward is the sum over the held steps, ``info["reward_terms"]`` the per-term sums, the
+    observation and the rest of ``info`` those of the last step.
+    """
+
+    def __init__(self, env: gym.Env, steps: int = 2) -> None:
+        super().__init__(env)
+        if not isinstance(steps, int) or isinstance(steps, bool) or steps < 1:
+            raise ValueError(f"HoldAction: steps must be an integer >= 1, got {steps!r}")
+        self.steps = steps
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        total = 0.0
+        terms: dict[str, float] = {}
+        for _ in range(self.steps):
+            observation, reward, terminated, truncated, info = self.env.step(action)
+            total += float(reward)
+            for key, value in info.get("reward_terms", {}).items():
+                terms[key] = terms.get(key, 0.0) + float(value)
+            if terminated or truncated:
+                break
+        return observation, total, terminated, truncated, {**info, "reward_terms": terms}

@@ -41,8 +41,16 @@ RECORD_EVERY_S = 1.0
 
 
 # ---------------------------------------------------------------------- one episode
-def run_episode(policy_name: str, env_id: str, seed: int, config: dict[str, Any] | None = None) -> dict[str, Any]:
+def run_episode(
+    policy_name: str,
+    env_id: str,
+    seed: int,
+    config: dict[str, Any] | None = None,
+    policy_options: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """One seeded episode of ``policy_name`` on ``env_id``; the record of :func:`summarise`.
+
+    ``policy_options`` are passed to the policy's factory (e.g. ``{"path": model}`` for ``ppo``).
 
     The env is reset with ``seed`` and the policy with the same seed (its own Generator), so the
     record is reproducible. Truth is read from ``info`` only, to score.
@@ -54,7 +62,7 @@ def run_episode(policy_name: str, env_id: str, seed: int, config: dict[str, Any]
     started = time.perf_counter()
     env = gym.make(f"coopmcl_env:{env_id}", config=config or None)
     try:
-        policy = make_policy(policy_name, env)
+        policy = make_policy(policy_name, env, **(policy_options or {}))
         obs, info = env.reset(seed=seed)
         policy.reset(seed)
         base = env.unwrapped
@@ -116,7 +124,7 @@ def _touching_person(env: Any, slack: float = 0.05) -> bool:
     return bool(np.min(gap) <= slack)
 
 
-def _task(args: tuple[str, str, int, dict[str, Any] | None]) -> dict[str, Any]:
+def _task(args: tuple[str, str, int, dict[str, Any] | None, dict[str, Any] | None]) -> dict[str, Any]:
     return run_episode(*args)
 
 
@@ -223,6 +231,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--episodes", type=int, default=50, help="episodes per policy and env (default 50)")
     parser.add_argument("--seed", type=int, default=0, help="first seed (episodes use seed … seed+N−1)")
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    parser.add_argument(
+        "--ppo-model", default=None, metavar="ZIP", help="the model --policy ppo loads (default: the shipped one)"
+    )
     parser.add_argument("--plots", default=None, metavar="DIR", help="write the sample-error plots into DIR")
     add_json_option(parser)
     parser.set_defaults(run=run)
@@ -285,7 +296,14 @@ def run(args: argparse.Namespace) -> int:
         target = Path(args.json)
         _writable_dir(str(target.parent), "--json")
         log_path = target.with_name(target.name + ".episodes.jsonl")
-    report = evaluate(policies, envs, config, args.episodes, args.seed, args.jobs, log_path)
+    options = {}
+    if args.ppo_model is not None:
+        if "ppo" not in policies:
+            raise SystemExit("--ppo-model is for --policy ppo, which is not among the policies asked for")
+        if not Path(args.ppo_model).is_file():
+            raise SystemExit(f"--ppo-model {args.ppo_model}: no such file")
+        options["ppo"] = {"path": args.ppo_model}
+    report = evaluate(policies, envs, config, args.episodes, args.seed, args.jobs, log_path, options)
     if plots is not None and report["episodes"]:
         draw_curves(report, plots)
         report["plots"] = str(plots)
@@ -309,10 +327,16 @@ def evaluate(
     seed: int,
     jobs: int,
     log_path: Path | None = None,
+    policy_options: dict[str, dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
-    """Run every (policy, env, seed) episode; the report (also after Ctrl-C: the finished ones)."""
+    """Run every (policy, env, seed) episode; the report (also after Ctrl-C: the finished ones).
+
+    ``policy_options`` maps a policy name to its factory's keyword arguments."""
     started = time.perf_counter()
-    tasks = [(p, e, s, config) for s in range(seed, seed + episodes) for e in envs for p in policies]
+    options = policy_options or {}
+    tasks = [
+        (p, e, s, config, options.get(p)) for s in range(seed, seed + episodes) for e in envs for p in policies
+    ]
     records: list[dict[str, Any]] = []
     interrupted = False
     log = log_path.open("w") if log_path is not None else None

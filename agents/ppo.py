@@ -1,0 +1,101 @@
+"""Learned policies: a PPO model (stable-baselines3 zip) behind the common :class:`~agents.base.Policy`.
+
+``coopmcl evaluate --policy ppo`` loads the policy shipped for the env's task
+(:data:`SHIPPED`, in ``agents/policies/``; how each was trained is in that folder's README), or
+the model given with ``--ppo-model PATH``. The model sees only the Gym observation
+(``uses_robot_state = False``), like a deployed policy. Loading checks that the model's
+observation and action spaces are the env's, so that a Calibrate model cannot silently drive
+Localize, nor a model of another raster size a resized env.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, ClassVar
+
+import gymnasium as gym
+
+from agents.base import Policy, register_policy
+
+POLICY_DIR = Path(__file__).with_name("policies")
+#: env id prefix → the shipped model for it (the Localize variants share the Localize policy).
+SHIPPED: dict[str, Path] = {
+    "CoopMCL-Localize": POLICY_DIR / "ppo_localize.zip",
+    "CoopMCL-Calibrate": POLICY_DIR / "ppo_calibrate.zip",
+}
+
+
+def shipped_model(env: gym.Env) -> Path:
+    """The shipped model for ``env``'s id (a ``ValueError`` naming the id if there is none)."""
+    env_id = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
+    env_id = env_id.split(":", 1)[-1]
+    for prefix, path in SHIPPED.items():
+        if env_id.startswith(prefix):
+            return path
+    raise ValueError(f"no shipped PPO policy for env {env_id!r}; pass a model file (--ppo-model PATH)")
+
+
+def hold_steps(model: Any) -> int:
+    """k of the ``coopmcl_env.wrappers.HoldAction`` the model was trained in (1 if none)."""
+    for item in getattr(model, "coopmcl_wrappers", None) or []:
+        path, kwargs = next(iter(item.items())) if isinstance(item, dict) else (item, {})
+        if str(path).endswith("HoldAction"):
+            return int((kwargs or {}).get("steps", 2))
+    return 1
+
+
+class PPOPolicy(Policy):
+    """A trained SB3 PPO model; deterministic (the distribution's mode) unless asked otherwise.
+
+    Args:
+        env: the env the policy will drive (its spaces are checked against the model's).
+        path: the model zip (default: :func:`shipped_model`).
+        deterministic: act by the mode of the action distribution (default) or sample it
+            (then seeded by :meth:`reset`, through torch's generator).
+    """
+
+    name: ClassVar[str] = "ppo"
+    uses_robot_state: ClassVar[bool] = False
+
+    def __init__(self, env: gym.Env, path: str | Path | None = None, deterministic: bool = True) -> None:
+        super().__init__()
+        from stable_baselines3 import PPO
+
+        self.path = Path(path) if path is not None else shipped_model(env)
+        if not self.path.is_file():
+            raise FileNotFoundError(f"PPO policy file {self.path} does not exist")
+        try:
+            self.model = PPO.load(self.path, device="cpu")
+        except Exception as exc:  # a zip that is not an SB3 model, or of an incompatible version
+            raise ValueError(f"PPO policy file {self.path} cannot be loaded as an SB3 PPO model ({exc})") from exc
+        for key, want in (("observation", env.observation_space), ("action", env.action_space)):
+            have = getattr(self.model, f"{key}_space")
+            if have != want:
+                raise ValueError(f"PPO policy {self.path}: its {key} space {have} is not the env's {want}")
+        self.deterministic = bool(deterministic)
+        self.hold_steps = hold_steps(self.model)
+        self._held: Any = None
+        self._age = 0
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self._held, self._age = None, 0
+        if not self.deterministic and seed is not None:
+            import torch as th
+
+            th.manual_seed(seed)
+
+    def act(self, observation: Any, robot_state: Any = None) -> Any:
+        # A model trained inside HoldAction(k) decides on every k-th step and holds in between.
+        if self._held is None or self._age >= self.hold_steps:
+            action, _ = self.model.predict(observation, deterministic=self.deterministic)
+            self._held = int(action) if isinstance(self.model.action_space, gym.spaces.Discrete) else action
+            self._age = 0
+        self._age += 1
+        return self._held
+
+    def info(self) -> dict[str, Any]:
+        return {"model": str(self.path)}
+
+
+register_policy("ppo", PPOPolicy)

@@ -1,0 +1,259 @@
+"""Issue 7: PPO hyper-parameter files, training with checkpoint and resume, the learned policies."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import yaml
+
+import coopmcl_env  # noqa: F401  (registers the ids)
+from agents.base import make_policy
+from agents.features import BeliefExtractor, BeliefPolicy
+from agents.ppo import SHIPPED, PPOPolicy
+from coopmcl_env.registration import ENV_SPECS
+from coopmcl_env.wrappers import ShapedReward
+from train.ppo_config import DEFAULT_HYPERPARAMS, HyperparameterError, load_hyperparams, ppo_arguments
+from train.train_ppo import TrainingError, check_compatible, latest_checkpoint, train
+
+TINY = {
+    "n_envs": 1,
+    "n_timesteps": 256,
+    "policy": "agents.features.BeliefPolicy",
+    "policy_kwargs": "dict(net_arch=dict(pi=[16], vf=[16]), features_extractor_kwargs=dict(raster_features=16))",
+    "env_wrapper": [{"coopmcl_env.wrappers.ShapedReward": {"step_cost": 0.01, "success_bonus": 1.0}}],
+    "n_steps": 128,
+    "batch_size": 64,
+    "n_epochs": 1,
+    "learning_rate": "lin_3e-4",
+}
+
+
+def _write(tmp_path: Path, entries: dict) -> Path:
+    path = tmp_path / "ppo.yml"
+    path.write_text(yaml.safe_dump(entries))
+    return path
+
+
+# ---------------------------------------------------------------------- hyper-parameter files
+@pytest.mark.parametrize("env_id", sorted(ENV_SPECS))
+def test_every_env_id_has_an_entry_that_builds_ppo(env_id):
+    from stable_baselines3 import PPO
+
+    spec = load_hyperparams(env_id)
+    env = spec.wrap(gym.make(f"coopmcl_env:{env_id}"))
+    model = PPO(spec.policy, env, device="cpu", **spec.ppo_kwargs)
+    assert isinstance(model.policy, BeliefPolicy)
+    assert isinstance(model.policy.features_extractor, BeliefExtractor)
+    assert model.n_steps * spec.n_envs % model.batch_size == 0, "batches must tile the rollout"
+    assert 0 < model.lr_schedule(1.0) <= 1e-3
+    assert spec.n_timesteps >= 100_000
+    env.close()
+
+
+def test_the_file_is_rl_zoo3_format():
+    document = yaml.safe_load(DEFAULT_HYPERPARAMS.read_text())
+    for env_id, entry in document.items():
+        assert env_id in ENV_SPECS
+        # rl-zoo3 evaluates policy_kwargs as a string and imports a dotted policy path.
+        assert isinstance(entry["policy_kwargs"], str) and "." in entry["policy"]
+        assert set(entry) - {"n_envs", "n_timesteps", "policy", "policy_kwargs", "env_wrapper"} <= ppo_arguments()
+
+
+def test_schedule_and_wrapper_are_interpreted(tmp_path):
+    spec = load_hyperparams("CoopMCL-Localize-v0", _write(tmp_path, {"CoopMCL-Localize-v0": TINY}))
+    assert spec.ppo_kwargs["learning_rate"](1.0) == pytest.approx(3e-4)
+    assert spec.ppo_kwargs["learning_rate"](0.5) == pytest.approx(1.5e-4)
+    assert spec.env_wrappers == [(ShapedReward, {"step_cost": 0.01, "success_bonus": 1.0})]
+    assert spec.ppo_kwargs["policy_kwargs"]["net_arch"] == {"pi": [16], "vf": [16]}
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"learning_rat": 1e-4}, "unknown key 'learning_rat'; did you mean 'learning_rate'"),
+        ({"normalize": True}, "rl-zoo3 key 'normalize' is not supported"),
+        ({"learning_rate": "exp_0.1"}, "learning_rate 'exp_0.1' must be a number or 'lin_<number>'"),
+        ({"policy": "agents.nowhere.Policy"}, "cannot import 'agents.nowhere.Policy'"),
+        ({"policy_kwargs": "dict(net_arch=[64]"}, "does not evaluate"),
+        ({"env_wrapper": [{"coopmcl_env.wrappers.ShapedReward": {"cost": 1}}]}, "has no argument 'cost'"),
+        ({"n_envs": 0}, "n_envs must be an integer >= 1"),
+    ],
+)
+def test_bad_hyperparameters_are_refused_by_name(tmp_path, change, message):
+    path = _write(tmp_path, {"CoopMCL-Localize-v0": {**TINY, **change}})
+    with pytest.raises(HyperparameterError) as err:
+        load_hyperparams("CoopMCL-Localize-v0", path)
+    assert message in str(err.value) and str(path) in str(err.value)
+
+
+def test_missing_file_and_missing_entry(tmp_path):
+    with pytest.raises(HyperparameterError, match="does not exist"):
+        load_hyperparams("CoopMCL-Localize-v0", tmp_path / "none.yml")
+    path = _write(tmp_path, {"CoopMCL-Calibrate-v0": TINY})
+    with pytest.raises(HyperparameterError, match="no entry for env id 'CoopMCL-Localize-v0'"):
+        load_hyperparams("CoopMCL-Localize-v0", path)
+
+
+def test_policy_kwargs_cannot_reach_builtins(tmp_path):
+    path = _write(tmp_path, {"CoopMCL-Localize-v0": {**TINY, "policy_kwargs": "__import__('os').getcwd()"}})
+    with pytest.raises(HyperparameterError, match="does not evaluate"):
+        load_hyperparams("CoopMCL-Localize-v0", path)
+
+
+# ---------------------------------------------------------------------- the shaping wrapper
+def test_shaped_reward_adds_its_terms():
+    env = ShapedReward(gym.make("coopmcl_env:CoopMCL-Localize-v0"), step_cost=0.05, success_bonus=3.0)
+    env.reset(seed=1)
+    _, reward, terminated, _, info = env.step(0)
+    terms = info["reward_terms"]
+    assert terms["shaping_step_cost"] == -0.05
+    assert reward == pytest.approx(sum(terms.values()))
+    assert terms["shaping_success"] == (3.0 if terminated and info["is_success"] else 0.0)
+    with pytest.raises(ValueError, match="step_cost must be a finite number >= 0"):
+        ShapedReward(env, step_cost=-1.0)
+
+
+# ---------------------------------------------------------------------- training
+def test_short_training_checkpoints_and_resumes(tmp_path):
+    hyper = _write(tmp_path, {"CoopMCL-Localize-v0": TINY, "CoopMCL-Calibrate-v0": TINY})
+    out = tmp_path / "run"
+    common = dict(hyperparams=hyper, vec="dummy", out=out, save_freq=256, eval_freq=256, eval_episodes=1,
+                  progress=False, config={"time_limit": 5.0})
+    first = train(timesteps=512, **common)
+    assert first["timesteps"] == 512 and not first["interrupted"]
+    assert latest_checkpoint(out).name == "ppo_512_steps.zip"
+    assert (out / "model.zip").is_file() and (out / "eval" / "evaluations.npz").is_file()
+    evaluations = np.load(out / "eval" / "evaluations.npz")
+    assert "successes" in evaluations.files, "EvalCallback must log the success rate from info['is_success']"
+    assert any((out / "tb").rglob("events.out.tfevents.*"))
+
+    # A new run in the same folder without --resume is refused; with it, training continues.
+    with pytest.raises(TrainingError, match="already holds checkpoints"):
+        train(timesteps=768, **common)
+    second = train(timesteps=768, resume=True, **common)
+    assert second["timesteps"] == 768
+    record = json.loads((out / "run.json").read_text())
+    assert [s["to_steps"] for s in record["segments"]] == [512, 768]
+
+    # A checkpoint of Localize cannot resume a Calibrate run.
+    with pytest.raises(TrainingError, match="trained on CoopMCL-Localize-v0"):
+        train(env_id="CoopMCL-Calibrate-v0", timesteps=1024, resume=True, **common)
+
+
+def test_a_model_of_another_observation_space_is_refused(tmp_path):
+    from stable_baselines3 import PPO
+
+    # A plain SB3 model (no coopmcl metadata) of Localize offered to Calibrate: the spaces differ.
+    path = tmp_path / "foreign.zip"
+    PPO(BeliefPolicy, gym.make("coopmcl_env:CoopMCL-Localize-v0"), n_steps=64, batch_size=64, device="cpu").save(path)
+    calibrate = gym.make("coopmcl_env:CoopMCL-Calibrate-v0")
+    with pytest.raises(TrainingError, match=r"its observation_space .* does not match"):
+        check_compatible(path, calibrate, "CoopMCL-Calibrate-v0", None)
+    with pytest.raises(ValueError, match="observation space"):
+        PPOPolicy(calibrate, path=path)
+
+
+def test_seeded_training_is_reproducible(tmp_path):
+    hyper = _write(tmp_path, {"CoopMCL-Localize-v0": {**TINY, "n_steps": 64}})
+    params = []
+    for name in ("a", "b"):
+        train(timesteps=128, hyperparams=hyper, vec="dummy", out=tmp_path / name, eval_freq=0, progress=False,
+              config={"time_limit": 3.0}, seed=3)
+        with zipfile.ZipFile(tmp_path / name / "model.zip") as zf:
+            params.append(zf.read("policy.pth"))
+    assert params[0] == params[1]
+
+
+def test_bad_training_requests(tmp_path):
+    with pytest.raises(TrainingError, match="unknown env id 'CoopMCL-Nope-v0'"):
+        train(env_id="CoopMCL-Nope-v0", out=tmp_path)
+    with pytest.raises(TrainingError, match="no checkpoint"):
+        train(resume=True, out=tmp_path / "empty", progress=False)
+    with pytest.raises(TrainingError, match="unknown config key 'partciles'"):
+        train(config={"partciles": 10}, out=tmp_path, progress=False)
+
+
+# ---------------------------------------------------------------------- learned policies
+def test_missing_or_foreign_model_files_are_named(tmp_path):
+    env = gym.make("coopmcl_env:CoopMCL-Localize-v0")
+    with pytest.raises(FileNotFoundError, match=r"nowhere.zip"):
+        PPOPolicy(env, path=tmp_path / "nowhere.zip")
+    junk = tmp_path / "junk.zip"
+    junk.write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match=r"junk.zip cannot be loaded"):
+        PPOPolicy(env, path=junk)
+
+
+@pytest.mark.parametrize("env_id", ["CoopMCL-Localize-v0", "CoopMCL-Calibrate-v0"])
+def test_shipped_policy_loads_and_drives_an_episode(env_id):
+    prefix = env_id.rsplit("-", 1)[0]
+    assert SHIPPED[prefix].is_file(), f"the shipped policy {SHIPPED[prefix]} is missing"
+    assert SHIPPED[prefix].stat().st_size < 5 * 2**20, "shipped policies stay small"
+    env = gym.make(f"coopmcl_env:{env_id}", config={"time_limit": 10.0})
+    policy = make_policy("ppo", env)
+    obs, _ = env.reset(seed=0)
+    policy.reset(0)
+    steps, done = 0, False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(policy.act(obs))
+        done = terminated or truncated
+        steps += 1
+    assert steps >= 1 and info["time_s"] <= 10.0 + 1e-6
+
+
+@pytest.mark.slow
+def test_rl_zoo3_trains_from_the_same_file(tmp_path):
+    """The hyper-parameter file is rl-zoo3's format: its own trainer reads it and trains."""
+    import os
+    import subprocess
+    import sys
+
+    pytest.importorskip("rl_zoo3", reason="rl_zoo3 is not installed (pip install -e '.[dev]' installs it)")
+    command = [
+        sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "CoopMCL-Localize-v0",
+        "--gym-packages", "coopmcl_env", "--conf-file", str(DEFAULT_HYPERPARAMS), "-n", "64",
+        "--hyperparams", "n_envs:1", "n_steps:64", "batch_size:64", "n_epochs:1",
+        "--env-kwargs", "config:dict(time_limit=3.0)", "--eval-freq", "-1", "-f", str(tmp_path), "--seed", "1",
+    ]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "OMP_NUM_THREADS": "1"}, cwd=Path(__file__).parents[1])
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    assert list(tmp_path.glob("ppo/CoopMCL-Localize-v0_1/CoopMCL-Localize-v0.zip"))
+
+
+@pytest.mark.slow
+def test_sigterm_saves_a_checkpoint_and_resume_finishes(tmp_path):
+    """Interrupting loses nothing: the stop itself checkpoints, --resume continues from there."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    hyper = _write(tmp_path, {"CoopMCL-Localize-v0": {**TINY, "n_steps": 64, "batch_size": 64}})
+    out = tmp_path / "run"
+    command = [sys.executable, "-m", "train.cli", "train", "--hyperparams", str(hyper), "--out", str(out),
+               "--timesteps", "100000", "--save-freq", "64", "--eval-freq", "0", "--vec", "dummy", "--no-progress",
+               "--config", json.dumps({"time_limit": 4.0})]
+    root = Path(__file__).parents[1]
+    process = subprocess.Popen(command, cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env={**os.environ, "OMP_NUM_THREADS": "1"})
+    deadline = time.monotonic() + 300
+    while latest_checkpoint(out) is None or latest_checkpoint(out).name == "ppo_64_steps.zip":
+        assert process.poll() is None and time.monotonic() < deadline, process.communicate()
+        time.sleep(0.5)
+    process.send_signal(signal.SIGTERM)
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == 130, stderr[-2000:]
+    record = json.loads((out / "run.json").read_text())
+    assert record["interrupted"] and "interrupted: saved" in stderr
+    stopped_at = record["timesteps"]
+    assert latest_checkpoint(out).name == f"ppo_{stopped_at}_steps.zip"
+    finished = train(hyperparams=hyper, out=out, timesteps=stopped_at + 64, resume=True, vec="dummy", eval_freq=0,
+                     progress=False, config={"time_limit": 4.0})
+    assert finished["timesteps"] == stopped_at + 64 and not finished["interrupted"]

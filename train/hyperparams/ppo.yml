@@ -1,0 +1,63 @@
+# PPO hyper-parameters per env id, in the format of rl-zoo3's hyperparams/ppo.yml, so that both
+#   coopmcl train --env CoopMCL-Localize-v0
+#   python -m rl_zoo3.train --algo ppo --env CoopMCL-Localize-v0 --gym-packages coopmcl_env \
+#       --conf-file train/hyperparams/ppo.yml
+# read it. Steps count the policy's decisions (after HoldAction). Keys: rl-zoo3's own (n_envs, n_timesteps, policy, policy_kwargs as a Python string,
+# env_wrapper as a list of {class path: kwargs}) and PPO's constructor arguments; "lin_X" is a
+# schedule decaying linearly from X to 0. `coopmcl train` refuses any other key.
+#
+# Budgets are for this project's 2-core CPU machine (see agents/policies/README.md for the
+# measured training speed and the exact commands of the shipped policies).
+
+CoopMCL-Localize-v0: &localize
+  n_envs: 2
+  n_timesteps: !!float 4.0e5
+  policy: agents.features.BeliefPolicy
+  policy_kwargs: "dict(net_arch=dict(pi=[128], vf=[128]))"
+  # The policy decides every 0.3 s (3 steps of 0.1 s), and pays a time cost per 0.1 s step
+  # and gets a bonus for localizing: the env's own reward (the entropy drop) alone rewards
+  # localizing soon only through the discount.
+  env_wrapper:
+    - coopmcl_env.wrappers.ShapedReward:
+        step_cost: 0.02
+        success_bonus: 2.0
+    - coopmcl_env.wrappers.HoldAction:
+        steps: 3
+  n_steps: 256
+  batch_size: 128
+  n_epochs: 4
+  gamma: 0.97
+  gae_lambda: 0.95
+  learning_rate: lin_3e-4
+  ent_coef: 0.01
+  clip_range: 0.2
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+
+# The paper's sensor variants of Localize train with the same settings.
+CoopMCL-Localize-LaserOnly-v0: *localize
+CoopMCL-Localize-Positive-v0: *localize
+CoopMCL-Localize-PositiveNegative-v0: *localize
+CoopMCL-Localize-Occluded-v0: *localize
+
+CoopMCL-Calibrate-v0:
+  n_envs: 2
+  n_timesteps: !!float 3.0e5
+  policy: agents.features.BeliefPolicy
+  policy_kwargs: "dict(net_arch=dict(pi=[128], vf=[128]))"
+  env_wrapper:
+    - coopmcl_env.wrappers.ShapedReward:
+        step_cost: 0.002
+        success_bonus: 2.0
+    - coopmcl_env.wrappers.HoldAction:
+        steps: 3
+  n_steps: 1024
+  batch_size: 256
+  n_epochs: 4
+  gamma: 0.995
+  gae_lambda: 0.95
+  learning_rate: lin_3e-4
+  ent_coef: 0.005
+  clip_range: 0.2
+  vf_coef: 0.5
+  max_grad_norm: 0.5

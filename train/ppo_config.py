@@ -1,0 +1,192 @@
+"""PPO hyper-parameter files in rl-zoo3's format: read, checked, turned into PPO's arguments.
+
+A file maps env ids to a hyper-parameter dict (``train/hyperparams/ppo.yml`` is the project's).
+Of an entry's keys, rl-zoo3's own are interpreted here as rl-zoo3 does —
+
+* ``n_envs``, ``n_timesteps``;
+* ``policy``: an SB3 alias (``MultiInputPolicy``) or an import path (``agents.features.BeliefPolicy``);
+* ``policy_kwargs``: a Python expression string (``"dict(net_arch=[64])"``), evaluated with only
+  ``dict``, ``nn`` (``torch.nn``) and ``th`` (``torch``) in scope;
+* ``env_wrapper``: an import path or a list of them, each optionally ``{path: kwargs}``;
+* ``learning_rate`` / ``clip_range`` as ``"lin_X"``: linear decay from X to 0;
+
+— and every other key must be an argument of ``stable_baselines3.PPO``. Anything else (a typo, a
+key of another algorithm, rl-zoo3 keys this project does not support) is refused with the file,
+the env id and the closest valid key, instead of being dropped or crashing PPO later.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+import inspect
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+#: The project's hyper-parameter file.
+DEFAULT_HYPERPARAMS = Path(__file__).with_name("hyperparams") / "ppo.yml"
+
+#: rl-zoo3's keys that this project interprets (the others rl-zoo3 knows are refused, by name).
+ZOO_KEYS = frozenset({"n_envs", "n_timesteps", "policy", "policy_kwargs", "env_wrapper"})
+UNSUPPORTED_ZOO_KEYS = frozenset({"normalize", "frame_stack", "callback", "vec_env_wrapper", "monitor_kwargs"})
+#: PPO arguments the trainer sets itself.
+RESERVED_PPO_ARGS = frozenset({"self", "env", "seed", "verbose", "tensorboard_log", "device", "_init_setup_model"})
+SCHEDULED = ("learning_rate", "clip_range", "clip_range_vf")
+
+
+class HyperparameterError(ValueError):
+    """A hyper-parameter file that cannot be used; the message names the file, env id and key."""
+
+
+@dataclass
+class TrainingSpec:
+    """What a hyper-parameter entry means, ready for ``PPO(policy, env, **ppo_kwargs)``."""
+
+    env_id: str
+    source: Path
+    n_envs: int
+    n_timesteps: int
+    policy: Any
+    ppo_kwargs: dict[str, Any]
+    env_wrappers: list[tuple[type, dict[str, Any]]] = field(default_factory=list)
+    raw: dict[str, Any] = field(default_factory=dict)
+
+    def wrap(self, env: Any) -> Any:
+        """``env`` inside the entry's wrappers, innermost first."""
+        for cls, kwargs in self.env_wrappers:
+            env = cls(env, **kwargs)
+        return env
+
+
+def ppo_arguments() -> frozenset[str]:
+    """The keyword arguments of ``stable_baselines3.PPO`` a hyper-parameter file may set."""
+    from stable_baselines3 import PPO
+
+    return frozenset(inspect.signature(PPO.__init__).parameters) - RESERVED_PPO_ARGS - {"policy"}
+
+
+def linear_schedule(initial: float) -> Callable[[float], float]:
+    """SB3 schedule from ``initial`` (progress 1) down to 0 (progress 0)."""
+
+    def schedule(progress_remaining: float) -> float:
+        return progress_remaining * initial
+
+    return schedule
+
+
+def import_object(path: str, what: str) -> Any:
+    """The object at ``module.attr`` (a clear error naming ``what`` if it does not import)."""
+    module_name, _, attr = path.rpartition(".")
+    if not module_name:
+        raise HyperparameterError(f"{what}: {path!r} is not an import path like 'package.module.Name'")
+    try:
+        return getattr(importlib.import_module(module_name), attr)
+    except (ImportError, AttributeError) as exc:
+        raise HyperparameterError(f"{what}: cannot import {path!r} ({exc})") from exc
+
+
+def load_hyperparams(env_id: str, path: str | Path | None = None) -> TrainingSpec:
+    """The checked entry for ``env_id`` of the hyper-parameter file ``path`` (default: the project's)."""
+    source = Path(path) if path is not None else DEFAULT_HYPERPARAMS
+    if not source.is_file():
+        raise HyperparameterError(f"hyper-parameter file {source} does not exist")
+    try:
+        document = yaml.safe_load(source.read_text())
+    except yaml.YAMLError as exc:
+        raise HyperparameterError(f"{source}: not valid YAML ({exc})") from exc
+    if not isinstance(document, dict):
+        raise HyperparameterError(f"{source}: expected a mapping of env ids to hyper-parameters")
+    bare_id = env_id.split(":", 1)[-1]
+    if bare_id not in document:
+        entries = ", ".join(map(str, document))
+        raise HyperparameterError(f"{source}: no entry for env id {bare_id!r}; entries: {entries}")
+    entry = document[bare_id]
+    where = f"{source} [{bare_id}]"
+    if not isinstance(entry, dict):
+        raise HyperparameterError(f"{where}: expected a mapping of hyper-parameters, got {type(entry).__name__}")
+    return _interpret(bare_id, source, where, dict(entry))
+
+
+def _interpret(env_id: str, source: Path, where: str, entry: dict[str, Any]) -> TrainingSpec:
+    valid_ppo = ppo_arguments()
+    for key in entry:
+        if key in UNSUPPORTED_ZOO_KEYS:
+            raise HyperparameterError(f"{where}: rl-zoo3 key {key!r} is not supported by coopmcl train")
+        if key not in ZOO_KEYS and key not in valid_ppo:
+            close = difflib.get_close_matches(str(key), sorted(ZOO_KEYS | valid_ppo), n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise HyperparameterError(f"{where}: unknown key {key!r}{hint}")
+    raw = dict(entry)
+    n_envs = entry.pop("n_envs", 1)
+    if not isinstance(n_envs, int) or isinstance(n_envs, bool) or n_envs < 1:
+        raise HyperparameterError(f"{where}: n_envs must be an integer >= 1, got {n_envs!r}")
+    if "n_timesteps" not in entry:
+        raise HyperparameterError(f"{where}: n_timesteps is required")
+    n_timesteps = entry.pop("n_timesteps")
+    if not isinstance(n_timesteps, (int, float)) or isinstance(n_timesteps, bool) or n_timesteps < 1:
+        raise HyperparameterError(f"{where}: n_timesteps must be a number >= 1, got {n_timesteps!r}")
+    policy = entry.pop("policy", "MultiInputPolicy")
+    if not isinstance(policy, str):
+        raise HyperparameterError(f"{where}: policy must be a string, got {policy!r}")
+    if "." in policy:
+        policy = import_object(policy, f"{where}: policy")
+    policy_kwargs = entry.pop("policy_kwargs", None)
+    if isinstance(policy_kwargs, str):
+        policy_kwargs = _eval_policy_kwargs(policy_kwargs, where)
+    if policy_kwargs is not None:
+        if not isinstance(policy_kwargs, dict):
+            raise HyperparameterError(f"{where}: policy_kwargs must be a dict, got {policy_kwargs!r}")
+        entry["policy_kwargs"] = policy_kwargs
+    wrappers = _wrappers(entry.pop("env_wrapper", None), where)
+    for key in SCHEDULED:
+        value = entry.get(key)
+        if isinstance(value, str):
+            kind, _, number = value.partition("_")
+            try:
+                initial = float(number)
+            except ValueError:
+                initial = None
+            if kind != "lin" or initial is None:
+                raise HyperparameterError(f"{where}: {key} {value!r} must be a number or 'lin_<number>'")
+            entry[key] = linear_schedule(initial)
+    return TrainingSpec(env_id, source, n_envs, int(n_timesteps), policy, entry, wrappers, raw)
+
+
+def _eval_policy_kwargs(text: str, where: str) -> Any:
+    import torch as th
+    from torch import nn
+
+    try:
+        return eval(text, {"__builtins__": {}}, {"dict": dict, "nn": nn, "th": th})
+    except Exception as exc:  # any error of the user's expression, reported with where it is
+        raise HyperparameterError(f"{where}: policy_kwargs {text!r} does not evaluate ({exc})") from exc
+
+
+def _wrappers(value: Any, where: str) -> list[tuple[type, dict[str, Any]]]:
+    if value is None:
+        return []
+    items = value if isinstance(value, list) else [value]
+    out: list[tuple[type, dict[str, Any]]] = []
+    for item in items:
+        if isinstance(item, str):
+            path, kwargs = item, {}
+        elif isinstance(item, dict) and len(item) == 1:
+            path, kwargs = next(iter(item.items()))
+            kwargs = {} if kwargs is None else kwargs
+        else:
+            raise HyperparameterError(f"{where}: env_wrapper entries are 'path' or {{path: kwargs}}, got {item!r}")
+        if not isinstance(kwargs, dict):
+            raise HyperparameterError(f"{where}: env_wrapper {path!r} kwargs must be a mapping, got {kwargs!r}")
+        cls = import_object(path, f"{where}: env_wrapper")
+        accepted = inspect.signature(cls).parameters
+        for key in kwargs:
+            if key not in accepted:
+                raise HyperparameterError(
+                    f"{where}: env_wrapper {path!r} has no argument {key!r}; it takes {', '.join(list(accepted)[1:])}"
+                )
+        out.append((cls, dict(kwargs)))
+    return out

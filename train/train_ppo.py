@@ -1,0 +1,363 @@
+"""``coopmcl train``: stable-baselines3 PPO on a coopmcl env, resumable, evaluated on held-out seeds.
+
+A run lives in one folder (``--out``, default ``runs/<env id>``)::
+
+    run.json                 env id, config, seed, hyper-parameters, budget, measured speed
+    checkpoints/ppo_<N>_steps.zip   every --save-freq steps, and on Ctrl-C
+    eval/evaluations.npz     EvalCallback's returns, lengths and success rates
+    eval/best_model.zip      the best policy on the held-out evaluation episodes
+    tb/                      TensorBoard logs (``tensorboard --logdir runs``)
+    model.zip                the policy at the end of the budget
+
+``--resume`` continues from the newest checkpoint to the same total budget, so an interrupted
+run loses at most the steps since that checkpoint (Ctrl-C or SIGTERM itself writes one). The checkpoint
+must come from the same env id and observation and action spaces; anything else is refused by
+name. A run is reproducible from its seed when it is not interrupted: training envs are seeded
+``TRAIN_SEED_BASE + 1000·seed + i``, the evaluation episodes ``EVAL_SEED_BASE + 1000·seed + k``,
+both far from the seeds 0 … 9,999 ``coopmcl evaluate`` uses, which the policy therefore never saw
+(a resumed run re-seeds its envs, so it is reproducible but not identical to an uninterrupted one).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import platform
+import re
+import shlex
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from train.ppo_config import DEFAULT_HYPERPARAMS, HyperparameterError, TrainingSpec, load_hyperparams
+
+TRAIN_SEED_BASE = 100_000
+EVAL_SEED_BASE = 200_000
+CHECKPOINT_PATTERN = re.compile(r"ppo_(\d+)_steps\.zip$")
+
+
+class TrainingError(ValueError):
+    """A training request that cannot be carried out (the message says what and where)."""
+
+
+# ---------------------------------------------------------------------- envs
+def make_env_factory(spec: TrainingSpec, config: dict[str, Any] | None, seed: int) -> Any:
+    """A picklable factory of one wrapped, monitored env (for SubprocVecEnv)."""
+    return _EnvFactory(spec.env_id, config, seed, spec.env_wrappers)
+
+
+class _EnvFactory:
+    def __init__(self, env_id: str, config: dict[str, Any] | None, seed: int, wrappers: list) -> None:
+        self.env_id, self.config, self.seed, self.wrappers = env_id, config, seed, wrappers
+
+    def __call__(self) -> Any:
+        import gymnasium as gym
+        from stable_baselines3.common.monitor import Monitor
+
+        env = gym.make(f"coopmcl_env:{self.env_id}", config=self.config)
+        for cls, kwargs in self.wrappers:
+            env = cls(env, **kwargs)
+        env = Monitor(env, info_keywords=("is_success",))
+        env.reset(seed=self.seed)
+        env.action_space.seed(self.seed)
+        return env
+
+
+def make_vec_env(spec: TrainingSpec, config: dict[str, Any] | None, n_envs: int, seed_base: int, vec: str) -> Any:
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    factories = [make_env_factory(spec, config, seed_base + i) for i in range(n_envs)]
+    use_subproc = vec == "subproc" or (vec == "auto" and n_envs > 1 and (os.cpu_count() or 1) > 1)
+    if use_subproc:
+        # forkserver: safe with torch's threads in the parent, cheaper than spawn.
+        return SubprocVecEnv(factories, start_method="forkserver")
+    return DummyVecEnv(factories)
+
+
+# ---------------------------------------------------------------------- checkpoints
+def latest_checkpoint(run_dir: Path) -> Path | None:
+    """The checkpoint with the most steps in ``run_dir/checkpoints`` (None if there is none)."""
+    folder = run_dir / "checkpoints"
+    found = [(int(m.group(1)), p) for p in folder.glob("ppo_*_steps.zip") if (m := CHECKPOINT_PATTERN.search(p.name))]
+    return max(found)[1] if found else None
+
+
+def check_compatible(model_path: Path, env: Any, env_id: str, saved_env_id: str | None) -> None:
+    """Refuse a checkpoint of another env id or another observation/action space, by name."""
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    data, _, _ = load_from_zip_file(model_path, device="cpu", load_data=True)
+    if data is None:
+        raise TrainingError(f"checkpoint {model_path} is not an SB3 model file")
+    trained_on = data.get("coopmcl_env_id", saved_env_id)
+    if trained_on is not None and trained_on != env_id:
+        raise TrainingError(f"checkpoint {model_path} was trained on {trained_on}, not {env_id}")
+    for key, want in (("observation_space", env.observation_space), ("action_space", env.action_space)):
+        have = data.get(key)
+        if have != want:
+            raise TrainingError(f"checkpoint {model_path}: its {key} {have} does not match the env's {want}")
+
+
+# ---------------------------------------------------------------------- the job
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "train",
+        help="train PPO (stable-baselines3) on a coopmcl env",
+        description=__doc__.split("\n\n", 1)[0],
+    )
+    parser.add_argument("--env", default="CoopMCL-Localize-v0", help="env id (default CoopMCL-Localize-v0)")
+    parser.add_argument("--hyperparams", default=str(DEFAULT_HYPERPARAMS), help="rl-zoo3-format YAML file")
+    parser.add_argument("--timesteps", type=int, default=None, help="total budget (default: the file's n_timesteps)")
+    parser.add_argument("--n-envs", type=int, default=None, help="parallel envs (default: the file's n_envs)")
+    parser.add_argument("--vec", choices=("auto", "subproc", "dummy"), default="auto", help="vector env (default auto)")
+    parser.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
+    parser.add_argument("--config", default=None, help="JSON object merged into the env's config")
+    parser.add_argument("--out", default=None, help="run folder (default runs/<env id>)")
+    parser.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
+    parser.add_argument("--save-freq", type=int, default=50_000, help="checkpoint every N steps (default 50,000)")
+    parser.add_argument("--eval-freq", type=int, default=50_000, help="evaluate every N steps (0: never)")
+    parser.add_argument("--eval-episodes", type=int, default=20, help="held-out episodes per evaluation")
+    parser.add_argument("--expert", default=None, metavar="POLICY",
+                        help="warm-start by behaviour cloning this scripted policy (train/imitation.py)")
+    parser.add_argument("--expert-episodes", type=int, default=200, help="expert episodes to clone (default 200)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1: see train())")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(run=run)
+
+
+def _positive(name: str, value: int | None, allow_zero: bool = False) -> None:
+    if value is not None and (value < 0 or (value == 0 and not allow_zero)):
+        raise TrainingError(f"{name} must be {'>= 0' if allow_zero else '>= 1'}, got {value}")
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        result = train(
+            env_id=args.env,
+            hyperparams=args.hyperparams,
+            timesteps=args.timesteps,
+            n_envs=args.n_envs,
+            vec=args.vec,
+            seed=args.seed,
+            config=_json_config(args.config),
+            out=args.out,
+            resume=args.resume,
+            save_freq=args.save_freq,
+            eval_freq=args.eval_freq,
+            eval_episodes=args.eval_episodes,
+            threads=args.threads,
+            expert=args.expert,
+            expert_episodes=args.expert_episodes,
+            progress=not args.no_progress,
+            command=shlex.join(["coopmcl", *sys.argv[1:]]),
+        )
+    except (TrainingError, HyperparameterError) as exc:
+        raise SystemExit(f"coopmcl train: {exc}") from exc
+    print(json.dumps({k: result[k] for k in ("run_dir", "timesteps", "wall_s", "steps_per_s", "interrupted")}))
+    return 130 if result["interrupted"] else 0
+
+
+def _json_config(text: str | None) -> dict[str, Any] | None:
+    if not text:
+        return None
+    try:
+        config = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise SystemExit(f"coopmcl train: --config is not valid JSON ({exc})") from exc
+    if not isinstance(config, dict):
+        raise SystemExit("coopmcl train: --config must be a JSON object")
+    return config
+
+
+def train(
+    env_id: str = "CoopMCL-Localize-v0",
+    hyperparams: str | Path | None = None,
+    timesteps: int | None = None,
+    n_envs: int | None = None,
+    vec: str = "auto",
+    seed: int = 0,
+    config: dict[str, Any] | None = None,
+    out: str | Path | None = None,
+    resume: bool = False,
+    save_freq: int = 50_000,
+    eval_freq: int = 50_000,
+    eval_episodes: int = 20,
+    threads: int = 1,
+    expert: str | None = None,
+    expert_episodes: int = 200,
+    progress: bool = True,
+    command: str = "",
+) -> dict[str, Any]:
+    """Train (or resume) PPO on ``env_id``; returns the run's record (also in ``run.json``)."""
+    import torch as th
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+
+    from coopmcl_env.registration import ENV_SPECS
+
+    env_id = env_id.removeprefix("coopmcl_env:")
+    if env_id not in ENV_SPECS:
+        raise TrainingError(f"--env: unknown env id {env_id!r}; choose from {', '.join(ENV_SPECS)}")
+    _positive("--timesteps", timesteps)
+    _positive("--n-envs", n_envs)
+    _positive("--save-freq", save_freq)
+    _positive("--eval-freq", eval_freq, allow_zero=True)
+    _positive("--eval-episodes", eval_episodes)
+    _positive("--expert-episodes", expert_episodes)
+    if expert is not None:
+        from agents.base import available_policies
+
+        if expert not in available_policies() or expert == "ppo":
+            names = [p for p in available_policies() if p != "ppo"]
+            raise TrainingError(f"--expert: unknown scripted policy {expert!r}; choose from {', '.join(names)}")
+    spec = load_hyperparams(env_id, hyperparams)
+    _check_config(env_id, config)
+    total = int(timesteps or spec.n_timesteps)
+    n_envs = int(n_envs or spec.n_envs)
+    run_dir = Path(out) if out is not None else Path("runs") / env_id
+    record_path = run_dir / "run.json"
+    saved = json.loads(record_path.read_text()) if record_path.is_file() else None
+    checkpoint = latest_checkpoint(run_dir) if resume else None
+    if resume and checkpoint is None:
+        raise TrainingError(f"--resume: no checkpoint (checkpoints/ppo_<N>_steps.zip) in {run_dir}")
+    if not resume and checkpoint is None and latest_checkpoint(run_dir) is not None:
+        raise TrainingError(f"{run_dir} already holds checkpoints of a run; pass --resume or another --out")
+    try:
+        (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise TrainingError(f"--out {run_dir}: cannot write there ({exc.strerror or exc})") from exc
+    # One torch thread: the policy's per-step forward pass is tiny, and OpenMP threads that spin
+    # while the env workers hold the cores made it 10x slower on this 2-core machine.
+    _positive("--threads", threads)
+    th.set_num_threads(threads)
+
+    venv = make_vec_env(spec, config, n_envs, TRAIN_SEED_BASE + 1000 * seed, vec)
+    try:
+        if checkpoint is not None:
+            check_compatible(checkpoint, venv, env_id, saved.get("env_id") if saved else None)
+            model = PPO.load(checkpoint, env=venv, device="cpu", tensorboard_log=str(run_dir / "tb"))
+            print(f"resuming from {checkpoint} at {model.num_timesteps} steps")
+        else:
+            # PPO's seed also re-seeds the envs (seed + i at their next reset): keep them in the
+            # training range, away from the evaluation seeds.
+            model = PPO(
+                spec.policy, venv, seed=TRAIN_SEED_BASE + 1000 * seed, verbose=0, device="cpu",
+                tensorboard_log=str(run_dir / "tb"), **spec.ppo_kwargs,
+            )
+        # Saved inside every zip (SB3 stores the model's attributes): what a checkpoint was trained
+        # on, and the wrappers a policy must reproduce when it acts (HoldAction's k).
+        model.coopmcl_env_id = env_id
+        model.coopmcl_wrappers = spec.raw.get("env_wrapper") or []
+        imitation = (saved or {}).get("imitation")
+        if expert is not None and checkpoint is None:
+            from train.imitation import clone, collect_demonstrations
+
+            started = time.perf_counter()
+            demos = collect_demonstrations(expert, spec, config, expert_episodes, TRAIN_SEED_BASE + 1000 * seed + 500,
+                                           model.gamma, jobs=n_envs)
+            fit = clone(model, demos, seed=seed)
+            imitation = {"expert": expert, "episodes": expert_episodes, "samples": len(demos["actions"]),
+                         "expert_success_rate": demos["success_rate"], "expert_median_time_s": demos["median_time_s"],
+                         **fit, "wall_s": round(time.perf_counter() - started, 1)}
+            del demos
+            model.save(run_dir / "checkpoints" / "ppo_0_steps.zip")
+        record = {
+            "env_id": env_id,
+            "config": config,
+            "seed": seed,
+            "hyperparams_file": str(spec.source),
+            "hyperparams": spec.raw,
+            "timesteps_target": total,
+            "n_envs": n_envs,
+            "vec": type(venv).__name__,
+            "command": command,
+            "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "torch": th.__version__},
+            "segments": (saved or {}).get("segments", []),
+            "imitation": imitation,
+        }
+        callbacks = [CheckpointCallback(max(save_freq // n_envs, 1), str(run_dir / "checkpoints"), name_prefix="ppo")]
+        eval_env = None
+        if eval_freq > 0:
+            eval_env = make_vec_env(spec, config, 1, EVAL_SEED_BASE + 1000 * seed, "dummy")
+            callbacks.append(_held_out_eval(eval_env, EVAL_SEED_BASE + 1000 * seed, eval_freq // n_envs, eval_episodes,
+                                            run_dir / "eval"))
+        start_steps = int(model.num_timesteps)
+        remaining = max(total - start_steps, 0)
+        started = time.perf_counter()
+        interrupted = False
+        # SIGTERM (a batch system's stop, `kill`) is handled like Ctrl-C: checkpoint, then stop.
+        previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+        try:
+            if remaining:
+                model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=checkpoint is None,
+                            progress_bar=progress, tb_log_name="ppo")
+        except KeyboardInterrupt:
+            interrupted = True
+            path = run_dir / "checkpoints" / f"ppo_{model.num_timesteps}_steps.zip"
+            model.save(path)
+            print(f"interrupted: saved {path}", file=sys.stderr)
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+        wall = time.perf_counter() - started
+        done = int(model.num_timesteps) - start_steps
+        if not interrupted:
+            model.save(run_dir / "model.zip")
+        record["segments"].append({"from_steps": start_steps, "to_steps": int(model.num_timesteps),
+                                   "wall_s": round(wall, 1), "interrupted": interrupted})
+        record.update({
+            "run_dir": str(run_dir),
+            "timesteps": int(model.num_timesteps),
+            "wall_s": round(sum(s["wall_s"] for s in record["segments"]), 1),
+            "steps_per_s": round(done / wall, 1) if wall > 0 and done else None,
+            "interrupted": interrupted,
+        })
+        record_path.write_text(json.dumps(record, indent=2, default=str) + "\n")
+        return record
+    finally:
+        for vec_env in (venv, locals().get("eval_env")):
+            if vec_env is not None:
+                with contextlib.suppress(EOFError, BrokenPipeError, ConnectionResetError):  # workers gone after Ctrl-C
+                    vec_env.close()
+
+
+def _raise_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def _check_config(env_id: str, config: dict[str, Any] | None) -> None:
+    import importlib
+
+    from coopmcl_env.registration import ENV_SPECS
+
+    entry, variant = ENV_SPECS[env_id]
+    module, name = entry.split(":")
+    try:
+        getattr(importlib.import_module(module), name).configure(config, variant)
+    except ValueError as exc:
+        raise TrainingError(f"--config for {env_id}: {exc}") from exc
+
+
+def _held_out_eval(eval_env: Any, seed: int, every: int, episodes: int, folder: Path) -> Any:
+    import warnings
+
+    from stable_baselines3.common.callbacks import EvalCallback
+
+    # One evaluation env needs no subprocess; SB3 warns when its type differs from the training envs'.
+    warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
+
+    class HeldOutEvalCallback(EvalCallback):
+        """EvalCallback on the same held-out episodes each time (re-seeded), so the curve is comparable."""
+
+        def _on_step(self) -> bool:
+            if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+                self.eval_env.seed(seed)
+            return super()._on_step()
+
+    return HeldOutEvalCallback(
+        eval_env, n_eval_episodes=episodes, eval_freq=max(every, 1), log_path=str(folder),
+        best_model_save_path=str(folder), deterministic=True, verbose=0,
+    )
