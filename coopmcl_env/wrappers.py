@@ -8,8 +8,9 @@
 
 Training-time changes of the task, also as wrappers so that the registered envs stay the spec:
 
-* :class:`ShapedReward` — adds a per-step time cost and a success bonus to the env's reward
-  (both reported in ``info["reward_terms"]``), the shaping PPO trains with (``train/hyperparams``).
+* :class:`ShapedReward` — adds a per-step time cost, a success bonus and a potential-based term
+  on the paper's sample error to the env's reward (all reported in ``info["reward_terms"]``),
+  the shaping PPO trains with (``train/hyperparams``).
 * :class:`HoldAction` — each action held for k env steps (a frame skip): a learned policy decides
   every k·dt s, which shortens its credit-assignment horizon k-fold and divides the cost of its
   network per simulated second by k. A policy trained so must act so when evaluated
@@ -92,34 +93,54 @@ class EgocentricRaster(gym.ObservationWrapper):
 
 
 class ShapedReward(gym.Wrapper):
-    """The env's reward plus ``-step_cost`` every step and ``+success_bonus`` on success.
+    """The env's reward plus a time cost, a success bonus and progress of the sample error.
 
     Args:
         env: a coopmcl env.
         step_cost: subtracted every step (≥ 0): the pressure to localize *soon*, which the pure
             entropy-drop reward gives only through the discount.
         success_bonus: added on the step that ends the episode with ``info["is_success"]`` (≥ 0).
+        sample_error: weight (≥ 0, per metre) of the drop of ``info["sample_error_m"]`` — the
+            paper's average distance of the particles from the true position — over the step.
+            The entropy drop pays a belief that collapses onto the *wrong* twin room as much as
+            one that collapses onto the right one; this term tells them apart. It reads the
+            truth, which a training reward may (the policy never observes it), and it is the
+            difference of a potential, so it changes how soon the learner finds the goal, not
+            which behaviour is best (Ng, Harada and Russell 1999).
 
-    The terms are added to ``info["reward_terms"]`` as ``shaping_step_cost`` and
-    ``shaping_success``, so that the sum of the terms stays the reward.
+    The terms are added to ``info["reward_terms"]`` as ``shaping_step_cost``,
+    ``shaping_success`` and ``shaping_sample_error``, so that the sum of the terms stays the reward.
     """
 
-    def __init__(self, env: gym.Env, step_cost: float = 0.0, success_bonus: float = 0.0) -> None:
+    def __init__(
+        self, env: gym.Env, step_cost: float = 0.0, success_bonus: float = 0.0, sample_error: float = 0.0
+    ) -> None:
         super().__init__(env)
-        for name, value in (("step_cost", step_cost), ("success_bonus", success_bonus)):
+        for name, value in (("step_cost", step_cost), ("success_bonus", success_bonus), ("sample_error", sample_error)):
             if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"ShapedReward: {name} must be a finite number >= 0, got {value!r}")
         self.step_cost = float(step_cost)
         self.success_bonus = float(success_bonus)
+        self.sample_error = float(sample_error)
+        self._last_error = 0.0
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        observation, info = self.env.reset(**kwargs)
+        self._last_error = float(info.get("sample_error_m", 0.0))
+        return observation, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         observation, reward, terminated, truncated, info = self.env.step(action)
         bonus = self.success_bonus if terminated and info.get("is_success", False) else 0.0
+        error = float(info.get("sample_error_m", self._last_error))
+        progress = self.sample_error * (self._last_error - error)
+        self._last_error = error
         terms = dict(info.get("reward_terms", {}))
         terms["shaping_step_cost"] = -self.step_cost
         terms["shaping_success"] = bonus
+        terms["shaping_sample_error"] = progress
         info = {**info, "reward_terms": terms}
-        return observation, float(reward) - self.step_cost + bonus, terminated, truncated, info
+        return observation, float(reward) - self.step_cost + bonus + progress, terminated, truncated, info
 
 
 class HoldAction(gym.Wrapper):

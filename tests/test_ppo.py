@@ -16,7 +16,7 @@ from agents.base import make_policy
 from agents.features import BeliefExtractor, BeliefPolicy
 from agents.ppo import SHIPPED, PPOPolicy
 from coopmcl_env.registration import ENV_SPECS
-from coopmcl_env.wrappers import ShapedReward
+from coopmcl_env.wrappers import HoldAction, ShapedReward
 from train.ppo_config import DEFAULT_HYPERPARAMS, HyperparameterError, load_hyperparams, ppo_arguments
 from train.train_ppo import TrainingError, check_compatible, latest_checkpoint, train
 
@@ -107,15 +107,45 @@ def test_policy_kwargs_cannot_reach_builtins(tmp_path):
 
 # ---------------------------------------------------------------------- the shaping wrapper
 def test_shaped_reward_adds_its_terms():
-    env = ShapedReward(gym.make("coopmcl_env:CoopMCL-Localize-v0"), step_cost=0.05, success_bonus=3.0)
-    env.reset(seed=1)
-    _, reward, terminated, _, info = env.step(0)
-    terms = info["reward_terms"]
-    assert terms["shaping_step_cost"] == -0.05
-    assert reward == pytest.approx(sum(terms.values()))
-    assert terms["shaping_success"] == (3.0 if terminated and info["is_success"] else 0.0)
+    env = ShapedReward(gym.make("coopmcl_env:CoopMCL-Localize-v0"), step_cost=0.05, success_bonus=3.0,
+                       sample_error=2.0)
+    _, info = env.reset(seed=1)
+    errors = [info["sample_error_m"]]
+    progress = 0.0
+    for _ in range(20):
+        _, reward, terminated, truncated, info = env.step(0)
+        terms = info["reward_terms"]
+        errors.append(info["sample_error_m"])
+        assert terms["shaping_step_cost"] == -0.05
+        assert terms["shaping_sample_error"] == pytest.approx(2.0 * (errors[-2] - errors[-1]))
+        assert reward == pytest.approx(sum(terms.values()))
+        assert terms["shaping_success"] == (3.0 if terminated and info["is_success"] else 0.0)
+        progress += terms["shaping_sample_error"]
+        if terminated or truncated:
+            break
+    # A potential: the terms telescope to the weight times the total drop of the sample error.
+    assert progress == pytest.approx(2.0 * (errors[0] - errors[-1]))
     with pytest.raises(ValueError, match="step_cost must be a finite number >= 0"):
         ShapedReward(env, step_cost=-1.0)
+
+
+def test_hold_action_is_k_steps_of_the_same_action():
+    held = HoldAction(gym.make("coopmcl_env:CoopMCL-Localize-v0"), steps=3)
+    plain = gym.make("coopmcl_env:CoopMCL-Localize-v0")
+    held.reset(seed=4)
+    plain.reset(seed=4)
+    for action in (0, 1, 3):
+        obs, reward, *_, info = held.step(action)
+        total = 0.0
+        for _ in range(3):
+            plain_obs, r, *_ = plain.step(action)
+            total += r
+        assert reward == pytest.approx(total)
+        assert info["time_s"] == pytest.approx(plain.unwrapped.time)
+        for key in obs:
+            np.testing.assert_array_equal(obs[key], plain_obs[key])
+    with pytest.raises(ValueError, match="steps must be an integer >= 1"):
+        HoldAction(plain, steps=0)
 
 
 # ---------------------------------------------------------------------- training

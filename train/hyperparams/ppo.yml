@@ -14,19 +14,21 @@ CoopMCL-Localize-v0: &localize
   n_timesteps: !!float 4.0e5
   policy: agents.features.BeliefPolicy
   policy_kwargs: "dict(net_arch=dict(pi=[128], vf=[128]))"
-  # The policy decides every 0.3 s (3 steps of 0.1 s), and pays a time cost per 0.1 s step
-  # and gets a bonus for localizing: the env's own reward (the entropy drop) alone rewards
-  # localizing soon only through the discount.
+  # The policy decides every 0.3 s (3 steps of 0.1 s). It pays a time cost per 0.1 s step and
+  # gets a bonus for localizing (the env's own reward, the entropy drop, rewards localizing
+  # soon only through the discount), and is paid for moving belief mass toward the truth (the
+  # entropy drop also pays a collapse onto the wrong twin room).
   env_wrapper:
     - coopmcl_env.wrappers.ShapedReward:
         step_cost: 0.02
-        success_bonus: 2.0
+        success_bonus: 5.0
+        sample_error: 1.0
     - coopmcl_env.wrappers.HoldAction:
         steps: 3
   n_steps: 256
   batch_size: 128
   n_epochs: 4
-  gamma: 0.97
+  gamma: 0.99
   gae_lambda: 0.95
   learning_rate: lin_3e-4
   ent_coef: 0.01
