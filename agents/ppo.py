@@ -50,14 +50,15 @@ class PPOPolicy(Policy):
     Args:
         env: the env the policy will drive (its spaces are checked against the model's).
         path: the model zip (default: :func:`shipped_model`).
-        deterministic: act by the mode of the action distribution (default) or sample it
-            (then seeded by :meth:`reset`, through torch's generator).
+        deterministic: act by the mode of the action distribution or sample it (then seeded by
+            :meth:`reset`, through torch's generator); default: as the model was trained to act
+            (``coopmcl train --stochastic``).
     """
 
     name: ClassVar[str] = "ppo"
     uses_robot_state: ClassVar[bool] = False
 
-    def __init__(self, env: gym.Env, path: str | Path | None = None, deterministic: bool = True) -> None:
+    def __init__(self, env: gym.Env, path: str | Path | None = None, deterministic: bool | None = None) -> None:
         super().__init__()
         from stable_baselines3 import PPO
 
@@ -72,6 +73,8 @@ class PPOPolicy(Policy):
             have = getattr(self.model, f"{key}_space")
             if have != want:
                 raise ValueError(f"PPO policy {self.path}: its {key} space {have} is not the env's {want}")
+        if deterministic is None:
+            deterministic = bool(getattr(self.model, "coopmcl_deterministic", True))
         self.deterministic = bool(deterministic)
         self.hold_steps = hold_steps(self.model)
         self._held: Any = None

@@ -265,10 +265,11 @@ def test_sigterm_saves_a_checkpoint_and_resume_finishes(tmp_path):
     import sys
     import time
 
-    hyper = _write(tmp_path, {"CoopMCL-Localize-v0": {**TINY, "n_steps": 64, "batch_size": 64}})
+    # Two envs in worker processes: a stop must not leave the parent waiting on their pipes.
+    hyper = _write(tmp_path, {"CoopMCL-Localize-v0": {**TINY, "n_envs": 2, "n_steps": 32, "batch_size": 64}})
     out = tmp_path / "run"
     command = [sys.executable, "-m", "train.cli", "train", "--hyperparams", str(hyper), "--out", str(out),
-               "--timesteps", "100000", "--save-freq", "64", "--eval-freq", "0", "--vec", "dummy", "--no-progress",
+               "--timesteps", "100000", "--save-freq", "64", "--eval-freq", "0", "--vec", "subproc", "--no-progress",
                "--config", json.dumps({"time_limit": 4.0})]
     root = Path(__file__).parents[1]
     process = subprocess.Popen(command, cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,

@@ -124,6 +124,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--expert", default=None, metavar="POLICY",
                         help="warm-start by behaviour cloning this scripted policy (train/imitation.py)")
     parser.add_argument("--expert-episodes", type=int, default=200, help="expert episodes to clone (default 200)")
+    parser.add_argument("--stochastic", action="store_true",
+                        help="evaluate (and later act) by sampling the policy, not by its mode")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1: see train())")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(run=run)
@@ -151,6 +153,7 @@ def run(args: argparse.Namespace) -> int:
             eval_episodes=args.eval_episodes,
             threads=args.threads,
             expert=args.expert,
+            stochastic=args.stochastic,
             expert_episodes=args.expert_episodes,
             progress=not args.no_progress,
             command=shlex.join(["coopmcl", *sys.argv[1:]]),
@@ -189,6 +192,7 @@ def train(
     threads: int = 1,
     expert: str | None = None,
     expert_episodes: int = 200,
+    stochastic: bool = False,
     progress: bool = True,
     command: str = "",
 ) -> dict[str, Any]:
@@ -236,6 +240,8 @@ def train(
     th.set_num_threads(threads)
 
     venv = make_vec_env(spec, config, n_envs, TRAIN_SEED_BASE + 1000 * seed, vec)
+    eval_env = None
+    interrupted = False
     try:
         if checkpoint is not None:
             check_compatible(checkpoint, venv, env_id, saved.get("env_id") if saved else None)
@@ -252,6 +258,10 @@ def train(
         # on, and the wrappers a policy must reproduce when it acts (HoldAction's k).
         model.coopmcl_env_id = env_id
         model.coopmcl_wrappers = spec.raw.get("env_wrapper") or []
+        # How the policy is meant to act: by the mode of its action distribution, or by sampling
+        # it (a policy can learn a mixture whose mode alone is poor, e.g. "always turn").
+        model.coopmcl_deterministic = not stochastic if checkpoint is None else getattr(
+            model, "coopmcl_deterministic", True)
         imitation = (saved or {}).get("imitation")
         if expert is not None and checkpoint is None:
             from train.imitation import clone, collect_demonstrations
@@ -276,19 +286,18 @@ def train(
             "vec": type(venv).__name__,
             "command": command,
             "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "torch": th.__version__},
+            "deterministic": model.coopmcl_deterministic,
             "segments": (saved or {}).get("segments", []),
             "imitation": imitation,
         }
         callbacks = [CheckpointCallback(max(save_freq // n_envs, 1), str(run_dir / "checkpoints"), name_prefix="ppo")]
-        eval_env = None
         if eval_freq > 0:
             eval_env = make_vec_env(spec, config, 1, EVAL_SEED_BASE + 1000 * seed, "dummy")
             callbacks.append(_held_out_eval(eval_env, EVAL_SEED_BASE + 1000 * seed, eval_freq // n_envs, eval_episodes,
-                                            run_dir / "eval"))
+                                            run_dir / "eval", model.coopmcl_deterministic))
         start_steps = int(model.num_timesteps)
         remaining = max(total - start_steps, 0)
         started = time.perf_counter()
-        interrupted = False
         # SIGTERM (a batch system's stop, `kill`) is handled like Ctrl-C: checkpoint, then stop.
         previous = signal.signal(signal.SIGTERM, _raise_interrupt)
         try:
@@ -318,8 +327,14 @@ def train(
         record_path.write_text(json.dumps(record, indent=2, default=str) + "\n")
         return record
     finally:
-        for vec_env in (venv, locals().get("eval_env")):
-            if vec_env is not None:
+        if interrupted and hasattr(venv, "processes"):
+            # After an interrupt the workers' pipes may hold half a message: stop them instead of
+            # asking them to close (which can wait forever).
+            for process in venv.processes:
+                process.terminate()
+            venv.closed = True
+        for vec_env in (venv, eval_env):
+            if vec_env is not None and not getattr(vec_env, "closed", False):
                 with contextlib.suppress(EOFError, BrokenPipeError, ConnectionResetError):  # workers gone after Ctrl-C
                     vec_env.close()
 
@@ -341,7 +356,7 @@ def _check_config(env_id: str, config: dict[str, Any] | None) -> None:
         raise TrainingError(f"--config for {env_id}: {exc}") from exc
 
 
-def _held_out_eval(eval_env: Any, seed: int, every: int, episodes: int, folder: Path) -> Any:
+def _held_out_eval(eval_env: Any, seed: int, every: int, episodes: int, folder: Path, deterministic: bool) -> Any:
     import warnings
 
     from stable_baselines3.common.callbacks import EvalCallback
@@ -359,5 +374,5 @@ def _held_out_eval(eval_env: Any, seed: int, every: int, episodes: int, folder: 
 
     return HeldOutEvalCallback(
         eval_env, n_eval_episodes=episodes, eval_freq=max(every, 1), log_path=str(folder),
-        best_model_save_path=str(folder), deterministic=True, verbose=0,
+        best_model_save_path=str(folder), deterministic=deterministic, verbose=0,
     )
