@@ -60,7 +60,12 @@ class PPOPolicy(Policy):
 
     def __init__(self, env: gym.Env, path: str | Path | None = None, deterministic: bool | None = None) -> None:
         super().__init__()
+        import torch as th
         from stable_baselines3 import PPO
+
+        # One decision is one tiny forward pass: a second OpenMP thread only spins against the
+        # env (10x slower on a loaded 2-core machine, see train/train_ppo.py).
+        th.set_num_threads(1)
 
         self.path = Path(path) if path is not None else shipped_model(env)
         if not self.path.is_file():
