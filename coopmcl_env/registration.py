@@ -48,3 +48,14 @@ def register_envs() -> None:
         if env_id in gym.registry:
             continue
         gym.register(id=env_id, entry_point=entry_point, kwargs={"variant": config})
+
+
+def check_config(env_id: str, config: dict[str, Any] | None) -> dict[str, Any]:
+    """The full config ``env_id`` would run with ``config``, without building the env; a
+    ``ValueError`` naming the bad key (with the closest valid one) otherwise — so that a job can
+    refuse a bad config before it starts any worker."""
+    import importlib
+
+    entry_point, variant = ENV_SPECS[env_id]
+    module, name = entry_point.split(":")
+    return getattr(importlib.import_module(module), name).configure(config, variant)

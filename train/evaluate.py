@@ -22,7 +22,6 @@ names a file, and Ctrl-C reports the episodes already finished.
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import math
 import multiprocessing
@@ -242,7 +241,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def parse_request(args: argparse.Namespace) -> tuple[list[str], list[str], dict[str, Any] | None]:
     """Validated policy names, env ids and config; a SystemExit with a message otherwise."""
     from agents.base import available_policies
-    from coopmcl_env.registration import ENV_SPECS
+    from coopmcl_env.registration import ENV_SPECS, check_config
 
     known = available_policies()
     policies = [p.strip() for p in str(args.policy).split(",") if p.strip()]
@@ -267,10 +266,8 @@ def parse_request(args: argparse.Namespace) -> tuple[list[str], list[str], dict[
             raise SystemExit("--config: must be a JSON object")
     # Each env must accept the config (unknown keys refused with a suggestion) before any worker starts.
     for env_id in envs:
-        entry, variant = ENV_SPECS[env_id]
-        module, name = entry.split(":")
         try:
-            getattr(importlib.import_module(module), name).configure(config, variant)
+            check_config(env_id, config)
         except ValueError as exc:
             raise SystemExit(f"--config for {env_id}: {exc}") from exc
     return policies, envs, config

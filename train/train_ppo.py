@@ -344,14 +344,10 @@ def _raise_interrupt(signum: int, frame: Any) -> None:
 
 
 def _check_config(env_id: str, config: dict[str, Any] | None) -> None:
-    import importlib
+    from coopmcl_env.registration import check_config
 
-    from coopmcl_env.registration import ENV_SPECS
-
-    entry, variant = ENV_SPECS[env_id]
-    module, name = entry.split(":")
     try:
-        getattr(importlib.import_module(module), name).configure(config, variant)
+        check_config(env_id, config)
     except ValueError as exc:
         raise TrainingError(f"--config for {env_id}: {exc}") from exc
 
