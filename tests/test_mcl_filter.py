@@ -34,7 +34,10 @@ def _mcl(**cfg):
      ("laser_effective_beams", 0.0), ("range_quantum", 0.0), ("laser_pose", (0.0, 0.0)), ("detection_epsilon", 0.0),
      ("resample_threshold", 1.5), ("kld_sampling", 1), ("kld_max_particles", 10), ("kld_delta", 1.0),
      ("kld_bin_theta", 0.0), ("alpha_slow", 0.5), ("recovery_max_fraction", 2.0), ("entropy_bin_xy", -1.0),
-     ("scan_beams", 0), ("odometry_history", 0.0), ("range_table_headings", 2)],
+     ("scan_beams", 0), ("odometry_history", 0.0), ("range_table_headings", 2), ("recovery_candidates", 0),
+     ("recovery_pool", 0), ("recovery_jitter", (0.1, 0.1)), ("recovery_jitter", (0.1, -0.1, 0.0)),
+     ("recovery_min_log_ratio", -1.0), ("recovery_proposal", "dual"), ("foreground_max_width", -0.1),
+     ("foreground_min_jump", 0.0)],
 )
 def test_config_errors_name_the_field(field, value):
     with pytest.raises(ValueError, match=field if field != "z_hit" else "sum to 1"):

@@ -84,10 +84,12 @@ def _scan(grid, pose, n=181, max_range=8.0):
     return LaserScan(0.0, -math.pi / 2, math.pi / (n - 1), max_range, r)
 
 
-def test_recovery_injects_particles_after_a_likelihood_collapse():
+@pytest.mark.parametrize("proposal", ["uniform", "scan"])
+def test_recovery_injects_particles_after_a_likelihood_collapse(proposal):
     grid = box_grid(obstacles=[(2.0, 1.0, 2.5, 2.0), (4.0, 2.5, 4.4, 3.5), (1.0, 3.0, 1.3, 3.5)])
     here, kidnapped = np.array([1.0, 1.0, 0.3]), np.array([5.0, 3.0, -2.5])
-    mcl = CoopMCL(grid, MCLConfig(n_particles=1000, update_min_distance=0.0, update_min_angle=0.0))
+    config = MCLConfig(n_particles=1000, update_min_distance=0.0, update_min_angle=0.0, recovery_proposal=proposal)
+    mcl = CoopMCL(grid, config)
     mcl.reset_tracking(here, [0.05**2, 0.05**2, 0.02**2], np.random.default_rng(2))
     before = sum(mcl.update_laser(_scan(grid, here)).injected for _ in range(30))
     after = [mcl.update_laser(_scan(grid, kidnapped)) for _ in range(40)]
@@ -117,3 +119,52 @@ def test_scan_proposal_recovery_finds_the_kidnapped_pose():
     after = [mcl.update_laser(_scan(grid, kidnapped)) for _ in range(40)]
     assert sum(r.injected for r in after) > 100
     assert np.hypot(*(mcl.estimate("cluster").mean[:2] - kidnapped[:2])) < 0.3
+
+
+def _noisy(scan, rng, share=0.3):
+    """The scan with ``share`` of its beams replaced by uniform random readings."""
+    ranges = np.array(scan.ranges)
+    bad = rng.random(ranges.size) < share
+    ranges[bad] = rng.uniform(0.0, scan.range_max, int(bad.sum()))
+    return LaserScan(scan.stamp, scan.angle_min, scan.angle_increment, scan.range_max, ranges)
+
+
+@pytest.mark.parametrize(("proposal", "injects"), [("uniform", True), ("scan", False)])
+def test_scan_recovery_does_not_inject_when_no_pose_explains_the_scan_better(proposal, injects):
+    # The robot stays put; its scans turn noisy. The likelihood drops (w_fast < w_slow), but the
+    # belief still explains them as well as any pose on the map: the uniform proposal injects
+    # anyway (harmlessly, far from the truth), the scan proposal's search finds nothing better.
+    grid = box_grid(obstacles=[(2.0, 1.0, 2.5, 2.0), (4.0, 2.5, 4.4, 3.5), (1.0, 3.0, 1.3, 3.5)])
+    here = np.array([1.0, 1.0, 0.3])
+    config = MCLConfig(n_particles=1000, recovery_proposal=proposal, foreground_max_width=0.0)
+    mcl = CoopMCL(grid, config)
+    mcl.reset_tracking(here, [0.05**2, 0.05**2, 0.02**2], np.random.default_rng(2))
+    clean = _scan(grid, here)
+    for _ in range(30):
+        mcl.update_laser(clean)
+    rng = np.random.default_rng(3)
+    after = [mcl.update_laser(_noisy(clean, rng)) for _ in range(30)]
+    assert mcl._log_w_fast < mcl._log_w_slow  # recovery was asked for
+    assert (sum(r.injected for r in after) > 0) == injects
+    assert np.hypot(*(mcl.estimate("cluster").mean[:2] - here[:2])) < 0.1
+
+
+def test_scan_recovery_search_keeps_its_pool_between_scans_and_drops_it_when_idle():
+    from filters.mcl.filter import POOL_IDLE_UPDATES
+
+    grid = box_grid(obstacles=[(2.0, 1.0, 2.5, 2.0), (4.0, 2.5, 4.4, 3.5), (1.0, 3.0, 1.3, 3.5)])
+    here, kidnapped = np.array([1.0, 1.0, 0.3]), np.array([5.0, 3.0, -2.5])
+    mcl = CoopMCL(grid, MCLConfig(n_particles=800, recovery_pool=64, recovery_candidates=500))
+    mcl.reset_tracking(here, [0.05**2, 0.05**2, 0.02**2], np.random.default_rng(2))
+    for _ in range(20):
+        mcl.update_laser(_scan(grid, here))
+    assert mcl._pool.shape == (0, 3)  # no recovery, no search
+    for _ in range(20):
+        mcl.update_laser(_scan(grid, kidnapped))
+    assert mcl._pool.shape == (64, 3)
+    # the pool holds the kidnapped pose, climbed to within a few centimetres
+    best = np.hypot(*(mcl._pool[:, :2] - kidnapped[:2]).T).min()
+    assert best < 0.1
+    for _ in range(POOL_IDLE_UPDATES + 60):
+        mcl.update_laser(_scan(grid, kidnapped))
+    assert mcl._pool.shape == (0, 3)

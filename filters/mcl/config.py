@@ -8,8 +8,10 @@ Defaults follow the paper where it says something (400 particles), otherwise ROS
 where they are sound (α = 0.2, σ_hit = 0.2 m, λ_short = 0.1 /m, KLD ε = 0.05, δ = 0.01, bins
 0.5 m × 0.5 m × 10°, α_slow = 0.001), and a normalised beam mixture otherwise (amcl's default
 weights sum to 1.1; ours must sum to 1). Recovery is tuned on the office's kidnapping test
-(tests/test_mcl_behaviour.py): α_fast = 0.2 (amcl 0.1) and at most 30 % injected per
-resampling (was 10 %) re-localized 12 of the first 15 seeds within 30 s against 9 of 15.
+(tests/test_mcl_behaviour.py, 20 seeds): α_fast = 0.2 (amcl 0.1), the scan proposal with its
+search, at most 10 % injected per resampling and the foreground filter re-localize 20 of 20
+within 30 s (20 of 20 also on 20 other seeds within 45 s, 18 within 30 s), against 16 of 20
+(12 of 20 on the other seeds) with uniform injection of up to 30 % and every beam weighed.
 """
 
 from __future__ import annotations
@@ -56,6 +58,13 @@ class MCLConfig:
         needed, so that the belief keeps at least this share of N as effective sample size —
         progressive correction against particle deprivation while the belief is spread (see
         :func:`filters.mcl.particles.adaptive_tempering`; 0 disables it);
+        ``foreground_max_width`` (m), ``foreground_min_jump`` (m): beams on a *foreground blob* —
+        a run of returns at most this wide, standing more than the jump in front of both
+        neighbouring beams: most likely a person — are left out of every scan's weighing (see
+        :mod:`filters.mcl.foreground`; width 0 keeps every beam). A walker half a metre ahead
+        covers 40° of the scan with readings the beam model can only call "short", which end up
+        favouring whichever pose has a wall where the person stands (on the office's kidnapping
+        test, the half-turned twin of a robot waiting in a doorway);
         ``range_quantum``: spacing (m) of the per-scan table of log p(z | z*) over z*, linearly
         interpolated; ``likelihood_field_max_distance``: distances to obstacles are capped here
         (m); ``laser_pose``: the laser's (x, y, θ) in the robot frame; ``range_table_headings``:
@@ -84,12 +93,20 @@ class MCLConfig:
         kidnapped robot again (its likelihood still below the long-term average, which decays
         over ~1/α_slow updates) would be replaced wholesale at every step and never settle;
         ``recovery_proposal``: where the injected particles come from — ``"uniform"`` over the
-        free space (Thrun's Table 8.3, the default) or ``"scan"``: ``recovery_candidates``
-        uniform free poses weighed by the current scan and drawn in proportion to its likelihood
-        (sensor resetting with the laser, a cheap stand-in for Mixture MCL's dual proposal).
-        On the office's kidnapping test (20 seeds) the two were alike — 14 vs 15 re-localized
-        within 30 s, 19 vs 18 within 45 s, median 5.8 vs 11.8 s — because what delays recovery
-        there is the twin rooms' symmetry, not finding candidate poses.
+        free space (Thrun's Table 8.3) or ``"scan"`` (the default): from a search for poses that
+        explain the scans (sensor resetting with the laser, a stand-in for Mixture MCL's dual
+        proposal), drawn in proportion to the scan's likelihood, and only when the best of them
+        explains the scan at least e^``recovery_min_log_ratio`` times better than the belief
+        itself does (:meth:`CoopMCL._inject_from_scan`). The search (:meth:`CoopMCL._search`)
+        runs only while recovery asks for particles: it keeps ``recovery_pool`` hypotheses
+        (``None``: N/8, at least 16) between scans, moved with the odometry, each climbing by one
+        jittered trial per scan (``recovery_jitter``: σ of x, y (m) and θ (rad)), and weighs
+        ``recovery_candidates`` (``None``: N) fresh uniform free poses per scan — about
+        2·pool + candidates pose evaluations per such scan. A true pose's basin is narrow
+        (~0.2 m, 0.1 rad): uniform injection almost never lands in it, and one scan's worth of
+        uniform candidates rarely does (what the first version of this proposal was; 14 of 20
+        within 30 s). Without the ratio test, the scan proposal re-seeds the twin the belief was
+        about to rule out at every scan of a recovery that w_fast/w_slow keeps asking for.
     Entropy
         ``entropy_bin_xy`` (m), ``entropy_bin_theta`` (rad): the histogram the entropy uses.
     Cluster estimate
@@ -119,6 +136,8 @@ class MCLConfig:
     max_range_bin: float = 0.05
     laser_effective_beams: float = 10.0
     laser_min_ess_fraction: float = 0.1
+    foreground_max_width: float = 0.45
+    foreground_min_jump: float = 0.3
     update_min_distance: float = 0.0
     update_min_angle: float = 0.0
     range_quantum: float = 0.02
@@ -144,9 +163,12 @@ class MCLConfig:
     recovery: bool = True
     alpha_slow: float = 0.001
     alpha_fast: float = 0.2
-    recovery_max_fraction: float = 0.3
-    recovery_proposal: str = "uniform"
-    recovery_candidates: int = 2000
+    recovery_max_fraction: float = 0.1
+    recovery_proposal: str = "scan"
+    recovery_candidates: int | None = None
+    recovery_pool: int | None = None
+    recovery_jitter: tuple[float, float, float] = (0.1, 0.1, 0.05)
+    recovery_min_log_ratio: float = 1.0
     # entropy
     entropy_bin_xy: float = 0.25
     entropy_bin_theta: float = math.radians(15.0)
@@ -214,10 +236,17 @@ class MCLConfig:
         _number(self, "recovery_max_fraction", minimum=0.0, maximum=1.0)
         if self.recovery_proposal not in ("scan", "uniform"):
             raise ValueError(f"MCLConfig.recovery_proposal must be 'scan' or 'uniform', got {self.recovery_proposal!r}")
-        if isinstance(self.recovery_candidates, bool) or not isinstance(self.recovery_candidates, int) or (
-            self.recovery_candidates < 1
-        ):
-            raise ValueError(f"MCLConfig.recovery_candidates must be an integer >= 1, got {self.recovery_candidates!r}")
+        for name in ("recovery_candidates", "recovery_pool"):
+            if getattr(self, name) is not None:
+                _integer(self, name, minimum=1)
+        jitter = self.recovery_jitter
+        if not (isinstance(jitter, (tuple, list)) and len(jitter) == 3
+                and all(_is_finite_number(v) and v >= 0 for v in jitter)):
+            raise ValueError(f"MCLConfig.recovery_jitter must be three finite numbers >= 0 (m, m, rad), got {jitter!r}")
+        object.__setattr__(self, "recovery_jitter", tuple(float(v) for v in jitter))
+        _number(self, "recovery_min_log_ratio", minimum=0.0)
+        _number(self, "foreground_max_width", minimum=0.0)
+        _number(self, "foreground_min_jump", minimum=0.0, strict=True)
         _number(self, "laser_min_ess_fraction", minimum=0.0, maximum=1.0)
         _number(self, "update_min_distance", minimum=0.0)
         _number(self, "update_min_angle", minimum=0.0)

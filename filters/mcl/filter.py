@@ -9,8 +9,11 @@
 
 Each update multiplies the (log-)weights by its likelihood and normalises; after it, the set is
 resampled when the effective sample size drops below ``resample_threshold``·N (low-variance, or
-KLD-sampling), and — augmented MCL — some resampled particles are replaced by free-space poses
-when the laser likelihood's short-term average falls below its long-term one. If an update
+KLD-sampling), and — augmented MCL — some resampled particles are replaced when the laser
+likelihood's short-term average falls below its long-term one: by poses a search over the whole
+map finds to explain the scans better than the belief does (``recovery_proposal="scan"``, the
+default), or by uniform free-space poses. Beams on small foreground blobs (likely people) are
+left out of every scan's weighing (:mod:`filters.mcl.foreground`). If an update
 leaves every particle with zero weight, the belief is re-initialised over the free space: the
 update's :class:`UpdateResult` says ``recovered=True`` and a warning is logged.
 
@@ -29,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from filters.geometry import compose, relative
+from filters.geometry import compose, relative, wrap_angle
 from filters.maps import OccupancyGrid
 from filters.mcl.beam_model import BeamModelParams, ExpectedRanges, beam_log_likelihoods
 from filters.mcl.camera_interface import CameraModel
@@ -45,6 +48,7 @@ from filters.mcl.estimates import (
     weighted_covariance,
     weighted_mean,
 )
+from filters.mcl.foreground import foreground_blobs
 from filters.mcl.likelihood_field import LikelihoodField, likelihood_field_range_finder_model
 from filters.mcl.motion import sample_motion_model_odometry
 from filters.mcl.particles import (
@@ -62,6 +66,10 @@ from filters.raycast import RangeTable
 
 log = logging.getLogger(__name__)
 
+POOL_IDLE_UPDATES = 20
+"""Scans without an injection request after which the scan-proposal recovery forgets its
+search (:meth:`CoopMCL._search`): a brief lull in a recovery keeps what the search found."""
+
 Message = LaserScan | OdometryIncrement | CameraDetection
 
 
@@ -71,8 +79,8 @@ class UpdateResult:
 
     ``log_likelihood``: log of the measurement's average likelihood under the prior belief,
     log Σ_i w_i·p(z | x_i) (−inf when it annihilated the belief); ``ess`` the effective sample
-    size after weighting; ``resampled``; ``injected``: free-space particles augmented MCL added
-    just before this update weighed them (asked for by the previous resampling); ``recovered``:
+    size after weighting; ``resampled``; ``injected``: particles augmented MCL put in at this
+    update, weighed by it with the rest (asked for by the previous resampling); ``recovered``:
     the weights were all zero and the belief was re-initialised; ``n_particles`` after the
     update; ``affected``: particles whose weight the update changed (for a negative detection:
     those in the camera's unoccluded view).
@@ -135,6 +143,8 @@ class CoopMCL:
         self._log_w_slow = -math.inf
         self._log_w_fast = -math.inf
         self._pending_injection = 0.0
+        self._pool = np.zeros((0, 3))  # scan-proposal recovery: the search's hypotheses (see _search)
+        self._pool_idle = 0
 
     # ------------------------------------------------------------------ cameras
     def add_camera(self, camera: CameraModel) -> None:
@@ -172,6 +182,8 @@ class CoopMCL:
         self._history.clear()
         self._log_w_slow = self._log_w_fast = -math.inf
         self._pending_injection = 0.0
+        self._pool = np.zeros((0, 3))
+        self._pool_idle = 0
         self._initialise_at_first_scan = False
         self._since_laser: NDArray[np.float64] | None = None  # motion since the last scan used
 
@@ -223,6 +235,8 @@ class CoopMCL:
         c = self.config
         alphas = (c.alpha1, c.alpha2, c.alpha3, c.alpha4)
         self._poses = sample_motion_model_odometry(self._poses, before, after, alphas, rng)
+        if self._pool.shape[0]:
+            self._pool = sample_motion_model_odometry(self._pool, before, after, alphas, rng)
         self._history.add(float(odom.stamp_before), before, float(odom.stamp), after)
         if self._since_laser is not None:
             self._since_laser = compose(self._since_laser, relative(before, after))
@@ -247,8 +261,12 @@ class CoopMCL:
 
         if self._initialise_at_first_scan:
             return self._initialise_from_scan(scan_loglik)
-        injected = self._inject(scan_loglik)
-        loglik = scan_loglik(self._poses)
+        if c.recovery_proposal == "scan":
+            loglik = scan_loglik(self._poses)
+            injected, loglik = self._inject_from_scan(scan_loglik, loglik)
+        else:
+            injected = self._inject()
+            loglik = scan_loglik(self._poses)
         min_ess = self.config.laser_min_ess_fraction * self.n_particles
         if min_ess > 0.0:
             loglik = adaptive_tempering(self._logw, loglik, min_ess) * loglik
@@ -340,6 +358,12 @@ class CoopMCL:
             count = min(self.config.laser_beams, ranges.size)
             index = np.unique(np.round(np.linspace(0, ranges.size - 1, count)).astype(np.intp))
             self._beam_index[ranges.size] = index
+        c = self.config
+        if c.foreground_max_width > 0.0:
+            # beams on what looks like a person in front of the map are no evidence about the map
+            blobs = foreground_blobs(np.minimum(ranges, range_max), float(scan.angle_increment), range_max,
+                                     c.foreground_max_width, c.foreground_min_jump)
+            index = index[~blobs[index]]
         # +inf is "no return" (REP 117), as is anything beyond range_max.
         z = np.minimum(ranges[index], range_max)
         angles = float(scan.angle_min) + float(scan.angle_increment) * index
@@ -507,20 +531,19 @@ class CoopMCL:
         self._set(self._poses[index])
         self._pending_injection = p_inject
 
-    def _inject(self, scan_loglik: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None) -> int:
-        """Augmented MCL's new particles, drawn for the resampling that asked for them.
+    def _inject(self) -> int:
+        """Augmented MCL's new particles from the uniform proposal (Thrun's Table 8.3), drawn for
+        the resampling that asked for them.
 
         Deferred from the resampling to the start of the next measurement update (the weights
         are still uniform then), so that the new particles are weighed by a measurement before
         any estimate, entropy or raster sees them — Thrun's Table 8.3 reports them unweighted,
-        which drags the mean toward the map's centre. With ``recovery_proposal="scan"`` they are
-        drawn at the next *laser* update, from ``recovery_candidates`` free poses in proportion
-        to that scan's likelihood; the same scan then weighs them with everyone else, so the scan
-        counts twice for them — with the tempered beam likelihood, a deliberate mild sharpening
-        that lets a kidnapped robot's pose be found among thousands of candidates.
+        which drags the mean toward the map's centre. With ``recovery_proposal="scan"`` nothing
+        is injected here: the laser update does it (:meth:`_inject_from_scan`), and a camera
+        update leaves the request to the next scan.
         """
         c = self.config
-        if self._pending_injection <= 0.0 or (c.recovery_proposal == "scan" and scan_loglik is None):
+        if self._pending_injection <= 0.0 or c.recovery_proposal == "scan":
             return 0
         p, self._pending_injection = self._pending_injection, 0.0
         rng = self._rng
@@ -528,19 +551,114 @@ class CoopMCL:
         injected = int(np.count_nonzero(replace))
         if injected == 0:
             return 0
-        if c.recovery_proposal == "scan":
-            candidates = uniform_free_space(self.grid, rng, c.recovery_candidates, c.init_clearance)
-            loglik = scan_loglik(candidates)
-            finite = np.isfinite(loglik)
-            if not finite.any():
-                return 0
-            w = np.where(finite, np.exp(loglik - loglik[finite].max()), 0.0)
-            new = candidates[low_variance_sampler(w / w.sum(), rng, injected)]
-        else:
-            new = uniform_free_space(self.grid, rng, injected, c.init_clearance)
         self._poses = self._poses.copy()
-        self._poses[replace] = new
+        self._poses[replace] = uniform_free_space(self.grid, rng, injected, c.init_clearance)
         return injected
+
+    def _inject_from_scan(
+        self, scan_loglik: Callable[[NDArray[np.float64]], NDArray[np.float64]], loglik: NDArray[np.float64]
+    ) -> tuple[int, NDArray[np.float64]]:
+        """Augmented MCL with ``recovery_proposal="scan"``: the particles the last resampling asked
+        for are drawn from the search's hypotheses (:meth:`_search`) in proportion to this scan's
+        likelihood — but only if the best of them explains the scan at least
+        e^``recovery_min_log_ratio`` times better than the belief does: than the likelihood of
+        the scan averaged over the belief weighed by it, Σᵢ wᵢ·pᵢ² / Σᵢ wᵢ·pᵢ with pᵢ = p(z | xᵢ)
+        (tempered, as everywhere). That average is not lowered by a belief that is merely spread
+        (its well-placed particles carry it) nor raised by one lucky particle of a wrong belief.
+
+        Why the test: w_fast < w_slow says only that scans fit worse than they used to, and the
+        long-term average was set elsewhere (scans in a room fit better than in a corridor with
+        people in it). Injecting the best-matching poses of every such scan re-seeds, scan after
+        scan, the twin the belief was about to rule out — in the office, the half-turned pose
+        across the corridor, which fits almost as well — and the belief never settles; in a
+        room that is almost symmetric, it hands a well-tracked robot over to the rotated twin of
+        its pose. When no pose on the map explains the scan clearly better than the belief,
+        there is nothing to recover to; when the robot has been carried off, the true pose soon
+        does, once the robot sees something distinctive (e^3 to e^10 on the office's kidnappings).
+
+        ``loglik`` are the particles' log-likelihoods of this scan; returned with the injected
+        particles' entries replaced by theirs (already computed by the search). The scan thus
+        counts twice for the injected particles — a deliberate mild sharpening, with the tempered
+        beam likelihood, that lets a kidnapped robot's pose be found among many candidates.
+        """
+        c = self.config
+        if self._pending_injection <= 0.0:
+            self._pool_idle += 1
+            if self._pool_idle > POOL_IDLE_UPDATES:
+                self._pool = np.zeros((0, 3))
+            return 0, loglik
+        self._pool_idle = 0
+        p, self._pending_injection = self._pending_injection, 0.0
+        hypotheses, h_loglik = self._search(scan_loglik)
+        finite = np.isfinite(h_loglik)
+        if not finite.any():
+            return 0, loglik
+        best = float(h_loglik[finite].max())
+        # how well the belief explains the scan, averaged over the belief *after* the scan:
+        # log(Σ wᵢ·pᵢ² / Σ wᵢ·pᵢ) — not fooled by a spread belief (its well-placed particles
+        # count) nor by one lucky particle of a wrong belief (it counts as one)
+        ll = np.where(np.isnan(loglik), -np.inf, loglik)
+        _, predictive = normalize_log_weights(self._logw + ll)
+        _, second = normalize_log_weights(self._logw + 2.0 * ll)
+        belief = second - predictive if math.isfinite(predictive) else -math.inf
+        if best - belief < c.recovery_min_log_ratio:
+            return 0, loglik
+        rng = self._rng
+        replace = rng.random(self.n_particles) < p
+        injected = int(np.count_nonzero(replace))
+        if injected == 0:
+            return 0, loglik
+        w = np.where(finite, np.exp(h_loglik - best), 0.0)
+        drawn = low_variance_sampler(w / w.sum(), rng, injected)
+        self._poses = self._poses.copy()
+        self._poses[replace] = hypotheses[drawn]
+        loglik = loglik.copy()
+        loglik[replace] = h_loglik[drawn]
+        return injected, loglik
+
+    def _search(
+        self, scan_loglik: Callable[[NDArray[np.float64]], NDArray[np.float64]]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """One step of the scan-proposal recovery's search for poses that explain the scans:
+        returns the hypotheses (K, 3) and their log-likelihoods of this scan.
+
+        The search keeps a pool of ``recovery_pool`` hypotheses between scans, moved by the
+        odometry with the particles' motion model. At each step every hypothesis tries one
+        jittered copy of itself (``recovery_jitter``) and keeps the better of the two (a
+        hill climb into the narrow basin of the true pose, which a random draw rarely hits:
+        about 0.2 m and 0.1 rad here); ``recovery_candidates`` fresh uniform free-space poses
+        are weighed too; the pool keeps its best half and the best of the fresh poses. So the
+        search accumulates over the scans of a recovery what one scan's worth of uniform
+        candidates finds only by luck, at the cost of ~2·pool + candidates pose evaluations per
+        scan while recovery runs (none otherwise; the pool is dropped after
+        :data:`POOL_IDLE_UPDATES` scans without an injection request). The fresh half of the pool
+        is not ranked against the climbed one: a pose near the truth but not yet aligned scores
+        below a well-aligned wrong twin, and must get a few steps of climbing first.
+        """
+        c = self.config
+        rng = self._rng
+        n = self.n_particles
+        size = c.recovery_pool if c.recovery_pool is not None else max(16, n // 8)
+        fresh_count = c.recovery_candidates if c.recovery_candidates is not None else n
+        pool = self._pool
+        m = pool.shape[0]
+        if m:
+            trial = pool + rng.standard_normal((m, 3)) * np.asarray(c.recovery_jitter)
+            trial[:, 2] = wrap_angle(trial[:, 2])
+            both = scan_loglik(np.concatenate([pool, trial]))
+            both = np.where(np.isnan(both), -np.inf, both)
+            better = both[m:] > both[:m]
+            pool = np.where(better[:, None], trial, pool)
+            pool_loglik = np.where(better, both[m:], both[:m])
+        else:
+            pool_loglik = np.zeros(0)
+        fresh = uniform_free_space(self.grid, rng, fresh_count, c.init_clearance)
+        fresh_loglik = scan_loglik(fresh)
+        fresh_loglik = np.where(np.isnan(fresh_loglik), -np.inf, fresh_loglik)
+        keep_old = np.argsort(-pool_loglik, kind="stable")[: size // 2]
+        keep_new = np.argsort(-fresh_loglik, kind="stable")[: size - keep_old.size]
+        self._pool = np.concatenate([pool[keep_old], fresh[keep_new]])
+        return self._pool, np.concatenate([pool_loglik[keep_old], fresh_loglik[keep_new]])
 
     def _no_change(self, injected: int = 0) -> UpdateResult:
         return UpdateResult(0.0, effective_sample_size(self.weights), False, injected, False, self.n_particles, 0)
