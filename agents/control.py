@@ -43,6 +43,11 @@ class PurePursuit:
     def length(self) -> float:
         return float(self._cumulative[-1])
 
+    @property
+    def progress(self) -> float:
+        """Arc length (m) along the path reached so far (it never decreases)."""
+        return float(self._progress)
+
     def reset(self) -> None:
         self._progress = 0.0
 

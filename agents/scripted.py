@@ -14,7 +14,9 @@ hit something are replaced by the nearest safe one) and encodes it for the env's
 ``path-follower``    the scenario's named path (A → B → C on the office, then back), followed
                      by pure pursuit from the *believed* pose (see :class:`PathFollower`)
 ``entropy-greedy``   one-step look-ahead on the expected entropy of the belief (Active Markov
-                     Localization, Fox, Burgard and Thrun 1998; see :class:`EntropyGreedy`)
+                     Localization, Fox, Burgard and Thrun 1998): of eight turn-then-drive
+                     primitives the most informative; with nothing to learn within one, on to
+                     floor not seen lately (see :class:`EntropyGreedy`)
 ``lookahead``        target-point planner: the reachable target whose path best separates the
                      belief's hypotheses (laser at the target, camera views on the way) per
                      second of travel, driven by Dijkstra + pure pursuit (see :class:`LookAheadPlanner`)
@@ -73,6 +75,9 @@ class ScriptedPolicy(Policy):
         self._scans: list[Any] = []
         self._blocked = 0
         self._escape = 0
+        self._turn_sign = 0.0
+        #: Whether the shield replaced the last command (the policy's own command was unsafe).
+        self.overridden = False
 
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
@@ -81,13 +86,17 @@ class ScriptedPolicy(Policy):
         self._scans = []
         self._blocked = 0
         self._escape = 0
+        self._turn_sign = 0.0
+        self.overridden = False
 
     def act(self, observation: Any, robot_state: RobotState | None = None) -> Any:
         if robot_state is None:
             raise ValueError(f"policy {self.name!r} plans on the robot's state: pass env.unwrapped.robot_state()")
         scans = self._scans = [*self._scans[-(self.SCAN_MEMORY - 1) :], robot_state.scan]
         v, w = self._escape_command(robot_state) if self._escape > 0 else self.command(observation, robot_state)
-        allowed = self.shield.safe(self.encoder.candidates(), scans)
+        wanted = (v, w)
+        candidates = self.encoder.candidates()
+        allowed = self.shield.safe(candidates, scans)
         wanted_safe = bool(self.shield.safe([[v, w]], scans)[0])
         # Blocked for a while (a person waiting for the robot to pass, a door the belief
         # misplaces): turn to the open side and drive clear of it.
@@ -95,12 +104,24 @@ class ScriptedPolicy(Policy):
         if self._blocked >= self.ESCAPE_AFTER:
             self._blocked = 0
             self._escape = self.ESCAPE_STEPS
+        if self.STICKY_TURNS and not wanted_safe and v > 0 and not np.any(allowed & (np.abs(candidates[:, 0]) > 1e-9)):
+            # Only turns in place are safe: keep turning one way until a forward command is.
+            if self._turn_sign == 0.0:
+                self._turn_sign = math.copysign(1.0, w) if abs(w) > 1e-6 else self.shield.open_side(robot_state.scan)
+            v, w, wanted_safe = 0.0, self._turn_sign * self.turn_rate, True
+        else:
+            self._turn_sign = 0.0
+        self.overridden = not wanted_safe or (v, w) != wanted
         action = self.encoder.encode(v, w, allowed, wanted_safe)
         self.last_command = self.encoder.command_of(action)
         return action
 
     #: Scans the shield looks at together; steps of blocked forward motion before escaping; its length.
     SCAN_MEMORY: ClassVar[int] = 3
+    #: When the shield leaves only turns in place, turn one way (the wanted turn's side, else the
+    #: open side) until a forward command is safe again — instead of the encoder's error diffusion
+    #: alternating left and right on the spot, which keeps a robot facing a person for good.
+    STICKY_TURNS: ClassVar[bool] = False
     ESCAPE_AFTER: ClassVar[int] = 25
     ESCAPE_STEPS: ClassVar[int] = 30
 
@@ -388,108 +409,229 @@ def _histogram_entropy(
     return h + math.log(bin_xy * bin_xy * 2 * math.pi / n_theta)
 
 
-class EntropyGreedy(ScriptedPolicy):
-    """One-step look-ahead on the expected entropy of the belief (Active Markov Localization,
-    Fox, Burgard and Thrun 1998), with the robot's own models only.
+def _mode_entropy(poses: NDArray[np.float64], post: NDArray[np.float64]) -> tuple[float, float]:
+    """(entropy of the equally weighted ``poses`` over their modes, mean entropy over the modes
+    under each row of ``post`` (J, M)): the modes of :func:`agents.navigation.hypotheses` (1 m,
+    45°), the particles in none of them counted as one more."""
+    labels = hypotheses(poses, np.ones(len(poses)), max_modes=8, min_mass=0.0).labels
+    labels = np.where(labels < 0, labels.max() + 1, labels)
+    onehot = np.zeros((len(poses), int(labels.max()) + 1))
+    onehot[np.arange(len(poses)), labels] = 1.0
+    prior = onehot.mean(axis=0)
+    mass = post @ onehot
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h_prior = -float(np.sum(np.where(prior > 0, prior * np.log(prior), 0.0)))
+        h_post = -np.sum(np.where(mass > 0, mass * np.log(mass), 0.0), axis=1)
+    return h_prior, float(h_post.mean())
 
-    Every ``decide_s`` it draws ``samples`` particles from the belief (low-variance resampling,
-    seeded), and for each candidate action (the discrete table) moves them along the arc the
-    action drives for ``horizon`` s. Each moved particle stands in turn for the truth: the
-    observations it would produce — the expected laser scan at its end pose (``beams`` beams of
-    the range table) and, per camera, whether its path enters the calibrated view — are
-    weighed under every particle with the filter's models (beam model; positive detection:
-    a Gaussian of σ around the detected position; negative: (1 − P_D) per view frame); the
-    posterior's histogram entropy, averaged over the stand-ins, is the action's expected
-    entropy. Particles whose arc runs into a wall add ``collision_cost`` times their mass.
-    The action of least expected entropy wins; actions within ``tolerance`` nats of it (the
-    estimator's sampling noise) count as ties, broken toward driving straight on. One (S, S, B)
-    array per action: no loop over particles.
 
-    One step ahead is its weakness, by design: between two symmetric hypotheses every action
-    looks alike (the entropy stays at ln 2), and a camera three metres away is invisible to it.
+class EntropyGreedy(BeliefNavigator):
+    """Greedy on the expected entropy of the belief (Active Markov Localization, Fox, Burgard and
+    Thrun 1998), with the robot's own models only.
+
+    The actions it weighs are the env's primitives held for a few steps, as Fox et al. weigh
+    motions to a relative target: *turn in place by Δθ, then drive straight ``travel_m``*, for
+    Δθ ∈ {0, ±45°, ±90°, ±135°, 180°}. It picks the one of most expected information, drives it
+    (open loop, through the laser shield; a straight stretch the shield blocks ends it), and
+    decides again — one step of look-ahead in the decision sense, a few seconds of motion each.
+
+    How an action is weighed: ``samples`` particles drawn from the belief (low-variance
+    resampling, seeded) each stand in turn for the truth. Under every particle the action's
+    motion is simulated on the map (the straight stretch stops at a wall); the observations it
+    would produce — the expected laser scans (``beams`` beams of the filter's range table) after
+    the turn and at the end, and per camera whether the path enters the calibrated view (a
+    positive detection near its position, or one negative report per frame in view) — are
+    weighed under every particle with the filter's own models. The information gain is the
+    entropy of the particles over the belief's modes (:func:`_mode_entropy`: which *place* the
+    robot is at — the filter sharpens one place on its own) minus its expectation over the
+    stand-ins' posteriors; from it go ``time_cost`` nats per second the action takes and
+    ``collision_cost`` times the share of particles under which it would hardly move.
+
+    The weakness of one step, by design: between symmetric hypotheses, or with one hypothesis
+    left (right or confidently wrong), no action of a few seconds is expected to tell anything
+    (gain below ``min_gain``). Then it explores: it drives (Dijkstra on the map from the
+    heaviest hypothesis, pure pursuit) toward the nearest floor further than ``novel_m`` from
+    where it has been in the last ``memory_s`` seconds, and weighs its actions again every
+    ``decide_s``. That gets it out of a room and on through the building where a one-step
+    greedy would dither; but it cannot know that a camera three rooms away would settle the
+    question, which is why the look-ahead planner, whose targets are anywhere on the map, beats it.
     """
 
     name = "entropy-greedy"
+    STICKY_TURNS = True
 
     def __init__(
         self,
         env: gym.Env,
         samples: int = 120,
         beams: int = 16,
-        horizon: float = 2.0,
-        decide_s: float = 0.5,
-        collision_cost: float = 3.0,
+        turns_deg: tuple[float, ...] = (0.0, 45.0, -45.0, 90.0, -90.0, 135.0, -135.0, 180.0),
+        travel_m: float = 1.2,
+        collision_cost: float = 1.0,
+        time_cost: float = 0.01,
         tolerance: float = 0.05,
+        min_gain: float = 0.1,
+        decide_s: float = 2.0,
+        novel_m: float = 1.5,
+        memory_s: float = 60.0,
     ) -> None:
         super().__init__(env)
-        self.tolerance = tolerance
         self.samples = samples
         self.beams = beams
-        self.horizon = horizon
-        self.decide_s = decide_s
+        self.turns = tuple(math.radians(t) for t in turns_deg)
+        self.travel_m = travel_m
         self.collision_cost = collision_cost
+        self.time_cost = time_cost
+        self.tolerance = tolerance
+        self.min_gain = min_gain
+        self.decide_s = decide_s
+        self.novel_m = novel_m
+        self.memory_s = memory_s
         self._predictor: _Predictor | None = None
-        self._choice: tuple[float, float] = (self.speed, 0.0)
-        self._decided_at = -math.inf
-        self.last_scores: NDArray[np.float64] | None = None
+        self._plan: list[tuple[float, float]] = []
+        self._trail: list[tuple[float, NDArray[np.float64]]] = []
+        self._exploring_until = -math.inf
+        cg = self.costs
+        stride = max(1, round(0.5 / cg.resolution))
+        lattice = np.zeros(cg.shape, dtype=bool)
+        lattice[stride // 2 :: stride, stride // 2 :: stride] = True
+        self._lattice = np.flatnonzero(lattice.reshape(-1) & cg.passable)
+        self.last_gain: NDArray[np.float64] | None = None
+        self.last_choice: int | None = None
+        self.mode = "greedy"
 
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
-        self._decided_at = -math.inf
-        self._choice = (self.speed, 0.0)
+        self._plan = []
+        self._trail = []
+        self._exploring_until = -math.inf
+        self.last_gain = None
+        self.last_choice = None
+        self.mode = "greedy"
+
+    def info(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"mode": self.mode}
+        if self.last_gain is not None:
+            out["max_gain"] = float(self.last_gain.max())
+        return out
 
     def command(self, observation: Any, state: RobotState) -> tuple[float, float]:
-        if state.time - self._decided_at >= self.decide_s - 1e-9:
-            self._decided_at = state.time
-            if self._predictor is None:
-                self._predictor = _Predictor(state, self.beams)
-            cands = self.encoder.candidates()
-            scores = self.expected_entropies(state, cands)
-            self.last_scores = scores
-            # Within the estimator's noise of the best, prefer driving on (straight first): with
-            # nothing to gain anywhere (one confident hypothesis), a greedy choice among equal
-            # scores would dither on the spot.
-            motion = cands[:, 0] - 0.1 * np.abs(cands[:, 1]) / max(self.turn_rate, 1e-9)
-            near_best = np.flatnonzero(scores <= scores.min() + self.tolerance)
-            self._choice = tuple(cands[near_best[int(np.argmax(motion[near_best]))]])
-        return self._choice
+        believed = self.believed_pose(state)
+        if self._trail and float(np.hypot(*(believed[:2] - self._trail[-1][1]))) > 1.0:
+            self._trail = []  # another hypothesis became the heaviest: the old trail is in another frame
+            self._pursuit = None
+        self._trail = [(t, xy) for t, xy in self._trail if state.time - t <= self.memory_s]
+        self._trail.append((state.time, believed[:2].copy()))
+        # A straight stretch the shield keeps blocking is over: decide again from here.
+        if self._plan and self._plan[0][0] > 0 and self.overridden and self._blocked >= 3:
+            self._plan = []
+        if self._plan:
+            return self._plan.pop(0)
+        replan = True
+        if self.mode == "explore" and self._pursuit is not None:
+            replan = self.needs_plan(state, believed, 6.0)  # (once a tick: it keeps the stall history)
+            if state.time < self._exploring_until and not replan:
+                return self.pursue(believed)
+        if self._predictor is None:
+            self._predictor = _Predictor(state, self.beams)
+        gain, seconds, stuck = self.evaluate(state)
+        self.last_gain = gain
+        if float(gain.max()) >= self.min_gain:
+            self.mode = "greedy"
+            net = gain - self.time_cost * seconds - self.collision_cost * stuck
+            near_best = np.flatnonzero(net >= net.max() - self.tolerance)
+            # ties toward turning less, then driving on
+            k = int(near_best[int(np.argmin(np.abs(np.asarray(self.turns))[near_best] + stuck[near_best]))])
+            self.last_choice = k
+            n_turn, n_drive = self._steps(self.turns[k])
+            turn = math.copysign(self.turn_rate, self.turns[k])
+            self._plan = [(0.0, turn)] * n_turn + [(self.speed, 0.0)] * n_drive
+            self._pursuit = None
+            return self._plan.pop(0)
+        # nothing to learn within one action: explore toward floor not seen lately
+        self.mode = "explore"
+        self._exploring_until = state.time + self.decide_s
+        if replan or self._pursuit is None:
+            self.follow(self._explore_path(believed), state)
+        return self.pursue(believed)
 
-    def expected_entropies(self, state: RobotState, commands: NDArray[np.float64]) -> NDArray[np.float64]:
-        """(K,) expected posterior entropy after driving each command for ``horizon`` s."""
+    def _explore_path(self, believed: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Path to the nearest lattice cell further than ``novel_m`` from the recent trail."""
+        tree = self.costs.dijkstra(believed[:2])
+        cells = self._lattice[np.isfinite(tree.dist[self._lattice])]
+        if cells.size == 0:
+            return np.zeros((0, 2))
+        xy = self.costs.centres_flat[cells]
+        trail = np.asarray([p for _, p in self._trail], dtype=np.float64).reshape(-1, 2)[::5]
+        gap = np.min(np.hypot(xy[:, None, 0] - trail[None, :, 0], xy[:, None, 1] - trail[None, :, 1]), axis=1)
+        novel = (gap > self.novel_m) & (tree.dist[cells] >= 1.0)
+        if not novel.any():
+            novel = gap >= gap.max() - 1e-9
+        pick = cells[novel][int(np.argmin(tree.dist[cells[novel]]))]
+        return tree.path_to(int(pick))
+
+    def _steps(self, turn: float) -> tuple[int, int]:
+        """Steps of turning in place and of driving straight of the action turning by ``turn``."""
+        drive = max(1, round(self.travel_m / (self.speed * self.step_s)))
+        return round(abs(turn) / (self.turn_rate * self.step_s)), drive
+
+    def evaluate(self, state: RobotState) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Per action of :attr:`turns`: (expected information gain (nats: the entropy of the
+        sampled particles where the action leaves them, minus its expectation after the
+        action's observations), its duration (s), the share of particles under which it would
+        hardly move)."""
         pred = self._predictor
-        c = state.filter_config
         idx = low_variance_sampler(state.weights / state.weights.sum(), self.rng, self.samples)
         start = state.particles[idx]
-        t = np.linspace(self.horizon / 5, self.horizon, 5)
         grid = state.grid
-        out = np.empty(len(commands))
-        for k, (v, w) in enumerate(commands):
-            arc = _arc(start, float(v), float(w), t)  # (T, S, 3)
-            hit = (grid.clearance(arc[..., :2].reshape(-1, 2)) < state.robot_radius).reshape(arc.shape[:2])
-            collided = hit.any(axis=0)
-            # a particle whose arc hits a wall stops at its last free sample
-            first_hit = np.where(collided, hit.argmax(axis=0), len(t))
-            stop = np.clip(first_hit - 1, 0, len(t) - 1)
-            end = np.where((first_hit == 0)[:, None], start, arc[stop, np.arange(len(start))])
-            z = pred.ranges(end)  # (S, B)
-            loglik = pred.tempering * pred.log_density(z[:, None, :], z[None, :, :]).sum(axis=2)  # (truth, particle)
-            for cid, seen in pred.seen(arc[..., :2]).items():
-                seen &= ~hit
-                frames = seen.sum(axis=0) * (self.horizon / len(t)) * 10.0  # ~10 Hz frames in view
+        n_samples = 8
+        d = np.arange(1, n_samples + 1) * (self.travel_m / n_samples)  # along the straight stretch
+        clearance = state.robot_radius + self.shield.margin
+        gain = np.empty(len(self.turns))
+        seconds = np.empty(len(self.turns))
+        stuck = np.empty(len(self.turns))
+        for k, turn in enumerate(self.turns):
+            n_turn, n_drive = self._steps(turn)
+            dtheta = math.copysign(n_turn * self.turn_rate * self.step_s, turn)
+            turned = start.copy()
+            turned[:, 2] = wrap(start[:, 2] + dtheta)
+            heading = np.stack([np.cos(turned[:, 2]), np.sin(turned[:, 2])], axis=1)
+            pts = start[:, None, :2] + d[None, :, None] * heading[:, None, :]  # (S, J, 2)
+            free = grid.clearance(pts) >= clearance
+            first_block = np.where(free.all(axis=1), n_samples, np.argmin(free, axis=1))
+            moved = np.where(first_block > 0, d[np.maximum(first_block - 1, 0)], 0.0)
+            end = turned.copy()
+            end[:, :2] += moved[:, None] * heading
+            on_path = np.arange(n_samples)[None, :] < first_block[:, None]  # (S, J)
+            # the laser after the turn (if any) and at the end, weighed under every particle
+            z = pred.ranges(end)
+            loglik = pred.log_density(z[:, None, :], z[None, :, :]).sum(axis=2)
+            if n_turn > 0:
+                zt = pred.ranges(turned)
+                loglik += pred.log_density(zt[:, None, :], zt[None, :, :]).sum(axis=2)
+            loglik *= pred.tempering
+            frame_s = self.travel_m / n_samples / self.speed
+            for cid, seen in pred.seen(pts).items():
+                seen &= on_path
+                frames = seen.sum(axis=1) * frame_s * 10.0  # ~10 Hz frames while in view
                 any_seen = frames > 0
-                # truth seen: positive detection at its position; truth unseen: negative on the others
-                where = arc[:, :, :2][np.clip(seen.argmax(axis=0), 0, len(t) - 1), np.arange(len(start))]
+                where = pts[np.arange(len(start)), np.clip(seen.argmax(axis=1), 0, n_samples - 1)]
                 d2 = np.sum((where[:, None, :] - where[None, :, :]) ** 2, axis=2)
                 s2 = pred.sigma_det[cid] ** 2
                 pos = np.logaddexp(math.log(0.95) - 0.5 * d2 / s2, math.log(0.05 * 1e-2))
                 neg = frames[None, :] * math.log(pred.p_miss[cid])
+                # truth seen: a positive detection at its position; truth unseen: negative reports
                 loglik += np.where(any_seen[:, None], np.where(any_seen[None, :], pos, math.log(0.05 * 1e-2)), neg)
             loglik -= loglik.max(axis=1, keepdims=True)
             post = np.exp(loglik)
             post /= post.sum(axis=1, keepdims=True)
-            h = _histogram_entropy(end, post, c.entropy_bin_xy, c.entropy_bin_theta)
-            out[k] = float(h.mean()) + self.collision_cost * float(collided.mean())
-        return out
+            # over the hypotheses (the belief's modes), not the filter's fine bins: what one
+            # action can settle is which place the robot is at — the filter sharpens one itself
+            before, after = _mode_entropy(end, post)
+            gain[k] = max(0.0, float(before - after))
+            seconds[k] = (n_turn + n_drive) * self.step_s
+            stuck[k] = float(np.mean(moved < 0.3))
+        return gain, seconds, stuck
 
 
 # ====================================================================== the target-point planner
@@ -729,9 +871,12 @@ class ZigZagPolicy(ScriptedPolicy):
     camera's report of this step; the pairs steering later sweeps are the robot's own
     (``robot_state().task["collector"]``). Commands go through the laser shield, which keeps
     the robot off the walls of camera 1's 2 m corridor where the sweep's legs and turns run
-    close to them."""
+    close to them; when the shield leaves only turns in place the robot keeps turning one way
+    (:attr:`ScriptedPolicy.STICKY_TURNS`), and the driver hears that its command was replaced
+    (``blocked``): a leg a person stands in is given up within about a second."""
 
     name = "zigzag"
+    STICKY_TURNS = True
 
     def __init__(self, env: gym.Env, config: ZigZagConfig | None = None) -> None:
         super().__init__(env, shield=None)
@@ -771,7 +916,7 @@ class ZigZagPolicy(ScriptedPolicy):
             ]
         )
         detected = camera in state.frames_now and state.detections.get(camera) is not None
-        return self.driver.command(mean, detected)
+        return self.driver.command(mean, detected, blocked=self.overridden)
 
 
 for _policy in (RandomWalk, WallFollower, PathFollower, EntropyGreedy, LookAheadPlanner, ZigZagPolicy):

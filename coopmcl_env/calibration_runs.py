@@ -63,7 +63,8 @@ from filters.perception.marker import MarkerDetector
 log = logging.getLogger(__name__)
 
 #: Bump when the protocol changes: cached results of an older protocol are recomputed.
-PROTOCOL_VERSION = 1
+#: 2: the zig-zag plans its legs by expected pairs per second; the tracking runs without recovery.
+PROTOCOL_VERSION = 2
 OFFICE_SCENARIO = MAPS_DIR / "office" / "office.scenario.yaml"
 #: Initial belief of the position tracking: the start pose is known to a few centimetres.
 START_STD = (0.05, 0.05, math.radians(2.0))
@@ -123,7 +124,11 @@ def self_calibrate(
 
     world = World(scenario, WorldConfig(camera_mode=camera_mode, people=people, cameras=(camera_id,)))
     world.reset(rng, start_pose)
-    mcl = CoopMCL(grid, mcl_config or MCLConfig(), expected_ranges=expected_ranges)
+    # Position tracking from a known start, without augmented-MCL recovery: the random particles
+    # it injects can only hurt a robot that knows where it started — one that explains a spoiled
+    # scan better than the true pose makes the estimate jump, and every pair after it is wrong
+    # (on the turtlebot3 world's pillars that failed the calibration). As CoopMCL-Calibrate-v0.
+    mcl = CoopMCL(grid, mcl_config or MCLConfig(recovery=False), expected_ranges=expected_ranges)
     mcl.reset_tracking(start_pose, np.square(START_STD), rng)
     sync = PoseSynchroniser(duration=max(2.0, 5.0 * spec.latency_s))
     detector = MarkerDetector(image_shape=(spec.intrinsics.height, spec.intrinsics.width))

@@ -178,26 +178,60 @@ def test_agents_are_reproducible():
     assert a["info"]["pose_error_m"] == b["info"]["pose_error_m"]
 
 
+def _touching_person(base, slack: float = 0.05) -> bool:
+    """Scoring only (truth): whether this step's contact was with a person, not a wall."""
+    people = base.world.people
+    if people is None or len(people) == 0:
+        return False
+    gap = np.hypot(*(people.positions - base.world.true_pose[:2]).T) - people.radii - base.world.config.robot.radius
+    return bool(np.min(gap) <= slack)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("camera", ["cam1", "cam2"])
 def test_zigzag_completes_calibrate_on_each_camera(camera):
-    """The zig-zag fills the pair collector and calibrates within the issue-4 bar (floor RMS
-    ≤ 5 cm); a quiet office (people off), as the robot calibrates. Camera 1's small corridor view
-    needs about 630 s of driving, more than the env's default 300 s limit, hence 900 s here.
-    Wall contact: at most a few ticks brushing a door jamb on the way out of the start room
-    (2 on camera 1, none on camera 2; the unshielded driver had 46 in camera 1's corridor)."""
-    e = gym.make(
-        "coopmcl_env:CoopMCL-Calibrate-v0",
-        config={"calibration": {"camera": camera}, "world": {"people": False}, "time_limit": 900.0},
-    )
+    """Issue 6's bar: with the env's defaults (people walking, the default time limit), the
+    zig-zag fills the pair collector and calibrates within the camera-perception issue's bar
+    (floor RMS ≤ 5 cm over the true view), without touching a wall, and well inside the time
+    limit (measured: 200–330 s for seeds 0–19 of both cameras against the 450 s limit)."""
+    e = gym.make("coopmcl_env:CoopMCL-Calibrate-v0", config={"calibration": {"camera": camera}})
+    limit = e.unwrapped.config["time_limit"]
     policy = make_policy("zigzag", e)
     obs, info = e.reset(seed=0)
     policy.reset(0)
     base = e.unwrapped
     term = trunc = False
+    walls = 0
     while not (term or trunc):
         obs, _, term, trunc, info = e.step(policy.act(obs, base.robot_state()))
+        walls += int(info["collided"] and not _touching_person(base))
     e.close()
-    assert info["calibrated"], info
-    assert info["floor_rms_m"] <= 0.05 and info["is_success"]
-    assert info["collisions"] <= 3
+    assert term and not trunc and info["calibrated"] and not info["lost"], info
+    assert info["is_success"] and info["floor_rms_m"] <= 0.05
+    assert info["pairs"] == 200 and info["time_s"] <= 0.8 * limit
+    assert walls == 0
+
+
+def test_zigzag_without_a_leg_to_drive_searches_again():
+    """A camera that sees the robot at one spot and then never again (switched off, say): the
+    sweep's legs find nothing more, and with no leg worth driving the driver goes back to its
+    approach path and searches — every step bounded, never a recursion."""
+    from agents.zigzag import ZigZagCalibrator
+    from filters.calibration.self_calibration import PairCollector
+    from filters.geometry import compose
+    from tests.mcl_fixtures import box_grid
+
+    grid = box_grid(8.0, 6.0)
+    col = PairCollector((200, 200), target=100)
+    agent = ZigZagCalibrator(grid, approach_path=[[1.0, 3.0], [7.0, 3.0]], collector=col)
+    pose = np.array([1.0, 3.0, 0.0])
+    phases = []
+    detected = False
+    for tick in range(3000):
+        v, w = agent.command(pose, detected)
+        pose = compose(pose, [v * 0.1, 0.0, w * 0.1])
+        assert grid.clearance(pose[:2]) > 0.25
+        detected = bool(tick < 200 and abs(pose[0] - 4.0) < 0.3 and abs(pose[1] - 3.0) < 0.3)
+        phases.append(agent.phase)
+    assert phases[0] == "approach" and "sweep" in phases and phases[-1] == "approach"
+    assert agent.legs_driven >= 1 and not col.full

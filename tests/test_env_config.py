@@ -91,19 +91,17 @@ def test_every_shipped_map_works_as_a_path(name):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    raises=RecursionError,
-    strict=True,
-    reason="agents/zigzag.py ZigZagCalibrator._next_leg recurses without end on this auto-placed layout "
-    "(the self-calibration's agent, not the env); remove this mark when it is fixed",
-)
 def test_a_real_map_with_the_robots_own_camera_calibration(tmp_path):
     """The self-calibration (coopmcl_env.calibration_runs) runs once for an auto-placed camera
-    layout and is cached in ``cameras.cache_dir``."""
+    layout and is cached in ``cameras.cache_dir``. (The zig-zag used to recurse without end on
+    this layout — its legs between the pillars; it plans iteratively now.)"""
     path = str(BUILTIN_MAPS["nav2-turtlebot3-world"])
     env = gym.make("coopmcl_env:CoopMCL-Localize-v0", config={"map": path, "cameras": {"cache_dir": str(tmp_path)}})
     obs, _ = env.reset(seed=0)
-    assert env.observation_space.contains(obs) and env.unwrapped.robot_cameras
+    assert env.observation_space.contains(obs) and set(env.unwrapped.robot_cameras) == {"cam1", "cam2"}
+    for model in env.unwrapped.robot_cameras.values():
+        assert model.n_pairs == 200 and model.errors["floor_rms_m"] <= 0.05
+    assert len(list(tmp_path.rglob("*.json"))) == 2  # cached
 
 
 def test_missing_map_is_a_clear_error():

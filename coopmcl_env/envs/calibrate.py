@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -81,7 +82,21 @@ class CalibrateEnv(CoopMCLEnv):
       floor RMS error is at most ``calibration.floor_rms_target_m``; a failed calibration, e.g.
       pairs on a line, ends the episode unsuccessfully); or the robot is lost: its estimate is
       more than ``calibration.lost_m`` (1 m) from the truth.
-    * Truncation — ``time_limit`` (300 s) elapsed.
+    * Truncation — ``time_limit`` (450 s) elapsed. Why 450 s: the pairs alone take time — 200
+      pairs at least 0.2 m apart are at least 40 m of driving inside the view, 133 s at 0.3 m/s,
+      before any turn, detour or wait for a passer-by — and the reference solver (the zig-zag,
+      ``agents.zigzag``) needs 200–330 s from the default starts with people walking (seeds
+      0–19 of each camera: median 240 s on camera 1, whose view is a 2 m corridor, 216 s on
+      camera 2). The limit leaves its slowest run 120 s to spare and its median run almost
+      twice its time, so that a truncation means a solver that wastes time, not one that met
+      the corridor's walker once too often.
+
+    The filter runs without augmented-MCL recovery (``filter.recovery = False``): the robot
+    tracks a pose it was given, and an episode ends as soon as the estimate is 1 m off, so the
+    random particles recovery injects could only hurt — when a passer-by spoils the scans, one
+    of them explaining the spoiled scan better than the true pose made the estimate jump metres
+    (a "lost" episode the drive could not avoid). ``config={"filter": {"recovery": True}}`` brings
+    it back.
 
     ``info`` adds ``camera``, ``pairs``, ``image_coverage``, ``calibrated``, ``floor_rms_m``
     (None until calibrated), ``reprojection_rms_px`` and ``lost``.
@@ -98,7 +113,9 @@ class CalibrateEnv(CoopMCLEnv):
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version. Revised defaults (before any release): ``time_limit`` 300 → 450 s (the
+      reference zig-zag needs 200–330 s; 300 s left it no margin) and ``filter.recovery`` off
+      (see Episode End); rewards, observations and the task are otherwise unchanged.
     """
 
     @classmethod
@@ -113,8 +130,10 @@ class CalibrateEnv(CoopMCLEnv):
             "start_radius_m": 3.0,
             "start_std": [0.05, 0.05, math.radians(2.0)],
         }
-        base["time_limit"] = 300.0
+        base["time_limit"] = 450.0
         base["cameras"]["enabled"] = False  # the filter tracks with the laser; the camera is what is unknown
+        # Position tracking from a known start: no kidnap recovery (see Episode End).
+        base["filter"] = {"recovery": False}
         base["reward"] = {
             "entropy": 0.0,
             "step_cost": 0.0,
@@ -126,6 +145,14 @@ class CalibrateEnv(CoopMCLEnv):
             "lost": 5.0,
         }
         return base
+
+    @classmethod
+    def configure(cls, config: Mapping[str, Any] | None, variant: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        cfg = super().configure(config, variant)
+        # ``filter`` is free-form (a given dict replaces the default one): keep this task's
+        # ``recovery: False`` unless the caller sets ``recovery`` itself.
+        cfg["filter"] = {**cls.default_config()["filter"], **cfg["filter"]}
+        return cfg
 
     @classmethod
     def _check_config(cls, cfg: dict[str, Any]) -> None:
@@ -164,6 +191,12 @@ class CalibrateEnv(CoopMCLEnv):
 
     def _perception_cameras(self) -> tuple[str, ...]:
         return self.camera_ids
+
+    def _robot_task_state(self) -> dict[str, Any]:
+        """The task's side of :meth:`robot_state`: the camera being calibrated and the robot's
+        own pair collector (its estimated positions and the marker pixels — nothing of the
+        truth), which tells a scripted driver where pairs are still missing and when to stop."""
+        return {"camera": self.target, "collector": self.collector}
 
     def _cells_near(self, view: NDArray[np.bool_], radius: float) -> NDArray[np.int64]:
         """Free cells (with clearance for the robot) within ``radius`` of a camera's true view."""
