@@ -225,6 +225,14 @@ class CostGrid:
         self.centres_flat = self.centres.reshape(-1, 2)
         self.passable = np.isfinite(self.cost).reshape(-1)
 
+    def lattice(self, spacing: float) -> NDArray[np.int64]:
+        """Flat indices of the passable cells on a lattice of about ``spacing`` metres (the
+        candidate targets and poses the planners weigh)."""
+        step = max(1, round(spacing / self.resolution))
+        on = np.zeros(self.shape, dtype=bool)
+        on[step // 2 :: step, step // 2 :: step] = True
+        return np.flatnonzero(on.reshape(-1) & self.passable)
+
     def cell_of(self, xy: ArrayLike) -> NDArray[np.int64]:
         """Flat index of the planning cell holding each point (clipped to the map)."""
         p = np.atleast_2d(np.asarray(xy, dtype=np.float64))

@@ -491,11 +491,7 @@ class EntropyGreedy(BeliefNavigator):
         self._plan: list[tuple[float, float]] = []
         self._trail: list[tuple[float, NDArray[np.float64]]] = []
         self._exploring_until = -math.inf
-        cg = self.costs
-        stride = max(1, round(0.5 / cg.resolution))
-        lattice = np.zeros(cg.shape, dtype=bool)
-        lattice[stride // 2 :: stride, stride // 2 :: stride] = True
-        self._lattice = np.flatnonzero(lattice.reshape(-1) & cg.passable)
+        self._lattice = self.costs.lattice(0.5)
         self.last_gain: NDArray[np.float64] | None = None
         self.last_choice: int | None = None
         self.mode = "greedy"
@@ -707,11 +703,8 @@ class LookAheadPlanner(BeliefNavigator):
         self.wall_separation = wall_separation
         self._predictor: _Predictor | None = None
         cg = self.costs
-        stride = max(1, round(lattice_m / cg.resolution))
         rows, cols = cg.shape
-        lattice = np.zeros(cg.shape, dtype=bool)
-        lattice[stride // 2 :: stride, stride // 2 :: stride] = True
-        self._lattice = np.flatnonzero(lattice.reshape(-1) & cg.passable)
+        self._lattice = cg.lattice(lattice_m)
         # the calibrated views on the planning grid: any camera would see the marker there
         seen = np.zeros(rows * cols, dtype=bool)
         for model in state.cameras.values():
@@ -776,11 +769,7 @@ class LookAheadPlanner(BeliefNavigator):
             return hyp
         pred = self._predictor
         if self._alias_poses is None:
-            cg = self.costs
-            lattice = np.zeros(cg.shape, dtype=bool)
-            step = max(1, round(0.3 / cg.resolution))
-            lattice[step // 2 :: step, step // 2 :: step] = True
-            cells = cg.centres_flat[lattice.reshape(-1) & cg.passable]
+            cells = self.costs.centres_flat[self.costs.lattice(0.3)]
             th = np.linspace(-math.pi, math.pi, 24, endpoint=False)
             self._alias_poses = np.c_[np.repeat(cells, th.size, axis=0), np.tile(th, cells.shape[0])]
         scan = state.scan
