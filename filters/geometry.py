@@ -6,6 +6,9 @@ counter-clockwise from +x, angles wrapped to (-pi, pi].
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -31,6 +34,29 @@ def compose(pose: ArrayLike, delta: ArrayLike) -> NDArray[np.float64]:
     out[..., 0] = p[..., 0] + c * d[..., 0] - s * d[..., 1]
     out[..., 1] = p[..., 1] + s * d[..., 0] + c * d[..., 1]
     out[..., 2] = wrap_angle(p[..., 2] + d[..., 2])
+    return out
+
+
+@numba.njit(cache=True)
+def _compose_each(poses, delta, out):  # pragma: no cover - compiled
+    """compose(poses, delta) row by row: the numpy expression's operations in its order, and
+    the same libm cos / sin, so the result is bit-identical (tested); one call instead of ten."""
+    two_pi = 2.0 * math.pi
+    for i in range(poses.shape[0]):
+        c = math.cos(poses[i, 2])
+        s = math.sin(poses[i, 2])
+        out[i, 0] = poses[i, 0] + c * delta[0] - s * delta[1]
+        out[i, 1] = poses[i, 1] + s * delta[0] + c * delta[1]
+        y = math.pi - (poses[i, 2] + delta[2])
+        out[i, 2] = math.pi - (y if 0.0 <= y < two_pi else y % two_pi)  # fmod only when needed
+
+
+def compose_each(poses: NDArray[np.float64], delta: ArrayLike) -> NDArray[np.float64]:
+    """``compose(poses, delta)`` for a set of poses (N, 3) and one delta (3,), compiled (the
+    particle filter carries every particle by one odometry delta)."""
+    p = np.ascontiguousarray(poses, dtype=np.float64)
+    out = np.empty_like(p)
+    _compose_each(p, np.ascontiguousarray(delta, dtype=np.float64).reshape(3), out)
     return out
 
 

@@ -48,13 +48,7 @@ from coopmcl_env.world.simulator import CAMERA_MODES, World, WorldConfig
 from filters.geometry import wrap_angle
 from filters.mcl import CoopMCL, MCLConfig
 from filters.mcl.camera_interface import CameraModel
-from filters.mcl.estimates import (
-    belief_entropy,
-    effective_sample_size,
-    sample_error,
-    weighted_covariance,
-    weighted_mean,
-)
+from filters.mcl.estimates import belief_summary, sample_error
 from filters.messages import CameraDetection, CameraFrame, LaserScan, OdometryIncrement
 from filters.perception import BackgroundModel, MarkerDetector
 from filters.raycast import RangeTable
@@ -746,14 +740,13 @@ class CoopMCLEnv(gym.Env):
 
     def _refresh_belief(self) -> None:
         """Estimate, covariance, entropy and N_eff once per step, from one weight vector (the
-        filter's own estimators, without recomputing exp(log w) for each)."""
+        filter's estimators fused into one compiled pass: :func:`filters.mcl.estimates.belief_summary`)."""
         f = self.filter
-        poses, w = f.poses, f.weights
+        w = f.weights
         self.weights = w
-        self.estimate_mean = weighted_mean(poses, w)
-        self.estimate_cov = weighted_covariance(poses, w, self.estimate_mean)
-        self.entropy = belief_entropy(poses, w, f.config.entropy_bin_xy, f.config.entropy_bin_theta)
-        self.ess = effective_sample_size(w)
+        summary = belief_summary(f.poses, w, f.config.entropy_bin_xy, f.config.entropy_bin_theta)
+        self.estimate_mean, self.estimate_cov = summary.mean, summary.cov
+        self.entropy, self.ess = summary.entropy, summary.ess
 
     # ------------------------------------------------------------------ the robot's side
     def robot_state(self) -> RobotState:

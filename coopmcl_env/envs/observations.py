@@ -46,7 +46,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from filters.mcl.estimates import belief_raster
+from filters.mcl.estimates import belief_raster, belief_raster_uint8
 
 if TYPE_CHECKING:
     from coopmcl_env.envs.base import CoopMCLEnv
@@ -224,16 +224,10 @@ class BeliefObservation:
         )
 
     def observe(self) -> dict[str, NDArray]:
-        mass = self.belief_channels()
-        peak = float(mass.max())
-        if peak > 0:
-            np.multiply(mass, 1.0 / peak, out=mass)
-            np.sqrt(mass, out=mass)
-            np.multiply(mass, 255.0, out=mass)
-            np.rint(mass, out=mass)
-            self._raster[: self.headings] = mass
-        else:
-            self._raster[: self.headings] = 0
+        # belief_channels() scaled to 255·sqrt(m / max m), in one compiled pass
+        side = self.features.side
+        belief_raster_uint8(self.env.filter.poses, self.env.weights, self.features.origin, (side, side),
+                            self._raster[: self.headings])
         view = self.env.view_channel(self.size)
         if view is not None:
             self._raster[self.headings + 1] = view

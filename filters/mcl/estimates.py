@@ -122,6 +122,186 @@ def belief_raster(
     return mass.reshape(n_headings, height, width).astype(np.float32)
 
 
+# ---------------------------------------------------------------------- fused per-step summary
+@numba.njit(cache=True, inline="always")
+def _mod_two_pi(y: float) -> float:
+    """``y % 2π`` (numpy's and Python's float modulo), skipping the slow ``fmod`` when ``y`` is
+    already in [0, 2π), where it is the identity — so bit-identical."""
+    two_pi = 2.0 * math.pi
+    return y if 0.0 <= y < two_pi else y % two_pi
+
+
+@numba.njit(cache=True)
+def _sorted_by_key(keys):  # pragma: no cover - compiled
+    """The particle indices in (key, index) order — a stable argsort — by one plain sort of
+    key·2^b + index when that fits in 63 bits (a third of the time of a merge sort)."""
+    n = keys.shape[0]
+    bits = 1
+    while (1 << bits) < n:
+        bits += 1
+    if keys.max() >= (1 << (62 - bits)):
+        return np.argsort(keys, kind="mergesort")
+    packed = np.sort((keys << bits) | np.arange(n))
+    return packed & ((1 << bits) - 1)
+
+
+class BeliefSummary(NamedTuple):
+    """What an environment reads of the belief every step: the weighted mean pose, its (3, 3)
+    covariance, the histogram entropy (nats) and the effective sample size."""
+
+    mean: NDArray[np.float64]
+    cov: NDArray[np.float64]
+    entropy: float
+    ess: float
+
+
+@numba.njit(cache=True)
+def _belief_summary(poses, w, bin_xy, n_theta, mean, cov):  # pragma: no cover - compiled
+    """The bodies of weighted_mean, weighted_covariance, belief_entropy and
+    effective_sample_size over normalised weights ``w``, fused into one compiled call: each of
+    those is a dozen small numpy calls on 400 particles, and their Python overhead, not their
+    arithmetic, was the cost (~100 µs per step). Returns (Σ w·(−log p) over occupied bins, Σ w²).
+    The histogram sorts the bin keys stably, so each bin's mass is summed in particle order, as
+    ``np.bincount`` does."""
+    n = poses.shape[0]
+    two_pi = 2.0 * math.pi
+    sx = 0.0
+    sy = 0.0
+    ss = 0.0
+    sc = 0.0
+    squares = 0.0
+    for i in range(n):
+        sx += w[i] * poses[i, 0]
+        sy += w[i] * poses[i, 1]
+        ss += w[i] * math.sin(poses[i, 2])
+        sc += w[i] * math.cos(poses[i, 2])
+        squares += w[i] * w[i]
+    mean[0] = sx
+    mean[1] = sy
+    mean[2] = math.atan2(ss, sc)
+    for a in range(3):
+        for b in range(3):
+            cov[a, b] = 0.0
+    for i in range(n):
+        dx = poses[i, 0] - mean[0]
+        dy = poses[i, 1] - mean[1]
+        dt = math.pi - _mod_two_pi(math.pi - (poses[i, 2] - mean[2]))  # geometry.wrap_angle
+        cov[0, 0] += w[i] * dx * dx
+        cov[0, 1] += w[i] * dx * dy
+        cov[0, 2] += w[i] * dx * dt
+        cov[1, 1] += w[i] * dy * dy
+        cov[1, 2] += w[i] * dy * dt
+        cov[2, 2] += w[i] * dt * dt
+    cov[1, 0] = cov[0, 1]
+    cov[2, 0] = cov[0, 2]
+    cov[2, 1] = cov[1, 2]
+    # entropy: dense bin keys as in bin_keys, then the mass of each run of equal keys
+    ix = np.empty(n, dtype=np.int64)
+    iy = np.empty(n, dtype=np.int64)
+    it = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        ix[i] = math.floor(poses[i, 0] / bin_xy)
+        iy[i] = math.floor(poses[i, 1] / bin_xy)
+        it[i] = min(math.floor(_mod_two_pi(poses[i, 2] + math.pi) * (n_theta / two_pi)), n_theta - 1)
+    ny = iy.max() - iy.min() + 1
+    keys = ((ix - ix.min()) * ny + (iy - iy.min())) * n_theta + it
+    order = _sorted_by_key(keys)
+    neg_p_log_p = 0.0
+    start = 0
+    while start < n:
+        key = keys[order[start]]
+        mass = 0.0
+        stop = start
+        while stop < n and keys[order[stop]] == key:
+            mass += w[order[stop]]
+            stop += 1
+        if mass > 0.0:
+            neg_p_log_p -= mass * math.log(mass)
+        start = stop
+    return neg_p_log_p, squares
+
+
+def belief_summary(
+    poses: NDArray[np.float64],
+    weights: NDArray[np.float64],
+    bin_xy: float = 0.25,
+    bin_theta: float = math.radians(15.0),
+) -> BeliefSummary:
+    """:func:`weighted_mean`, :func:`weighted_covariance`, :func:`belief_entropy` and
+    :func:`effective_sample_size` of one belief in one compiled pass (an environment's per-step
+    read-out). The same formulas; sums run in particle order, so results can differ from the
+    numpy functions' (BLAS, pairwise) sums in the last bits. Non-finite poses or an empty set
+    go through the numpy functions."""
+    p = np.ascontiguousarray(poses, dtype=np.float64)
+    w = weights / weights.sum()
+    if p.shape[0] == 0 or not np.isfinite(p).all():
+        mean = weighted_mean(p, w)
+        return BeliefSummary(mean, weighted_covariance(p, w, mean), belief_entropy(p, w, bin_xy, bin_theta),
+                             effective_sample_size(w))
+    n_theta = _theta_bins(bin_theta)
+    mean = np.empty(3)
+    cov = np.empty((3, 3))
+    neg_p_log_p, squares = _belief_summary(p, np.ascontiguousarray(w), float(bin_xy), n_theta, mean, cov)
+    volume = bin_xy * bin_xy * (2.0 * math.pi / n_theta)
+    return BeliefSummary(mean, cov, float(neg_p_log_p + math.log(volume)), float(1.0 / squares))
+
+
+@numba.njit(cache=True)
+def _raster_uint8(poses, w, origin_x, origin_y, cols_per_m, rows_per_m, height, width, n_headings, out):
+    """belief_raster's mass, then the observation's 255·sqrt(m / max m) rounding, in one pass
+    over the particles and one over the cells they fall in — the numpy chain of the two was ~15
+    calls per step over all (K, H, W) cells. The arithmetic is the numpy chain's, step by step
+    (float64 mass summed in particle order as ``np.bincount``, then float32; an empty cell
+    gives 0 either way), so ``out`` is bit-identical to it."""
+    cells = n_headings * height * width
+    mass = np.zeros(cells)
+    touched = np.empty(poses.shape[0], dtype=np.int64)
+    n_touched = 0
+    for i in range(poses.shape[0]):
+        x = (poses[i, 0] - origin_x) * cols_per_m
+        y = (poses[i, 1] - origin_y) * rows_per_m
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(poses[i, 2])):
+            continue
+        col = math.floor(x)
+        row = math.floor(y)
+        if col < 0 or col >= width or row < 0 or row >= height:
+            continue
+        k = min(math.floor(_mod_two_pi(poses[i, 2] + math.pi) * (n_headings / (2.0 * math.pi))), n_headings - 1)
+        cell = (k * height + row) * width + col
+        if mass[cell] == 0.0:
+            touched[n_touched] = cell  # a cell may be listed twice (zero weights): harmless
+            n_touched += 1
+        mass[cell] += w[i]
+    flat = out.reshape(cells)
+    flat[:] = 0
+    peak = np.float32(0.0)
+    for j in range(n_touched):
+        peak = max(peak, np.float32(mass[touched[j]]))
+    if not peak > 0:
+        return
+    scale = np.float32(1.0 / np.float64(peak))
+    for j in range(n_touched):
+        cell = touched[j]
+        flat[cell] = np.uint8(np.rint(np.sqrt(np.float32(mass[cell]) * scale) * np.float32(255.0)))
+
+
+def belief_raster_uint8(
+    poses: NDArray[np.float64],
+    weights: NDArray[np.float64],
+    origin: tuple[float, float],
+    size: tuple[float, float],
+    out: NDArray[np.uint8],
+) -> None:
+    """The observation's belief channels: :func:`belief_raster` (shape and headings from
+    ``out``, (K, H, W) C-contiguous uint8) scaled to ``rint(255·sqrt(m / max m))``, 0 where the
+    raster is empty, written into ``out``."""
+    n_headings, height, width = out.shape
+    w = weights / weights.sum()
+    _raster_uint8(np.ascontiguousarray(poses, dtype=np.float64), np.ascontiguousarray(w, dtype=np.float64),
+                  float(origin[0]), float(origin[1]), width / size[0], height / size[1], height, width,
+                  n_headings, out)
+
+
 # ---------------------------------------------------------------------- cluster estimate
 @numba.njit(cache=True)
 def _label_bins(occupied: NDArray[np.bool_]) -> tuple[NDArray[np.int32], int]:

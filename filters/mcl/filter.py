@@ -145,6 +145,7 @@ class CoopMCL:
         self._pending_injection = 0.0
         self._pool = np.zeros((0, 3))  # scan-proposal recovery: the search's hypotheses (see _search)
         self._pool_idle = 0
+        self._at_stamp: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None = None
 
     # ------------------------------------------------------------------ cameras
     def add_camera(self, camera: CameraModel) -> None:
@@ -186,6 +187,7 @@ class CoopMCL:
         self._pool_idle = 0
         self._initialise_at_first_scan = False
         self._since_laser: NDArray[np.float64] | None = None  # motion since the last scan used
+        self._at_stamp = None
 
     def _set(self, poses: NDArray[np.float64]) -> None:
         self._poses = np.ascontiguousarray(poses, dtype=np.float64)
@@ -392,7 +394,7 @@ class CoopMCL:
         if not math.isfinite(float(detection.stamp)):
             raise ValueError(f"CameraDetection.stamp must be finite, got {detection.stamp!r}")
         injected = self._inject()
-        xy = poses_at_stamp(self._poses, self._history, float(detection.stamp))[:, :2]
+        xy = self._positions_at(float(detection.stamp))
         if detection.detected:
             pixel = np.asarray(detection.marker_pixel, dtype=np.float64).reshape(-1)
             if pixel.shape != (2,) or not np.all(np.isfinite(pixel)):
@@ -435,6 +437,18 @@ class CoopMCL:
         loglik, affected = negative_detection_model(xy, camera, foreground, p_detect)
         return self._weigh(loglik, f"negative detection by camera {camera.camera_id!r}",
                            affected=int(np.count_nonzero(affected)), injected=injected)
+
+    def _positions_at(self, stamp: float) -> NDArray[np.float64]:
+        """The particles' (x, y) at ``stamp`` (:func:`poses_at_stamp`). The cameras' frames of
+        one tick share their stamp: the result is kept for the next one as long as neither the
+        particles (a new array after every change) nor the odometry delta (ditto) changed."""
+        delta = self._history.motion_back_to(stamp)
+        cached = self._at_stamp
+        if cached is not None and cached[0] is self._poses and cached[1] is delta:
+            return cached[2]
+        xy = poses_at_stamp(self._poses, self._history, stamp)[:, :2]
+        self._at_stamp = (self._poses, delta, xy)
+        return xy
 
     def _predictive_density(
         self, xy: NDArray[np.float64], where: NDArray[np.float64], sigma: tuple[float, float]

@@ -21,7 +21,7 @@ from collections import deque
 import numpy as np
 from numpy.typing import NDArray
 
-from filters.geometry import compose, relative, wrap_angle
+from filters.geometry import compose, compose_each, relative, wrap_angle
 
 log = logging.getLogger(__name__)
 
@@ -108,4 +108,4 @@ def poses_at_stamp(poses: NDArray[np.float64], history: OdometryHistory, stamp: 
     delta = history.motion_back_to(stamp)
     if not np.any(delta):
         return poses
-    return compose(poses, delta)
+    return compose_each(poses, delta)
