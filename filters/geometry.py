@@ -12,9 +12,15 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+_TWO_PI = 2.0 * math.pi
+
 
 def wrap_angle(angle: ArrayLike) -> NDArray[np.float64] | float:
     """Wrap angles to (-pi, pi]; scalars stay scalars."""
+    if isinstance(angle, (float, int)):
+        # One number: Python's float % is numpy's np.mod, bit for bit (tested), without the
+        # array round trip — the simulator and the filter wrap a few scalars every tick.
+        return math.pi - ((math.pi - float(angle)) % _TWO_PI)
     a = np.asarray(angle, dtype=np.float64)
     wrapped = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
     if wrapped.ndim == 0:
@@ -29,6 +35,8 @@ def compose(pose: ArrayLike, delta: ArrayLike) -> NDArray[np.float64]:
     """
     p = np.asarray(pose, dtype=np.float64)
     d = np.asarray(delta, dtype=np.float64)
+    if p.shape == (3,) and d.shape == (3,) and math.isfinite(p[2]):
+        return _compose_one(p, d)
     c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
     out = np.empty(np.broadcast_shapes(p.shape, d.shape), dtype=np.float64)
     out[..., 0] = p[..., 0] + c * d[..., 0] - s * d[..., 1]
@@ -64,6 +72,8 @@ def relative(pose_from: ArrayLike, pose_to: ArrayLike) -> NDArray[np.float64]:
     """The delta with ``pose_from ⊕ delta == pose_to`` (``pose_from⁻¹ ⊕ pose_to``)."""
     a = np.asarray(pose_from, dtype=np.float64)
     b = np.asarray(pose_to, dtype=np.float64)
+    if a.shape == (3,) and b.shape == (3,) and math.isfinite(a[2]):
+        return _relative_one(a, b)
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
     out = np.empty(np.broadcast_shapes(a.shape, b.shape), dtype=np.float64)
@@ -71,6 +81,25 @@ def relative(pose_from: ArrayLike, pose_to: ArrayLike) -> NDArray[np.float64]:
     out[..., 1] = -s * dx + c * dy
     out[..., 2] = wrap_angle(b[..., 2] - a[..., 2])
     return out
+
+
+def _compose_one(p: NDArray[np.float64], d: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`compose` of two single poses (finite heading) in Python floats: the same
+    operations in the same order, and math.cos / sin are numpy's (libm), so bit-identical
+    (tested) at a fraction of the array calls' overhead."""
+    x, y, theta = p.tolist()
+    dx, dy, dtheta = d.tolist()
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([x + c * dx - s * dy, y + s * dx + c * dy, wrap_angle(theta + dtheta)])
+
+
+def _relative_one(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`relative` of two single poses in Python floats (bit-identical, as :func:`_compose_one`)."""
+    ax, ay, atheta = a.tolist()
+    bx, by, btheta = b.tolist()
+    c, s = math.cos(atheta), math.sin(atheta)
+    dx, dy = bx - ax, by - ay
+    return np.array([c * dx + s * dy, -s * dx + c * dy, wrap_angle(btheta - atheta)])
 
 
 def odometry_to_rot_trans_rot(pose_before: ArrayLike, pose_after: ArrayLike) -> tuple[float, float, float]:

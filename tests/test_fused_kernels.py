@@ -97,3 +97,24 @@ def test_compose_each_is_bit_identical_to_compose():
     poses[:10, 2] = [math.pi, -math.pi, 0.0, math.pi - 1e-12, -math.pi + 1e-12, 1e-300, -0.0, 3.0, -3.0, 2.5]
     for delta in ([0.03, -0.001, 0.02], [0.0, 0.0, math.pi], [-1.5, 2.0, -3.1], [0.0, 0.0, 0.0]):
         np.testing.assert_array_equal(compose_each(poses, delta), compose(poses, np.asarray(delta)))
+
+
+def test_single_pose_geometry_is_bit_identical_to_the_array_path():
+    """compose / relative / wrap_angle of one pose take a Python-float path; it must give the
+    bits the (N, 3) numpy path gives for the same rows."""
+    from filters.geometry import compose, relative, wrap_angle
+
+    rng = np.random.default_rng(12)
+    a = np.column_stack([rng.normal(0, 10, 3000), rng.normal(0, 10, 3000), rng.uniform(-7, 7, 3000)])
+    b = np.column_stack([rng.normal(0, 1, 3000), rng.normal(0, 1, 3000), rng.uniform(-7, 7, 3000)])
+    a[:6, 2] = [math.pi, -math.pi, 0.0, -0.0, 2 * math.pi, 1e-300]
+    many_c, many_r = compose(a, b), relative(a, b)
+    one_c = np.array([compose(p, q) for p, q in zip(a, b, strict=True)])
+    one_r = np.array([relative(p, q) for p, q in zip(a, b, strict=True)])
+    np.testing.assert_array_equal(one_c, many_c)
+    np.testing.assert_array_equal(one_r, many_r)
+    angles = np.concatenate([a[:, 2] * 10, [0.0, -0.0, math.pi, -math.pi, 3 * math.pi, 1e10, -1e-320]])
+    np.testing.assert_array_equal(np.array([wrap_angle(float(x)) for x in angles]), wrap_angle(angles))
+    assert wrap_angle(3) == wrap_angle(np.asarray(3.0)) and isinstance(wrap_angle(1), float)
+    with np.errstate(invalid="ignore"):  # a non-finite heading takes the numpy path (math.cos would raise)
+        assert np.isnan(compose(np.array([0.0, 0.0, np.inf]), np.zeros(3))[2])

@@ -61,6 +61,10 @@ def normalize_log_weights(log_weights: NDArray[np.float64]) -> tuple[NDArray[np.
     caller must recover, there is nothing to normalise.
     """
     finite = np.isfinite(log_weights)
+    if finite.all():  # the usual case: the same sums without the masked copies
+        peak = log_weights.max()
+        log_sum = peak + np.log(np.exp(log_weights - peak).sum())
+        return log_weights - log_sum, float(log_sum)
     if not finite.any():
         return log_weights, -np.inf
     peak = log_weights[finite].max()
