@@ -48,6 +48,9 @@ def test_summary_statistics_on_known_records():
     tl = entry["time_to_success_s"]
     assert tl["estimate"] == pytest.approx(5.5)
     assert tl["low"] == 2.0 and math.isinf(tl["high"])
+    # quartiles as order statistics: the 3rd value (ceil(2.5)) and the 8th (ceil(7.5)), censored
+    q25, q75 = entry["time_to_success_quartiles_s"]
+    assert q25 == 3.0 and math.isinf(q75)
     assert entry["final_pose_error_m"]["estimate"] == pytest.approx(0.1)
 
 

@@ -7,7 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from train.statistics import mean_ci, median_ci, normal_quantile, student_t_quantile, time_to_stay_below
+from train.statistics import (
+    empirical_quantile,
+    mean_ci,
+    median_ci,
+    normal_quantile,
+    student_t_quantile,
+    time_to_stay_below,
+)
 
 # two-sided 95 % critical values from the standard t table
 T_TABLE = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 9: 2.262, 19: 2.093, 29: 2.045, 49: 2.010}
@@ -64,6 +71,19 @@ def test_median_ci_with_censored_runs():
     ci = median_ci(values)
     assert ci.estimate == 7.0 and ci.high == math.inf
     assert median_ci([1.0, math.inf, math.inf]).estimate == math.inf
+
+
+def test_empirical_quantile_is_an_order_statistic():
+    x = [8.0, 1.0, 7.0, 2.0, 6.0, 3.0, 5.0, 4.0]
+    assert [empirical_quantile(x, q) for q in (0.125, 0.25, 0.5, 0.75, 1.0)] == [1.0, 2.0, 4.0, 6.0, 8.0]
+    assert empirical_quantile(x, 0.26) == 3.0  # the next value as soon as the share is exceeded
+    censored = [1.0, 2.0, math.inf, math.inf]
+    assert empirical_quantile(censored, 0.5) == 2.0 and empirical_quantile(censored, 0.75) == math.inf
+    rng = np.random.default_rng(0)
+    big = rng.exponential(size=20_001)
+    assert empirical_quantile(big, 0.75) == pytest.approx(math.log(4.0), rel=0.03)
+    with pytest.raises(ValueError, match="q must be in"):
+        empirical_quantile(x, 0.0)
 
 
 def test_time_to_stay_below():

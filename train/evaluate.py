@@ -6,8 +6,10 @@ in ``--jobs`` spawned processes, with a progress bar. Per (policy, env) it repor
 
 * the success rate (``info["is_success"]`` at the episode's end) with a 95 % Wilson interval;
 * the median time to localize with the distribution-free 95 % interval
-  (:func:`train.statistics.median_ci`); an episode that never succeeds counts as ∞ (censored,
-  not dropped), so a policy that fails often cannot look fast;
+  (:func:`train.statistics.median_ci`) and its quartiles (order statistics); an episode that
+  never succeeds counts as ∞ (censored, not dropped), so a policy that fails often cannot look
+  fast. The quartiles say what the median cannot when the times are bimodal, as on the office:
+  a share of the starts is localized by the first scans whatever the policy does;
 * the final pose error (mean and t interval), collisions (total and per episode), and, for
   ``CoopMCL-Calibrate-v0``, the floor RMS of the calibration, the pairs and the time;
 * the paper's sample error over time (the weighted mean distance of the particles from the true
@@ -34,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from train.reporting import add_json_option, emit, format_table, strict_json
-from train.statistics import mean_ci, median_ci
+from train.statistics import empirical_quantile, mean_ci, median_ci
 
 RECORD_EVERY_S = 1.0
 
@@ -169,13 +171,15 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
         n = len(mine)
         wins = sum(r["success"] for r in mine)
         low, high = wilson_interval(wins, n)
+        times = [r["time_to_success_s"] for r in mine]
         entry: dict[str, Any] = {
             "policy": policy,
             "env": env_id,
             "episodes": n,
             "seeds": [r["seed"] for r in mine],
             "success_rate": {"estimate": wins / n, "low": low, "high": high, "n": n},
-            "time_to_success_s": median_ci([r["time_to_success_s"] for r in mine]).as_dict(),
+            "time_to_success_s": median_ci(times).as_dict(),
+            "time_to_success_quartiles_s": [empirical_quantile(times, 0.25), empirical_quantile(times, 0.75)],
             "final_pose_error_m": mean_ci([r["final_pose_error_m"] for r in mine]).as_dict(),
             "collisions_total": int(sum(r["collisions"] for r in mine)),
             "collisions_per_episode": float(np.mean([r["collisions"] for r in mine])),
@@ -208,6 +212,7 @@ def table_rows(summary: dict[str, Any]) -> list[dict[str, Any]]:
             "n": entry["episodes"],
             "success": f"{sr['estimate']:.0%} [{sr['low']:.0%}, {sr['high']:.0%}]",
             "median time (s) [95% CI]": f"{fmt(tl['estimate'])} [{fmt(tl['low'])}, {fmt(tl['high'])}]",
+            "quartiles (s)": " / ".join(fmt(q) for q in entry["time_to_success_quartiles_s"]),
             "final error (m)": f"{fe['estimate']:.2f} ± {max(fe['high'] - fe['estimate'], 0):.2f}",
             "collisions wall/person": f"{entry['wall_collisions_total']}/{entry['person_collisions_total']} "
             f"({entry['episodes_with_collisions']} ep)",
@@ -305,7 +310,8 @@ def run(args: argparse.Namespace) -> int:
         draw_curves(report, plots)
         report["plots"] = str(plots)
     rows = table_rows(report["summary"])
-    columns = ["policy", "env", "n", "success", "median time (s) [95% CI]", "final error (m)", "collisions wall/person"]
+    columns = ["policy", "env", "n", "success", "median time (s) [95% CI]", "quartiles (s)", "final error (m)",
+               "collisions wall/person"]
     if any("floor RMS (cm)" in r for r in rows):
         columns += ["floor RMS (cm)", "pairs"]
     table = format_table(rows, columns)

@@ -167,6 +167,17 @@ def median_ci(values: ArrayLike, level: float = 0.95) -> Interval:
     return Interval(median, float(x[j]), float(x[n - 1 - j]), n)
 
 
+def empirical_quantile(values: ArrayLike, q: float) -> float:
+    """The sample's ``q``-quantile as an order statistic: the smallest value with at least a
+    share ``q`` of the sample at or below it (the inverse of the empirical distribution
+    function, Hyndman and Fan's type 1). No interpolation, so ``inf`` values (runs that never
+    succeeded) are allowed: a quantile that falls among them is ``inf``."""
+    if not (isinstance(q, (int, float)) and 0.0 < q <= 1.0):
+        raise ValueError(f"empirical_quantile: q must be in (0, 1], got {q!r}")
+    x = np.sort(_finite_sample(values, "empirical_quantile"))
+    return float(x[max(math.ceil(q * x.size) - 1, 0)])
+
+
 def time_to_stay_below(times: ArrayLike, values: ArrayLike, threshold: float) -> float:
     """The first time from which ``values`` stay below ``threshold`` to the end; ``inf`` if the
     last value is not below it (the run never settled)."""
