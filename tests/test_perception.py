@@ -208,6 +208,24 @@ def test_gain_field_recovers_a_global_gain(cameras):
     assert np.allclose(gains, 1.25, rtol=0.01)
 
 
+@pytest.mark.parametrize("lighting", ["plane", "global", "none"])
+def test_fused_normalisation_equals_the_reference_bit_for_bit(cameras, lighting):
+    """The per-frame path (gain plane, one compiled pass) against gain_field + _normalise, on
+    frames with people and the robot under dim to saturating light (clipped channels)."""
+    rng = np.random.default_rng(31)
+    camera = cameras[0]
+    model = BackgroundModel((camera.height, camera.width), BackgroundConfig(lighting=lighting))
+    for gain in (1.0, 0.9, 1.1):
+        model.learn(camera.render(None, stamp=rng.uniform(0, 60), rng=rng, lighting=gain))
+    for gain in (0.5, 0.85, 1.0, 1.3, 1.8):
+        people = np.array([_spot(camera, rng) for _ in range(2)])
+        robot = np.array([*_spot(camera, rng), rng.uniform(-math.pi, math.pi)])
+        image = camera.render(robot, people, stamp=rng.uniform(0, 240), rng=rng, lighting=gain)
+        reference = model._normalise(image, model.gain_field(image))
+        fused = model._normalise_by_plane(image, model.gain_plane(image))
+        assert np.array_equal(fused, reference), (lighting, gain)
+
+
 def test_the_robot_alone_is_not_foreground(cameras, backgrounds):
     rng = np.random.default_rng(12)
     detector = MarkerDetector()

@@ -38,6 +38,7 @@ import math
 from dataclasses import dataclass, field
 
 import cv2
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -188,20 +189,28 @@ class BackgroundModel:
     # ------------------------------------------------------------------ per frame
     def gain_field(self, image: NDArray[np.uint8]) -> NDArray[np.float32]:
         """(H, W) gain of ``image`` relative to the learned scene (1 where it is lit alike)."""
+        c0, c1, c2 = self.gain_plane(image)
+        return np.maximum(c0 + c1 * self._u_full + c2 * self._v_full, np.float32(1e-3))
+
+    def gain_plane(self, image: NDArray[np.uint8]) -> tuple[np.float32, np.float32, np.float32]:
+        """The fitted gain plane's coefficients (a, b, c), float32, of ``g = max(a + b·u + c·v,
+        10⁻³)`` over the image coordinates scaled to [-1, 1]: :meth:`gain_field` without the
+        (H, W) array. A global gain is (g₀, 0, 0) (always above the floor: the ratios it is the
+        median of are at least 4/250), no compensation (1, 0, 0)."""
         check_image(image, self.image_shape, "background.gain_field")
-        h, w = self.image_shape
+        one, zero = np.float32(1.0), np.float32(0.0)
         if self._reference is None or self.config.lighting == "none":
-            return np.ones((h, w), np.float32)
+            return one, zero, zero
         rows, cols = self._grid_rc
         frame = _grey(image[rows, cols].astype(np.float32)).ravel()
         reference = self._reference_grid
         valid = (reference > 15.0) & (frame > 4.0) & (frame < 250.0) & (reference < 250.0)
         if np.count_nonzero(valid) < 12:
-            return np.ones((h, w), np.float32)
+            return one, zero, zero
         ratio = frame / np.maximum(reference, 1.0)
         g0 = float(np.median(ratio[valid]))
         if self.config.lighting == "global":
-            return np.full((h, w), g0, np.float32)
+            return np.float32(g0), zero, zero
         inliers = valid & (np.abs(ratio / g0 - 1.0) < 0.15)
         coef = np.array([g0, 0.0, 0.0])
         for _ in range(2):
@@ -212,8 +221,7 @@ class BackgroundModel:
             residual = ratio - self._grid_design @ coef
             spread = 1.4826 * float(np.median(np.abs(residual[inliers]))) + 1e-3
             inliers = valid & (np.abs(residual) < 3.0 * spread)
-        gains = np.float32(coef[0]) + np.float32(coef[1]) * self._u_full + np.float32(coef[2]) * self._v_full
-        return np.maximum(gains, np.float32(1e-3))
+        return np.float32(coef[0]), np.float32(coef[1]), np.float32(coef[2])
 
     def foreground(self, image: NDArray[np.uint8], marker: MarkerDetection | None = None) -> NDArray[np.bool_]:
         """Boolean (H, W) mask of occupied pixels — people and anything else that is not the
@@ -222,7 +230,7 @@ class BackgroundModel:
         if not self.ready:
             raise RuntimeError("background model: learn() the empty scene before asking for foreground")
         c = self.config
-        normalised = self._normalise(image, self.gain_field(image))
+        normalised = self._normalise_by_plane(image, self.gain_plane(image))
         raw = self._model.apply(normalised, learningRate=c.learning_rate_after)
         mask = cv2.threshold(raw, 127, 1, cv2.THRESH_BINARY)[1]
         if self._open is not None:
@@ -312,6 +320,65 @@ class BackgroundModel:
             chosen = extreme[consistent]
             normalised.reshape(-1)[chosen] = self._reference_u8.reshape(-1)[chosen]
         return normalised
+
+    def _normalise_by_plane(
+        self, image: NDArray[np.uint8], plane: tuple[np.float32, np.float32, np.float32]
+    ) -> NDArray[np.uint8]:
+        """:meth:`_normalise` by the gain field of ``plane`` (:meth:`gain_plane`), bit for bit,
+        in one compiled pass (:func:`_normalise_kernel`)."""
+        h, w = self.image_shape
+        out = np.empty((h, w, 3), np.uint8)
+        reference, reference_u8 = self._reference, self._reference_u8
+        if reference is None or reference_u8 is None:
+            reference, reference_u8 = np.zeros((0, 0, 3), np.float32), np.zeros((0, 0, 3), np.uint8)
+        _normalise_kernel(image, *plane, self._u_full[0], self._v_full[:, 0], reference, reference_u8, out)
+        return out
+
+
+@numba.njit(cache=True)
+def _normalise_kernel(
+    image: NDArray[np.uint8], a: np.float32, b: np.float32, c: np.float32, u: NDArray[np.float32],
+    v: NDArray[np.float32], reference: NDArray[np.float32], reference_u8: NDArray[np.uint8], out: NDArray[np.uint8],
+) -> None:
+    """``out`` = ``image`` / max(a + b·u + c·v, 10⁻³), rounded half to even and saturated, with
+    the clipped channels consistent with the reference (an empty ``reference``: none) replaced
+    by it — :meth:`BackgroundModel._normalise` of :meth:`BackgroundModel.gain_field`, in float32
+    as numpy and ``cv2.multiply`` compute it. Fused, row by row over flat B, G, R runs (so the
+    division loop vectorises), because the (H, W) gain, its inverse and their 3-channel merge
+    took more of a frame's time than everything else outside MOG2."""
+    height, width = image.shape[0], image.shape[1]
+    row_len = 3 * width
+    src = image.reshape((height, row_len))
+    dst = out.reshape((height, row_len))
+    has_reference = reference.shape[0] > 0
+    lit_ref = reference.reshape((reference.shape[0], 3 * reference.shape[1]))
+    ref_u8 = reference_u8.reshape((reference_u8.shape[0], 3 * reference_u8.shape[1]))
+    floor = np.float32(1e-3)
+    column = np.empty(width, np.float32)
+    for j in range(width):
+        column[j] = a + b * u[j]
+    gains = np.empty(row_len, np.float32)
+    inverse = np.empty(row_len, np.float32)
+    for i in range(height):
+        row = c * v[i]
+        for j in range(width):
+            g = column[j] + row
+            g = floor if g < floor else g  # np.maximum's (NaN stays NaN)
+            inv = np.float32(1.0) / g
+            for ch in range(3):
+                gains[3 * j + ch] = g
+                inverse[3 * j + ch] = inv
+        s = src[i]
+        d = dst[i]
+        for k in range(row_len):
+            d[k] = np.uint8(min(max(np.rint(np.float32(s[k]) * inverse[k]), np.float32(0.0)), np.float32(255.0)))
+        if has_reference:
+            for k in range(row_len):
+                x = s[k]
+                if x >= 254 or x <= 1:
+                    lit = lit_ref[i, k] * gains[k]
+                    if (lit >= 246.0) if x >= 254 else (lit <= 6.0):
+                        d[k] = ref_u8[i, k]
 
 
 def _without_blobs_touching(mask: NDArray[np.uint8], marker: MarkerDetection) -> NDArray[np.uint8]:
