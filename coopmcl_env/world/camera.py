@@ -491,7 +491,7 @@ class SimCamera:
         if robot_pose is None:
             return self._absent_robot
         pose = np.asarray(robot_pose, dtype=np.float64)
-        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+        if pose.shape != (3,) or not np.isfinite(pose).all():
             raise ValueError(f"camera {self.spec.id!r}: robot_pose must be finite (x, y, theta), got {pose!r}")
         vector = self._robot_template.copy()
         vector[1:4] = pose
@@ -537,7 +537,7 @@ def people_geometry(
     people[:, :2] = xy
     people[:, 2] = np.broadcast_to(np.asarray(people_radius, dtype=np.float64), (n,))
     people[:, 3] = np.broadcast_to(np.asarray(people_height, dtype=np.float64), (n,))
-    if not np.all(np.isfinite(people)) or np.any(people[:, 2:] <= 0):
+    if not np.isfinite(people).all() or (people[:, 2:] <= 0).any():
         raise ValueError(f"{where}: people positions must be finite, radii and heights > 0")
     return people
 

@@ -274,7 +274,7 @@ class LaserSimulator:
     @staticmethod
     def _check_pose(pose: ArrayLike) -> tuple[float, float, float]:
         p = np.asarray(pose, dtype=np.float64)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
+        if p.shape != (3,) or not np.isfinite(p).all():
             raise ValueError(f"pose must be a finite (x, y, theta), got {pose!r}")
         return float(p[0]), float(p[1]), float(p[2])
 
@@ -290,6 +290,6 @@ class LaserSimulator:
             raise ValueError(
                 f"people_xy must have shape (P, 2) and people_radius shape (P,), got {xy.shape} and {radius.shape}"
             )
-        if not (np.all(np.isfinite(xy)) and np.all(np.isfinite(radius)) and np.all(radius > 0)):
+        if not (np.isfinite(xy).all() and np.isfinite(radius).all() and (radius > 0).all()):
             raise ValueError("people_xy must be finite and people_radius finite and positive")
         return xy, radius

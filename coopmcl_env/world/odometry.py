@@ -187,7 +187,7 @@ class OdometrySimulator:
 
 def _finite_pose(pose: ArrayLike, name: str) -> NDArray[np.float64]:
     p = np.array(pose, dtype=np.float64)
-    if p.shape != (3,) or not np.all(np.isfinite(p)):
+    if p.shape != (3,) or not np.isfinite(p).all():
         raise ValueError(f"{name} must be a finite (x, y, theta), got {pose!r}")
     return p
 

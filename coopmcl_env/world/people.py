@@ -131,7 +131,7 @@ def _check_route(route: Any) -> tuple[tuple[float, float], ...]:
         raise ValueError(f"route must be a list of (x, y) waypoints (wrap a single point in a list), got {route!r}")
     if points.ndim != 2 or points.shape[1] != 2 or points.shape[0] < 1:
         raise ValueError(f"route must be a list of at least one (x, y) waypoint, got {route!r}")
-    if not np.all(np.isfinite(points)):
+    if not np.isfinite(points).all():
         raise ValueError(f"route waypoints must be finite, got {route!r}")
     return tuple((float(x), float(y)) for x, y in points)
 
@@ -351,7 +351,7 @@ class People:
             rx, ry, reach = 0.0, 0.0, -1.0
         else:
             rxy = np.asarray(robot_xy, dtype=np.float64)
-            if rxy.ndim != 1 or rxy.shape[0] not in (2, 3) or not np.all(np.isfinite(rxy)):
+            if rxy.ndim != 1 or rxy.shape[0] not in (2, 3) or not np.isfinite(rxy).all():
                 raise ValueError(f"robot_xy must be a finite (x, y) or pose, got {robot_xy!r}")
             rx, ry, reach = float(rxy[0]), float(rxy[1]), float(robot_radius) + self.yield_margin
         _walk(
@@ -370,7 +370,7 @@ class People:
             x, y, seg = _locate(self._vertices[i], self._cumulative[i], m, float(arc[i]))
             self._positions[i] = (x, y)
             d = self._vertices[i, seg + 1] - self._vertices[i, seg]
-            self._headings[i] = math.atan2(d[1], d[0]) if np.any(d != 0.0) else 0.0
+            self._headings[i] = math.atan2(d[1], d[0]) if (d != 0.0).any() else 0.0
 
 
 def _as_spec(index: int, spec: PersonSpec | Mapping[str, Any]) -> PersonSpec:

@@ -286,7 +286,7 @@ class DiffDriveRobot:
     ) -> bool:
         """Whether the robot disc at this position (a pose's heading is irrelevant) is clear."""
         p = np.asarray(pose_or_xy, dtype=np.float64)
-        if p.shape not in ((2,), (3,)) or not np.all(np.isfinite(p)):
+        if p.shape not in ((2,), (3,)) or not np.isfinite(p).all():
             raise ValueError(f"pose_or_xy must be a finite (x, y) or (x, y, theta), got {p!r}")
         return not bool(self.disc_collides(p[None, :2], people_xy, people_radius)[0])
 
@@ -320,13 +320,13 @@ class DiffDriveRobot:
             pr = np.full(pxy.shape[0], float(pr))
         if pr.shape != (pxy.shape[0],):
             raise ValueError(f"people_radius must be a number or have shape ({pxy.shape[0]},), got {pr.shape}")
-        if not (np.all(np.isfinite(pxy)) and np.all(np.isfinite(pr)) and np.all(pr >= 0)):
+        if not (np.isfinite(pxy).all() and np.isfinite(pr).all() and (pr >= 0).all()):
             raise ValueError("people_xy must be finite and people_radius finite and >= 0")
         return pxy, np.ascontiguousarray(pr)
 
 
 def _check_pose(pose: ArrayLike) -> tuple[float, float, float]:
     p = np.asarray(pose, dtype=np.float64)
-    if p.shape != (3,) or not np.all(np.isfinite(p)):
+    if p.shape != (3,) or not np.isfinite(p).all():
         raise ValueError(f"pose must be a finite (x, y, theta), got {pose!r}")
     return float(p[0]), float(p[1]), float(p[2])

@@ -229,7 +229,7 @@ class CoopMCL:
         before = np.asarray(odom.pose_before, dtype=np.float64)
         after = np.asarray(odom.pose, dtype=np.float64)
         for name, value in (("pose_before", before), ("pose", after)):
-            if value.shape != (3,) or not np.all(np.isfinite(value)):
+            if value.shape != (3,) or not np.isfinite(value).all():
                 raise ValueError(f"OdometryIncrement.{name} must be a finite (x, y, theta), got {value!r}")
         for name in ("stamp_before", "stamp"):
             if not math.isfinite(float(getattr(odom, name))):
@@ -397,12 +397,12 @@ class CoopMCL:
         xy = self._positions_at(float(detection.stamp))
         if detection.detected:
             pixel = np.asarray(detection.marker_pixel, dtype=np.float64).reshape(-1)
-            if pixel.shape != (2,) or not np.all(np.isfinite(pixel)):
+            if pixel.shape != (2,) or not np.isfinite(pixel).all():
                 raise ValueError(
                     f"CameraDetection.marker_pixel must be a finite (Xf, Yf), got {detection.marker_pixel!r}"
                 )
             where = np.asarray(camera.pixel_to_world(pixel), dtype=np.float64).reshape(-1)
-            if where.shape != (2,) or not np.all(np.isfinite(where)):
+            if where.shape != (2,) or not np.isfinite(where).all():
                 log.warning("camera %r: marker pixel %s has no floor position in the calibrated model; ignored",
                             camera.camera_id, pixel.tolist())
                 return self._no_change(injected)

@@ -106,6 +106,6 @@ class OdometryHistory:
 def poses_at_stamp(poses: NDArray[np.float64], history: OdometryHistory, stamp: float) -> NDArray[np.float64]:
     """Each particle's hypothetical pose at ``stamp`` (see module docstring)."""
     delta = history.motion_back_to(stamp)
-    if not np.any(delta):
+    if not delta.any():
         return poses
     return compose_each(poses, delta)
