@@ -11,22 +11,36 @@ import numpy as np
 import pytest
 import yaml
 
+from coopmcl_env.world.appearance import DEFAULT_ROBOT
+from coopmcl_env.world.camera import CameraSpec
 from coopmcl_env.world.office import OFFICE_DIR, OFFICE_SCENARIO_PATH
 from coopmcl_env.world.scenario import (
     ROBOT_RADIUS,
+    VIEW_MARGIN,
     ScenarioError,
+    _straight_reach,
+    default_intrinsics,
     is_drivable,
     load_scenario,
+    marker_view_core,
+    place_cameras,
     save_scenario,
     scenario_for_map,
     scenario_path_for_map,
 )
+from filters.maps import OccupancyGrid
+from filters.visibility import visible_floor_mask
 
 MAPS = Path(__file__).resolve().parents[1] / "coopmcl_env" / "data" / "maps"
 REAL_MAPS = {
     "lse-arena": MAPS / "lse-arena" / "lse_arena.yaml",
     "willow-garage-office": MAPS / "willow-garage-office" / "willow-2010-02-18-0.10.yaml",
     "nav2-turtlebot3-world": MAPS / "nav2-turtlebot3-world" / "turtlebot3_world.yaml",
+}
+#: Maps large enough that a camera can be placed out of the path's reach (it was, on both).
+BIG_MAPS = {
+    "nav2-depot": MAPS / "nav2-depot" / "depot.yaml",
+    "nav2-warehouse": MAPS / "nav2-warehouse" / "warehouse.yaml",
 }
 
 
@@ -105,6 +119,82 @@ def test_auto_scenarios_are_deterministic_per_seed_and_differ_between_seeds(auto
     again = scenario_for_map(REAL_MAPS[name], 0)
     assert again == auto_scenarios[(name, 0)]
     assert auto_scenarios[(name, 0)].cameras != auto_scenarios[(name, 1)].cameras
+
+
+@pytest.mark.parametrize("name", sorted(BIG_MAPS))
+def test_auto_path_meets_each_camera_where_it_sees_the_marker(name):
+    """The robot finds a camera it calibrates only by driving the path A → B → C: on a big map,
+    B lies in camera 1's and C in camera 2's view *of the marker*, well inside (the depot's
+    camera 2 was 20 m from the path, the warehouse's B beyond camera 1's view of the marker)."""
+    for seed in (0, 1):
+        scenario = scenario_for_map(BIG_MAPS[name], seed)
+        grid = scenario.grid
+        assert [c.id for c in scenario.cameras] == ["cam1", "cam2"]
+        for place, camera_id in (("B", "cam1"), ("C", "cam2")):
+            core = marker_view_core(scenario.camera(camera_id), grid)
+            row, col = grid.world_to_cell(np.asarray(scenario.places[place][:2]))
+            assert core[row, col], f"{name} seed {seed}: {place} outside the core of {camera_id}'s view"
+        assert is_drivable(grid, scenario.path_points("paper"))
+
+
+def _room(width_m: float, height_m: float, resolution: float = 0.05, walls: tuple = ()) -> OccupancyGrid:
+    """An empty walled room; ``walls``: extra (x0, y0, x1, y1) blocked boxes in metres."""
+    rows, cols = round(height_m / resolution), round(width_m / resolution)
+    data = np.zeros((rows, cols), dtype=np.int8)
+    data[[0, -1], :] = 100
+    data[:, [0, -1]] = 100
+    for x0, y0, x1, y1 in walls:
+        data[round(y0 / resolution) : round(y1 / resolution), round(x0 / resolution) : round(x1 / resolution)] = 100
+    return OccupancyGrid(data=data, resolution=resolution, name="room")
+
+
+def test_marker_view_core_lies_inside_the_view_of_the_marker_with_a_margin():
+    grid = _room(12.0, 8.0)
+    spec = CameraSpec(
+        id="cam", position=(0.1, 4.0, 2.8), yaw=0.0, pitch=math.radians(40.0), roll=0.0,
+        intrinsics=default_intrinsics(),
+    )  # fmt: skip
+    camera = spec.camera()
+    floor = visible_floor_mask(camera, grid)
+    marker = visible_floor_mask(camera, grid, DEFAULT_ROBOT.marker_height)
+    core = marker_view_core(camera, grid)
+    x_of = lambda mask: grid.cell_to_world(np.argwhere(mask))[:, 0]  # noqa: E731
+    # the view of the marker ends short of the floor view's far side: what the old places missed
+    assert x_of(marker).max() < x_of(floor).max() - 0.3
+    assert core.any() and not np.any(core & ~marker)
+    # every core cell is VIEW_MARGIN from every cell outside the view of the marker
+    outside = grid.cell_to_world(np.argwhere(~marker))
+    inside = grid.cell_to_world(np.argwhere(core))[::7]
+    gap = np.min(np.hypot(*(inside[:, None, :] - outside[None, ::3, :]).transpose(2, 0, 1)), axis=1)
+    assert gap.min() >= VIEW_MARGIN - grid.resolution
+    # a view narrower than the margin keeps its deepest cells rather than none
+    narrow = marker_view_core(camera, grid, margin=50.0)
+    assert narrow.any() and not np.any(narrow & ~marker)
+
+
+def test_straight_reach_needs_one_drivable_leg_of_the_right_length():
+    here = np.array([[2.0, 2.0]])
+    open_floor = _room(16.0, 4.0)
+    assert _straight_reach(open_floor, here, np.array([[6.0, 2.0]]))
+    assert not _straight_reach(open_floor, here, np.array([[2.5, 2.0]]))  # too short a leg
+    assert not _straight_reach(open_floor, here, np.array([[14.0, 2.0]]))  # beyond 10 m
+    assert _straight_reach(open_floor, here, np.array([[14.0, 2.0], [9.0, 2.5]]))  # one target is enough
+    walled = _room(16.0, 4.0, walls=((4.0, 0.0, 4.2, 4.0),))
+    assert not _straight_reach(walled, here, np.array([[6.0, 2.0]]))  # a wall between
+    assert not _straight_reach(open_floor, np.zeros((0, 2)), np.array([[6.0, 2.0]]))
+
+
+def test_placed_cameras_are_within_a_straight_drive_of_each_other():
+    """A long hall: the largest disjoint view is often at the far end, out of the path's reach;
+    camera 2 must be one 1.5–10 m drive from camera 1's view of the marker."""
+    from coopmcl_env.world.scenario import _place_cells
+
+    grid = _room(40.0, 5.0)
+    for seed in range(3):
+        cams = place_cameras(grid, np.random.default_rng(seed))
+        assert len(cams) == 2
+        cells = [_place_cells(grid, marker_view_core(c.camera(), grid) & grid.free) for c in cams]
+        assert _straight_reach(grid, cells[0], cells[1]), f"seed {seed}"
 
 
 @pytest.mark.parametrize("name", sorted(REAL_MAPS))

@@ -57,6 +57,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import yaml
 from numpy.typing import NDArray
@@ -65,11 +66,17 @@ from filters.camera_model import TsaiCamera, TsaiIntrinsics
 from filters.maps import MapFileError, OccupancyGrid, load_map
 from filters.visibility import line_of_sight, visible_floor_mask
 
+from .appearance import DEFAULT_ROBOT
 from .camera import CameraSpec
 from .people import MODES as PERSON_MODES
 from .people import PersonSpec
 
 ROBOT_RADIUS = 0.25
+#: Automatic scenarios: a place where a camera must see the robot lies at least this far (m)
+#: inside the camera's view *of the robot's marker* (see :func:`marker_view_core`).
+VIEW_MARGIN = 0.5
+#: Automatic scenarios: B→C, from camera 1's view to camera 2's, is one straight drive this long (m).
+PATH_LEG_RANGE = (1.5, 10.0)
 # Angles are stored rounded to this many decimals of a degree, so that a scenario written and
 # read back is equal to itself bit for bit (radians → degrees → radians is not exact otherwise).
 _DEG_DECIMALS = 6
@@ -590,14 +597,81 @@ def _aim_camera(
     )
 
 
+def marker_view_core(camera: TsaiCamera, grid: OccupancyGrid, margin: float = VIEW_MARGIN) -> NDArray[np.bool_]:
+    """Free cells where ``camera`` sees the robot's marker with at least ``margin`` metres of its
+    view on every side (where the view is narrower, its deepest cells).
+
+    Why the marker and not the floor: the robot is detected where its marker — at
+    ``DEFAULT_ROBOT.marker_height`` — is imaged, and that view ends short of the floor view at
+    its far side (by 0.5–0.7 m for a camera 2.5–3 m up). Why the margin: a path's corner is cut
+    (pure pursuit) and the first detection needs a few frames in a row, so a place on the view's
+    edge can be passed unseen."""
+    return _view_core(visible_floor_mask(camera, grid, float(DEFAULT_ROBOT.marker_height)), grid.resolution, margin)
+
+
+def _view_core(view: NDArray[np.bool_], resolution: float, margin: float = VIEW_MARGIN) -> NDArray[np.bool_]:
+    """The cells of ``view`` at least ``margin`` metres from its edge (else its deepest ones)."""
+    if not view.any():
+        return view
+    padded = np.pad(view, 1).astype(np.uint8)  # outside the map is outside the view
+    depth = cv2.distanceTransform(padded, cv2.DIST_L2, 5)[1:-1, 1:-1] * resolution
+    return view & (depth >= min(float(margin), float(depth.max())))
+
+
+def _metres_in(grid: OccupancyGrid, mask: NDArray[np.bool_], p: NDArray[np.float64], q: NDArray[np.float64]) -> float:
+    """Length (m) of the straight leg p→q that lies in ``mask``, sampled every 5 cm."""
+    length = float(np.hypot(*(q - p)))
+    n = max(2, math.ceil(length / 0.05) + 1)
+    rc = grid.world_to_cell(p + np.linspace(0.0, 1.0, n)[:, None] * (q - p))
+    return float(np.count_nonzero(mask[rc[:, 0], rc[:, 1]])) * length / n
+
+
+def _place_cells(grid: OccupancyGrid, allowed: NDArray[np.bool_], clearance: float = 0.6) -> NDArray[np.float64]:
+    """The cells :func:`_pick_cell` draws places from (the best clearance available up to
+    ``clearance``), thinned to a 0.5 m lattice, as (K, 2) world points."""
+    distance = np.where(allowed, grid.distance, 0.0)
+    best = float(distance.max())
+    if best <= 0.0:
+        return np.zeros((0, 2))
+    stride = max(1, round(0.5 / grid.resolution))
+    rows, cols = np.nonzero(distance >= min(clearance, best))
+    keep = (rows % stride == 0) & (cols % stride == 0)
+    if not keep.any():
+        keep[:] = True
+    return grid.cell_to_world(np.stack([rows[keep], cols[keep]], axis=1))
+
+
+def _straight_reach(
+    grid: OccupancyGrid, sources: NDArray[np.float64], targets: NDArray[np.float64], max_checks: int = 300
+) -> bool:
+    """Whether some source and target point are one straight, drivable leg of
+    ``PATH_LEG_RANGE`` metres apart (the shortest such legs are checked first, at most
+    ``max_checks``)."""
+    if sources.shape[0] == 0 or targets.shape[0] == 0:
+        return False
+    gap = np.hypot(*(sources[:, None, :] - targets[None, :, :]).transpose(2, 0, 1))
+    lo, hi = PATH_LEG_RANGE
+    i, j = np.nonzero((gap >= lo) & (gap <= hi))
+    order = np.argsort(gap[i, j], kind="stable")[:max_checks]
+    return any(is_drivable(grid, np.stack([sources[i[k]], targets[j[k]]])) for k in order)
+
+
 def place_cameras(
     grid: OccupancyGrid, rng: np.random.Generator, n_cameras: int = 2, n_candidates: int = 48
 ) -> tuple[CameraSpec, ...]:
     """Cameras on walls overlooking free floor, with pairwise disjoint views.
 
     Candidates are wall cells drawn from ``rng``; among those that see the most floor one is
-    chosen at random (so seeds differ), then the next whose view shares no cell with the chosen
-    ones. Fewer than ``n_cameras`` are returned when the map has no room for disjoint views.
+    chosen at random (so seeds differ), then, each in turn, the largest whose view shares no
+    cell with the chosen ones — preferring views the robot can reach from camera 1's in one
+    straight drive of ``PATH_LEG_RANGE`` metres between the cores of the two views of its
+    marker (:func:`marker_view_core`). Why: the robot learns where a camera looks only by
+    driving the scenario's path (A → B in camera 1's view → C in camera 2's) until the camera
+    reports it, and that path is straight legs of at most 10 m; a camera at the far end of a
+    big map (the nav2 depot's, the warehouse's) is never met and cannot be self-calibrated.
+    Only when no disjoint view is within reach is the largest taken anyway. Fewer than
+    ``n_cameras`` are returned when the map has no room for disjoint views. Deterministic from
+    ``rng`` (the reach test draws nothing).
     """
     if n_cameras < 1:
         raise ValueError(f"n_cameras must be >= 1, got {n_cameras}")
@@ -630,6 +704,12 @@ def place_cameras(
     for i in range(k):
         for j in range(i + 1, k):
             overlap[i, j] = overlap[j, i] = np.intersect1d(views[i], views[j], assume_unique=True).size > 0
+    place_cells: dict[int, NDArray[np.float64]] = {}  # computed when first asked: a view costs a ray cast
+
+    def cells_of(i: int) -> NDArray[np.float64]:
+        if i not in place_cells:
+            place_cells[i] = _place_cells(grid, marker_view_core(mounts[i].camera(), grid) & grid.free)
+        return place_cells[i]
 
     def greedy(first: int) -> list[int]:
         chosen = [first]
@@ -637,7 +717,9 @@ def place_cameras(
             fits = np.nonzero(~overlap[chosen].any(axis=0))[0]
             if fits.size == 0:
                 break
-            chosen.append(int(fits[np.argmax(areas[fits])]))
+            by_area = fits[np.argsort(-areas[fits], kind="stable")]
+            near = (int(j) for j in by_area if _straight_reach(grid, cells_of(first), cells_of(int(j))))
+            chosen.append(next(near, int(by_area[0])))
         return chosen
 
     # the first camera: one of the candidates seeing the most floor, chosen at random
@@ -668,35 +750,41 @@ def _pick_cell(
     return grid.cell_to_world(np.stack([rows[order], cols[order]], axis=1))
 
 
+#: Automatic scenarios: a path that runs this far (m) through camera 2's view of the marker
+#: meets it (the zig-zag starts after three detections in ten frames: 0.3 m at 0.3 m/s).
+_MEETS_VIEW_M = 0.5
+
+
 def _auto_places(
-    grid: OccupancyGrid, rng: np.random.Generator, masks: Sequence[NDArray[np.bool_]], clearance: float = 0.6
+    grid: OccupancyGrid,
+    rng: np.random.Generator,
+    masks: Sequence[NDArray[np.bool_]],
+    marker_views: Sequence[NDArray[np.bool_]],
+    clearance: float = 0.6,
 ) -> dict[str, tuple[float, float, float]]:
     """A, B, C with B in camera 1's view, C preferably in camera 2's, A outside camera 1's view,
-    and A→B→C drivable in straight segments wherever the map allows it."""
+    and A→B→C drivable in straight segments wherever the map allows it.
+
+    ``masks`` are the cameras' floor views, ``marker_views`` where they see the robot's marker.
+    B and C are drawn from the cores of the views of the marker (:func:`marker_view_core`),
+    where the robot driving the path is surely seen — a place on the floor view's far edge is
+    not: the nav2 warehouse's B was 0.3 m outside the view of the marker, and its camera never
+    saw the robot. Without a C in camera 2's core, the A and C whose legs run longest through
+    camera 2's view of the marker (the robot must meet camera 2 on the path to calibrate it);
+    when no path from a B in camera 1's core meets camera 2 at all (the turtlebot3 world's
+    pillars), B may lie anywhere in camera 1's view of the marker, then of the floor."""
     free = grid.free
-    b_choices = _pick_cell(grid, rng, masks[0] & free, clearance, count=32)
-    if b_choices.shape[0] == 0:
-        b_choices = _pick_cell(grid, rng, free, clearance, count=32)
-    fallback = None
-    for b in b_choices:
-        c_allowed = (masks[1] if len(masks) > 1 else ~masks[0]) & free
-        c_pool = np.concatenate(
-            [_pick_cell(grid, rng, c_allowed, clearance, 200), _pick_cell(grid, rng, free, clearance, 200)]
-        )
-        a_pool = _pick_cell(grid, rng, free & ~masks[0], clearance, 400)
-        c_ok = [c for c in c_pool if 1.5 <= np.hypot(*(c - b)) <= 10.0 and is_drivable(grid, np.stack([b, c]))]
-        a_ok = [a for a in a_pool if 2.0 <= np.hypot(*(a - b)) <= 7.0 and is_drivable(grid, np.stack([a, b]))]
-        if c_ok and a_ok:
-            a = a_ok[0]
-            # C away from A, so that the path does not come back where it started
-            c = max(c_ok[:50], key=lambda point: float(np.hypot(*(point - a))))
+    cores = [_view_core(view, grid.resolution) for view in marker_views]
+    best: tuple[float, tuple[NDArray[np.float64], ...] | None] = (-math.inf, None)
+    for b_allowed in (cores[0], marker_views[0], masks[0]):
+        score, places = _search_places(grid, rng, masks, marker_views, cores, b_allowed & free, clearance)
+        if places is not None and score > best[0]:
+            best = (score, places)
+        if best[0] >= _MEETS_VIEW_M:
             break
-        if fallback is None and (a_pool.shape[0] and c_pool.shape[0]):
-            fallback = (a_pool[0], b, c_pool[0])
-    else:
-        if fallback is None:
-            raise ValueError(f"map {grid.name!r}: not enough free space for places A, B, C")
-        a, b, c = fallback
+    if best[1] is None:
+        raise ValueError(f"map {grid.name!r}: not enough free space for places A, B, C")
+    a, b, c = best[1]
     heading_ab = math.atan2(b[1] - a[1], b[0] - a[0])
     heading_bc = math.atan2(c[1] - b[1], c[0] - b[0])
     return {
@@ -704,6 +792,53 @@ def _auto_places(
         "B": (float(b[0]), float(b[1]), _radians(math.degrees(heading_bc))),
         "C": (float(c[0]), float(c[1]), _radians(math.degrees(heading_bc))),
     }
+
+
+def _search_places(
+    grid: OccupancyGrid,
+    rng: np.random.Generator,
+    masks: Sequence[NDArray[np.bool_]],
+    marker_views: Sequence[NDArray[np.bool_]],
+    cores: Sequence[NDArray[np.bool_]],
+    b_allowed: NDArray[np.bool_],
+    clearance: float,
+) -> tuple[float, tuple[NDArray[np.float64], ...] | None]:
+    """One search of :func:`_auto_places` with B drawn from ``b_allowed``: (score, (A, B, C)),
+    the score ``inf`` for a C in camera 2's core, else the path's metres in camera 2's view of
+    the marker, ``-inf`` for a path not drivable in straight legs (None: no places at all)."""
+    free = grid.free
+    b_choices = _pick_cell(grid, rng, b_allowed, clearance, count=32)
+    if b_choices.shape[0] == 0:
+        b_choices = _pick_cell(grid, rng, free, clearance, count=32)
+    c_allowed = (cores[1] if len(cores) > 1 else ~masks[0]) & free
+    view = marker_views[1] if len(marker_views) > 1 else np.zeros_like(free)
+    best: tuple[float, tuple[NDArray[np.float64], ...] | None] = (-math.inf, None)
+    lo, hi = PATH_LEG_RANGE
+    for b in b_choices:
+        c_view = _pick_cell(grid, rng, c_allowed, clearance, 200)
+        c_free = _pick_cell(grid, rng, free, clearance, 200)
+        a_pool = _pick_cell(grid, rng, free & ~masks[0], clearance, 400)
+        a_ok = [a for a in a_pool if 2.0 <= np.hypot(*(a - b)) <= 7.0 and is_drivable(grid, np.stack([a, b]))]
+
+        def reachable(pool: NDArray[np.float64], point: NDArray[np.float64] = b) -> list[NDArray[np.float64]]:
+            return [c for c in pool if lo <= np.hypot(*(c - point)) <= hi and is_drivable(grid, np.stack([point, c]))]
+
+        c_ok = reachable(c_view) if a_ok else []
+        if c_ok:
+            a = a_ok[0]
+            # C away from A, so that the path does not come back where it started
+            return math.inf, (a, b, max(c_ok[:50], key=lambda point: float(np.hypot(*(point - a)))))
+        c_any = reachable(c_free)[:50] if a_ok else []
+        if c_any:
+            # the most metres in camera 2's view; ties (no leg meets it): C away from A, as above
+            a = max(a_ok[:100], key=lambda point: _metres_in(grid, view, point, b))
+            c = max(c_any, key=lambda point: _metres_in(grid, view, b, point) + 1e-3 * float(np.hypot(*(point - a))))
+            metres = _metres_in(grid, view, a, b) + _metres_in(grid, view, b, c)
+            if metres > best[0]:
+                best = (metres, (a, b, c))
+        if best[1] is None and a_pool.shape[0] and c_view.shape[0] + c_free.shape[0]:
+            best = (-math.inf, (a_pool[0], b, np.concatenate([c_view, c_free])[0]))  # not drivable
+    return best
 
 
 def _segment_distance(
@@ -727,7 +862,8 @@ def generate_scenario(grid: OccupancyGrid, map_path: Path, seed: int, n_cameras:
     rng = np.random.default_rng(seed)
     cameras = place_cameras(grid, rng, n_cameras=n_cameras)
     masks = [visible_floor_mask(m.camera(), grid) for m in cameras]
-    places = _auto_places(grid, rng, masks)
+    marker_views = [visible_floor_mask(m.camera(), grid, float(DEFAULT_ROBOT.marker_height)) for m in cameras]
+    places = _auto_places(grid, rng, masks, marker_views)
     path = np.array([places[k][:2] for k in ("A", "B", "C")])
     people: list[PersonSpec] = []
     walker_radius = 0.2
