@@ -104,6 +104,20 @@ def test_a_real_map_with_the_robots_own_camera_calibration(tmp_path):
     assert len(list(tmp_path.rglob("*.json"))) == 2  # cached
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["nav2-depot", "nav2-warehouse"])
+def test_a_big_map_with_the_robots_own_camera_calibration(name, tmp_path):
+    """As above on the big real maps, whose auto-placed cameras the robot used never to meet:
+    the depot's camera 2 lay 20 m from the path, the warehouse's B outside camera 1's view of
+    the marker (coopmcl_env.world.scenario.marker_view_core); 200 pairs, floor RMS <= 5 cm."""
+    config = {"map": str(BUILTIN_MAPS[name]), "cameras": {"cache_dir": str(tmp_path)}}
+    env = gym.make("coopmcl_env:CoopMCL-Localize-v0", config=config)
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs) and set(env.unwrapped.robot_cameras) == {"cam1", "cam2"}
+    for model in env.unwrapped.robot_cameras.values():
+        assert model.n_pairs == 200 and model.errors["floor_rms_m"] <= 0.05
+
+
 def test_missing_map_is_a_clear_error():
     with pytest.raises(FileNotFoundError, match=r"no-such-map\.yaml"):
         LocalizeEnv(config={"map": "/nonexistent/no-such-map.yaml", **LASER_ONLY})
