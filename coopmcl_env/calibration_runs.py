@@ -64,7 +64,9 @@ log = logging.getLogger(__name__)
 
 #: Bump when the protocol changes: cached results of an older protocol are recomputed.
 #: 2: the zig-zag plans its legs by expected pairs per second; the tracking runs without recovery.
-PROTOCOL_VERSION = 2
+#: 3: a calibrated camera's view ignores the wall cells (or off-map cells) at its estimated
+#: centre (filters.visibility.CAMERA_MOUNT_DEPTH), which P_D is measured over.
+PROTOCOL_VERSION = 3
 OFFICE_SCENARIO = MAPS_DIR / "office" / "office.scenario.yaml"
 #: Initial belief of the position tracking: the start pose is known to a few centimetres.
 START_STD = (0.05, 0.05, math.radians(2.0))

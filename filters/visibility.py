@@ -38,10 +38,13 @@ def _segments_clear(
     resolution: float,
     from_xy: NDArray[np.float64],
     to_xy: NDArray[np.float64],
+    mount_cells: int = 0,
 ) -> NDArray[np.bool_]:
     """Amanatides–Woo traversal of every cell each segment crosses; cells outside the grid block.
 
-    The start cell is skipped (the camera's mount), the end cell is tested.
+    The start cell is skipped (the camera's mount), and, when it is blocked or off the map, so
+    are up to ``mount_cells`` blocked or off-map cells right after it (the rest of the wall the
+    mount is in); the end cell is tested.
     """
     rows, cols = blocked.shape
     n = to_xy.shape[0]
@@ -86,6 +89,9 @@ def _segments_clear(
             t_max_y = np.inf
             t_delta_y = np.inf
         steps = abs(end_col - col) + abs(end_row - row)
+        # a start in a free cell has no mount to get out of (a camera facing its own wall)
+        inside = row < 0 or row >= rows or col < 0 or col >= cols or blocked[row, col]
+        in_mount = 0 if inside else mount_cells
         for _ in range(steps):
             if t_max_x < t_max_y:
                 col += step_c
@@ -94,18 +100,33 @@ def _segments_clear(
                 row += step_r
                 t_max_y += t_delta_y
             if row < 0 or row >= rows or col < 0 or col >= cols or blocked[row, col]:
+                if in_mount < mount_cells:
+                    # still in the wall the start is mounted in (or beyond the map's edge, for a
+                    # camera on the outer wall whose estimated centre lies just outside the map)
+                    in_mount += 1
+                    continue
                 out[i] = False
                 break
+            in_mount = mount_cells  # out of the mount: every blocked cell from here on blocks
     return out
 
 
-def line_of_sight(grid: OccupancyGrid, from_xy: ArrayLike, to_xy: ArrayLike) -> NDArray[np.bool_]:
+def line_of_sight(
+    grid: OccupancyGrid, from_xy: ArrayLike, to_xy: ArrayLike, mount_depth: float = 0.0
+) -> NDArray[np.bool_]:
     """Whether the straight segment from ``from_xy`` (2,) — or one start per target, (N, 2) — to
-    each of ``to_xy`` (N, 2) crosses only free cells, not counting the cell holding the start.
+    each of ``to_xy`` (N, 2) crosses only free cells, not counting the cell holding the start
+    nor — when that cell is blocked or off the map — the blocked or off-map cells within
+    ``mount_depth`` metres through which the segment leaves it.
 
     Why the start is exempt: cameras are mounted on walls; their floor position may lie in the
-    wall cell they hang on. Cells outside the map block.
+    wall cell they hang on — and a *calibrated* camera's position, a few centimetres off the
+    true one, may lie a cell or two deeper in the wall or just beyond the map's edge (on the nav2
+    warehouse's 3 cm cells, one camera's estimated centre, 5 cm off, lay two cells outside the
+    map and saw no floor at all). Otherwise cells outside the map block.
     """
+    if not (math.isfinite(mount_depth) and mount_depth >= 0.0):
+        raise ValueError(f"line_of_sight: mount_depth must be a finite number >= 0, got {mount_depth!r}")
     targets = np.ascontiguousarray(np.asarray(to_xy, dtype=np.float64).reshape(-1, 2))
     starts = np.ascontiguousarray(np.asarray(from_xy, dtype=np.float64).reshape(-1, 2))
     if starts.shape[0] not in (1, targets.shape[0]):
@@ -115,7 +136,8 @@ def line_of_sight(grid: OccupancyGrid, from_xy: ArrayLike, to_xy: ArrayLike) -> 
     if not (np.all(np.isfinite(targets)) and np.all(np.isfinite(starts))):
         raise ValueError("line_of_sight: points must be finite")
     return _segments_clear(
-        np.ascontiguousarray(grid.blocked), grid.origin[0], grid.origin[1], grid.resolution, starts, targets
+        np.ascontiguousarray(grid.blocked), grid.origin[0], grid.origin[1], grid.resolution, starts, targets,
+        math.floor(mount_depth / grid.resolution + 1e-9),
     )
 
 
@@ -147,10 +169,19 @@ def _footprint_cell_box(camera: TsaiCamera, grid: OccupancyGrid, height: float) 
     return r0, r1, c0, c1
 
 
-def visible_floor_mask(camera: TsaiCamera, grid: OccupancyGrid, height: float = 0.0) -> NDArray[np.bool_]:
+#: How deep (m) in the wall it hangs on a camera's centre may lie: a calibrated centre is a few
+#: centimetres off the true one (see :func:`line_of_sight`).
+CAMERA_MOUNT_DEPTH = 0.15
+
+
+def visible_floor_mask(
+    camera: TsaiCamera, grid: OccupancyGrid, height: float = 0.0, mount_depth: float = CAMERA_MOUNT_DEPTH
+) -> NDArray[np.bool_]:
     """(H, W) mask of the free cells whose centre at ``height`` the camera images unobstructed.
 
-    ``height`` > 0 asks where a point at that height (e.g. the robot's marker) would be seen.
+    ``height`` > 0 asks where a point at that height (e.g. the robot's marker) would be seen;
+    ``mount_depth``: the wall cells right at the camera's centre that do not obstruct
+    (:func:`line_of_sight`).
     """
     if not math.isfinite(height):
         raise ValueError(f"height must be finite, got {height!r}")
@@ -168,6 +199,6 @@ def visible_floor_mask(camera: TsaiCamera, grid: OccupancyGrid, height: float = 
     in_view = camera.in_image(camera.project(points))
     if not np.any(in_view):
         return mask
-    seen = line_of_sight(grid, camera.centre[:2], centres[in_view])
+    seen = line_of_sight(grid, camera.centre[:2], centres[in_view], mount_depth)
     mask[free_rows[in_view][seen], free_cols[in_view][seen]] = True
     return mask

@@ -16,6 +16,7 @@ from coopmcl_env.assets import BUILTIN_MAPS, REAL_MAPS
 from coopmcl_env.envs.base import merge_config
 from coopmcl_env.envs.calibrate import CalibrateEnv
 from coopmcl_env.envs.localize import LocalizeEnv
+from filters.visibility import visible_floor_mask
 
 LASER_ONLY = {"cameras": {"enabled": False}, "filter": {"laser_model": "likelihood_field"}}
 
@@ -109,13 +110,23 @@ def test_a_real_map_with_the_robots_own_camera_calibration(tmp_path):
 def test_a_big_map_with_the_robots_own_camera_calibration(name, tmp_path):
     """As above on the big real maps, whose auto-placed cameras the robot used never to meet:
     the depot's camera 2 lay 20 m from the path, the warehouse's B outside camera 1's view of
-    the marker (coopmcl_env.world.scenario.marker_view_core); 200 pairs, floor RMS <= 5 cm."""
+    the marker (coopmcl_env.world.scenario.marker_view_core); 200 pairs, floor RMS <= 5 cm. And
+    the calibrated view covers the true one (the warehouse's camera 1, on the map's outer wall,
+    has its estimated centre just outside the map: its view was empty, and P_D unmeasured, until
+    line of sight ignored the mount's cells)."""
     config = {"map": str(BUILTIN_MAPS[name]), "cameras": {"cache_dir": str(tmp_path)}}
     env = gym.make("coopmcl_env:CoopMCL-Localize-v0", config=config)
     obs, _ = env.reset(seed=0)
-    assert env.observation_space.contains(obs) and set(env.unwrapped.robot_cameras) == {"cam1", "cam2"}
-    for model in env.unwrapped.robot_cameras.values():
+    base = env.unwrapped
+    assert env.observation_space.contains(obs) and set(base.robot_cameras) == {"cam1", "cam2"}
+    scenario = base.world.scenario
+    marker = base.robot_cameras["cam1"].marker_height  # the calibrated view is where the marker is seen
+    true_views = {spec.id: visible_floor_mask(spec.camera(), scenario.grid, marker) for spec in scenario.cameras}
+    for cid, model in base.robot_cameras.items():
         assert model.n_pairs == 200 and model.errors["floor_rms_m"] <= 0.05
+        assert model.errors["detection_probability_frames"] > 0
+        overlap = np.count_nonzero(model.visible_region & true_views[cid]) / np.count_nonzero(true_views[cid])
+        assert overlap >= 0.9, (cid, overlap)
 
 
 def test_missing_map_is_a_clear_error():

@@ -74,6 +74,27 @@ def test_line_of_sight_rules():
     assert line_of_sight(grid, (0.15, 0.5), np.zeros((0, 2))).shape == (0,)
     with pytest.raises(ValueError, match="finite"):
         line_of_sight(grid, (0.15, 0.5), [(np.nan, 0.5)])
+    with pytest.raises(ValueError, match="mount_depth"):
+        line_of_sight(grid, (0.15, 0.5), [(0.15, 0.6)], mount_depth=-0.1)
+
+
+def test_line_of_sight_ignores_the_wall_a_camera_is_mounted_in_and_nothing_more():
+    data = np.zeros((10, 10), dtype=np.int8)
+    data[:, 3:6] = 100  # a wall three cells thick, x in [0.3, 0.6)
+    data[:, 8] = 100  # and another at x in [0.8, 0.9)
+    grid = OccupancyGrid(data=data, resolution=0.1)
+    mount, floor, behind = (0.35, 0.5), (0.75, 0.5), (0.95, 0.5)
+    # a centre in the wall's first cell: the two wall cells after it block, unless within mount_depth
+    assert line_of_sight(grid, mount, [floor]).tolist() == [False]
+    assert line_of_sight(grid, mount, [floor], mount_depth=0.1).tolist() == [False]
+    assert line_of_sight(grid, mount, [floor, behind], mount_depth=0.2).tolist() == [True, False]
+    # the mount's allowance is for a start inside a wall only, not for a wall met later
+    assert line_of_sight(grid, (0.65, 0.5), [behind], mount_depth=0.15).tolist() == [False]
+    assert line_of_sight(grid, (0.25, 0.5), [floor], mount_depth=0.5).tolist() == [False]
+    # a centre just beyond the map's edge (a camera on the outer wall)
+    edge = OccupancyGrid(data=np.zeros((10, 10), dtype=np.int8), resolution=0.1)
+    assert line_of_sight(edge, (0.5, -0.15), [(0.5, 0.5)]).tolist() == [False]
+    assert line_of_sight(edge, (0.5, -0.15), [(0.5, 0.5)], mount_depth=0.15).tolist() == [True]
 
 
 def _office_camera(x: float, y: float, z: float, yaw_deg: float, pitch_deg: float) -> TsaiCamera:
