@@ -6,6 +6,12 @@ Rows (medians of ``repeats`` timed runs, each on one core — numba's threads ar
   cameras, positive and negative information) in ``"geometric"`` and ``"image"`` camera mode,
   after a warm-up (the one-off builds — range table, camera scenes — are reported apart as
   ``build_s``);
+* ``breakdown[<mode>]``: where one step's time goes, measured in the same run by timing the
+  env's parts on a further ``steps`` steps (µs per env step and share): the simulator
+  (``World.step``: robot, people, laser, cameras' rendering or their geometric stand-in), the
+  filter (odometry, laser and detection updates), the robot's perception (frames → detections
+  and occlusion: marker detector and background subtraction) and the rest (belief read-out,
+  reward, observation, info, wrappers);
 * ``env_share`` of a fixed-length SB3 PPO ``MultiInputPolicy`` run: wall time spent inside
   ``env.step`` / ``env.reset`` divided by the run's wall time (a ``DummyVecEnv`` of one env, so
   the two are measured on the same core).
@@ -31,7 +37,10 @@ def measure_steps_per_s(
     camera_mode: str, steps: int = 2000, repeats: int = 3, seed: int = 0, config: dict | None = None
 ) -> dict[str, Any]:
     """Median env steps per second of ``CoopMCL-Localize-v0`` (default config, ``camera_mode``)
-    under a fixed cyclic action sequence, resetting when an episode ends."""
+    under a fixed cyclic action sequence, resetting when an episode ends. Every repeat (and the
+    breakdown) starts again from ``reset(seed=seed)``, so each measures the same steps: the
+    work of a step varies along an episode (the recovery's search runs while the belief is
+    spread), and repeats that continued one another measured different work."""
     import gymnasium as gym
 
     import coopmcl_env  # noqa: F401  (registers the ids)
@@ -50,14 +59,58 @@ def measure_steps_per_s(
             env.reset()
     rates = []
     for _ in range(repeats):
+        env.reset(seed=seed)
         t0 = time.perf_counter()
         for i in range(steps):
             _, _, term, trunc, _ = env.step(actions[i % len(actions)])
             if term or trunc:
                 env.reset()
         rates.append(steps / (time.perf_counter() - t0))
+    breakdown = _breakdown(env, actions, steps, seed)
     env.close()
-    return {"camera_mode": camera_mode, "steps_per_s": statistics.median(rates), "runs": rates, "build_s": build_s}
+    return {
+        "camera_mode": camera_mode,
+        "steps_per_s": statistics.median(rates),
+        "runs": rates,
+        "build_s": build_s,
+        "breakdown_us_per_step": breakdown,
+    }
+
+
+def _breakdown(env: Any, actions: list[int], steps: int, seed: int) -> dict[str, float]:
+    """µs per env step in the simulator, the filter, the perception and the rest, over ``steps``
+    more steps with those parts' methods wrapped in timers (after the timed runs: the wrappers'
+    own ~1 µs per call would otherwise count against the steps/s figure)."""
+    env.reset(seed=seed)  # before the timers: the reset's own updates are not a step's
+    base = env.unwrapped
+    spent = {"simulator": 0.0, "filter": 0.0, "perception": 0.0}
+
+    def timed(obj: Any, name: str, part: str) -> None:
+        inner = getattr(obj, name)
+
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            t0 = time.perf_counter()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                spent[part] += time.perf_counter() - t0
+
+        setattr(obj, name, wrapper)
+
+    timed(base.world, "step", "simulator")
+    for name in ("predict", "update_laser", "update_detection"):
+        timed(base.filter, name, "filter")
+    timed(base, "_frame_to_detection", "perception")
+    t0 = time.perf_counter()
+    for i in range(steps):
+        _, _, term, trunc, _ = env.step(actions[i % len(actions)])
+        if term or trunc:
+            env.reset()
+    total = time.perf_counter() - t0
+    us = {part: 1e6 * seconds / steps for part, seconds in spent.items()}
+    us["rest"] = 1e6 * total / steps - sum(us.values())
+    us["total"] = 1e6 * total / steps
+    return us
 
 
 def measure_ppo_env_share(timesteps: int = 2048, n_steps: int = 256, seed: int = 0) -> dict[str, Any]:
@@ -130,6 +183,14 @@ def bench_env_report(
                 "runs": [round(x, 1) for x in r["runs"]],
             }
         )
+        rows.append(
+            {
+                "name": f"breakdown[{mode}]",
+                "value": {part: round(us, 1) for part, us in r["breakdown_us_per_step"].items()},
+                "target": "",
+                "met": None,
+            }
+        )
     if ppo:
         p = measure_ppo_env_share(timesteps=ppo_timesteps)
         rows.append(
@@ -155,6 +216,13 @@ def format_report(report: dict[str, Any]) -> str:
     lines = [f"{'measurement':<24} {'value':>10} {'target':>10}  met"]
     for row in report["rows"]:
         value = row["value"]
+        if isinstance(value, dict):  # a breakdown: µs per step and share of the step, per part
+            total = value["total"]
+            lines.append(f"{row['name']:<24} {total:>7,.0f} µs per step, of it:")
+            for part, us in value.items():
+                if part != "total":
+                    lines.append(f"  {part:<22} {us:>7,.0f} µs  {us / total:>4.0%}")
+            continue
         shown = f"{value:.1%}" if row["name"] == "env_share_of_ppo" else f"{value:,.0f}"
         lines.append(f"{row['name']:<24} {shown:>10} {row['target']:>10}  {'yes' if row['met'] else 'NO'}")
     return "\n".join(lines)
