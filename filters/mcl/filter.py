@@ -60,7 +60,7 @@ from filters.mcl.particles import (
     weights_and_ess,
 )
 from filters.mcl.resampling import augmented_mcl, injection_probability, kld_sampling, low_variance_sampler
-from filters.mcl.synchronisation import OdometryHistory, poses_at_stamp
+from filters.mcl.synchronisation import OdometryHistory, carried_by
 from filters.messages import CameraDetection, LaserScan, OdometryIncrement
 from filters.raycast import RangeTable
 
@@ -446,7 +446,7 @@ class CoopMCL:
         cached = self._at_stamp
         if cached is not None and cached[0] is self._poses and cached[1] is delta:
             return cached[2]
-        xy = poses_at_stamp(self._poses, self._history, stamp)[:, :2]
+        xy = carried_by(self._poses, delta)[:, :2]  # poses_at_stamp, with the delta at hand
         self._at_stamp = (self._poses, delta, xy)
         return xy
 

@@ -105,7 +105,11 @@ class OdometryHistory:
 
 def poses_at_stamp(poses: NDArray[np.float64], history: OdometryHistory, stamp: float) -> NDArray[np.float64]:
     """Each particle's hypothetical pose at ``stamp`` (see module docstring)."""
-    delta = history.motion_back_to(stamp)
+    return carried_by(poses, history.motion_back_to(stamp))
+
+
+def carried_by(poses: NDArray[np.float64], delta: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``poses`` each moved by the robot-frame motion ``delta`` (the poses themselves for none)."""
     if not delta.any():
         return poses
     return compose_each(poses, delta)
