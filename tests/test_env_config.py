@@ -70,6 +70,16 @@ def test_variant_config_and_user_config_merge():
     assert raw.filter.n_particles == 100 and raw.robot_cameras == {}
 
 
+def test_free_form_filter_settings_merge_over_the_defaults():
+    """``filter`` is checked by MCLConfig, not the schema, but merges key by key like the rest:
+    Calibrate's ``recovery: False`` stays unless the user sets ``recovery`` too."""
+    assert CalibrateEnv.configure({"filter": {"alpha1": 0.1}})["filter"] == {"recovery": False, "alpha1": 0.1}
+    assert CalibrateEnv.configure({"filter": {"recovery": True}})["filter"] == {"recovery": True}
+    assert CalibrateEnv.default_config()["filter"] == {"recovery": False}  # not mutated
+    with pytest.raises(ValueError, match=r"'filter' must be a dict"):
+        CalibrateEnv.configure({"filter": 3})
+
+
 def test_merge_keeps_defaults_untouched():
     defaults = LocalizeEnv.default_config()
     merged = merge_config(defaults, {"reward": {"step_cost": 0.01}})

@@ -53,7 +53,8 @@ from filters.messages import CameraDetection, CameraFrame, LaserScan, OdometryIn
 from filters.perception import BackgroundModel, MarkerDetector
 from filters.raycast import RangeTable
 
-#: Keys whose value is a free-form dict checked elsewhere (``filter`` by ``MCLConfig.from_dict``).
+#: Keys whose value is a free-form dict checked elsewhere (``filter`` by ``MCLConfig.from_dict``),
+#: merged key by key over the defaults' (or a variant's) dict.
 _FREE_FORM = frozenset({"filter"})
 #: Keys whose default is ``None`` and the types they accept otherwise.
 _NULLABLE: dict[str, tuple[type, ...]] = {
@@ -157,6 +158,10 @@ def merge_config(
         default = schema[key]
         if isinstance(default, Mapping) and key not in _FREE_FORM:
             out[key] = merge_config(base[key], value, default, name, root)
+        elif key in _FREE_FORM:
+            # checked elsewhere, key by key over the base's: a user's {"laser_beams": 30} keeps
+            # what a default or variant set there (CoopMCL-Calibrate-v0's recovery: False)
+            out[key] = {**out[key], **copy.deepcopy(dict(_checked_value(name, value, default)))}
         else:
             out[key] = _checked_value(name, value, default)
     return out

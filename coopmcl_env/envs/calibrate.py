@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -145,14 +144,6 @@ class CalibrateEnv(CoopMCLEnv):
             "lost": 5.0,
         }
         return base
-
-    @classmethod
-    def configure(cls, config: Mapping[str, Any] | None, variant: Mapping[str, Any] | None = None) -> dict[str, Any]:
-        cfg = super().configure(config, variant)
-        # ``filter`` is free-form (a given dict replaces the default one): keep this task's
-        # ``recovery: False`` unless the caller sets ``recovery`` itself.
-        cfg["filter"] = {**cls.default_config()["filter"], **cfg["filter"]}
-        return cfg
 
     @classmethod
     def _check_config(cls, cfg: dict[str, Any]) -> None:
