@@ -54,6 +54,17 @@ def test_summary_statistics_on_known_records():
     assert entry["final_pose_error_m"]["estimate"] == pytest.approx(0.1)
 
 
+def test_paired_comparison_counts_seed_by_seed():
+    # a: 1..10 s; b: 1 s slower on seeds 0-6, tied on 7, faster on 8, both censored on 9
+    a = [_record("a", s, float(s + 1)) for s in range(9)] + [_record("a", 9, None)]
+    b = [_record("b", s, float(s + 2)) for s in range(7)] + [_record("b", 7, 8.0), _record("b", 8, 1.0)]
+    b.append(_record("b", 9, None))
+    (c,) = evaluate.paired_comparisons(a + b)
+    assert (c["policy"], c["versus"], c["seeds"]) == ("a", "b", 10)
+    assert (c["faster"], c["slower"], c["ties"]) == (7, 1, 2)
+    assert c["sign_test_p"] == pytest.approx(2 * (1 + 8) / 256)  # 2·P(Bin(8, ½) ≤ 1)
+
+
 def test_censored_majority_gives_an_infinite_median():
     records = [_record("b", 0, 3.0)] + [_record("b", s, None) for s in range(1, 4)]
     assert math.isinf(evaluate.summarise(records)["b @ CoopMCL-Localize-v0"]["time_to_success_s"]["estimate"])
@@ -107,7 +118,8 @@ def test_end_to_end_two_episodes(tmp_path, capsys):
         assert 0.0 <= entry["success_rate"]["estimate"] <= 1.0
     assert (tmp_path / "plots" / "sample_error_CoopMCL-Localize-v0.png").stat().st_size > 0
     assert (tmp_path / "eval.json.episodes.jsonl").read_text().count("\n") == 4
-    assert "median time" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "median time" in out and "paired, seed by seed" in out and "sign test p" in out
 
 
 @pytest.mark.parametrize(

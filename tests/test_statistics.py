@@ -12,6 +12,7 @@ from train.statistics import (
     mean_ci,
     median_ci,
     normal_quantile,
+    sign_test,
     student_t_quantile,
     time_to_stay_below,
 )
@@ -84,6 +85,15 @@ def test_empirical_quantile_is_an_order_statistic():
     assert empirical_quantile(big, 0.75) == pytest.approx(math.log(4.0), rel=0.03)
     with pytest.raises(ValueError, match="q must be in"):
         empirical_quantile(x, 0.0)
+
+
+def test_sign_test_known_values():
+    assert sign_test(8, 2) == pytest.approx(2 * (1 + 10 + 45) / 1024)  # 2·P(Bin(10, ½) ≤ 2)
+    assert sign_test(2, 8) == sign_test(8, 2)
+    assert sign_test(5, 5) == 1.0 and sign_test(0, 0) == 1.0
+    assert sign_test(0, 10) == pytest.approx(2 / 1024)
+    with pytest.raises(ValueError, match="wins must be an integer"):
+        sign_test(-1, 3)
 
 
 def test_time_to_stay_below():

@@ -10,6 +10,7 @@ in ``--jobs`` spawned processes, with a progress bar. Per (policy, env) it repor
   never succeeds counts as ∞ (censored, not dropped), so a policy that fails often cannot look
   fast. The quartiles say what the median cannot when the times are bimodal, as on the office:
   a share of the starts is localized by the first scans whatever the policy does;
+* each pair of policies compared seed by seed (faster, slower, tied, and the sign test's p);
 * the final pose error (mean and t interval), collisions (total and per episode), and, for
   ``CoopMCL-Calibrate-v0``, the floor RMS of the calibration, the pairs and the time;
 * the paper's sample error over time (the weighted mean distance of the particles from the true
@@ -36,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from train.reporting import add_json_option, emit, format_table, strict_json
-from train.statistics import empirical_quantile, mean_ci, median_ci
+from train.statistics import empirical_quantile, mean_ci, median_ci, sign_test
 
 RECORD_EVERY_S = 1.0
 
@@ -199,6 +200,46 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def paired_comparisons(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per env, each pair of policies compared seed by seed on the time to localize (∞ when an
+    episode never succeeds): on how many of their common seeds the first was faster, slower or
+    tied, and the sign test's p-value. The medians alone can hide what the pairing shows: where
+    a share of the starts is decided by chance within a second, the median falls among those."""
+    times: dict[tuple[str, str], dict[int, float]] = {}
+    for r in records:
+        times.setdefault((r["env"], r["policy"]), {})[r["seed"]] = float(r["time_to_success_s"])
+    out = []
+    for env_id in sorted({env for env, _ in times}):
+        names = sorted(policy for env, policy in times if env == env_id)
+        for i, a in enumerate(names):
+            for b in names[i + 1 :]:
+                ta, tb = times[(env_id, a)], times[(env_id, b)]
+                seeds = sorted(set(ta) & set(tb))
+                faster = sum(ta[s] < tb[s] for s in seeds)
+                slower = sum(ta[s] > tb[s] for s in seeds)
+                out.append(
+                    {
+                        "env": env_id,
+                        "policy": a,
+                        "versus": b,
+                        "seeds": len(seeds),
+                        "faster": faster,
+                        "slower": slower,
+                        "ties": len(seeds) - faster - slower,
+                        "sign_test_p": sign_test(faster, slower),
+                    }
+                )
+    return out
+
+
+def paired_lines(paired: list[dict[str, Any]]) -> list[str]:
+    return [
+        f"{c['policy']} vs {c['versus']} ({c['env']}, {c['seeds']} seeds): faster on {c['faster']}, "
+        f"slower on {c['slower']}, tied on {c['ties']}; sign test p = {c['sign_test_p']:.2g}"
+        for c in paired
+    ]
+
+
 def table_rows(summary: dict[str, Any]) -> list[dict[str, Any]]:
     def fmt(x: float) -> str:
         return "∞" if math.isinf(x) else f"{x:.1f}"
@@ -315,6 +356,9 @@ def run(args: argparse.Namespace) -> int:
     if any("floor RMS (cm)" in r for r in rows):
         columns += ["floor RMS (cm)", "pairs"]
     table = format_table(rows, columns)
+    if report["paired"]:
+        lines = paired_lines(report["paired"])
+        table += "\npaired, seed by seed, time to localize:\n" + "\n".join("  " + line for line in lines)
     table += f"\n{report['episodes_finished']} episodes in {report['wall_s']:.0f} s wall time ({args.jobs} jobs)"
     if report["interrupted"]:
         table += f"\nINTERRUPTED: {report['episodes_finished']} of {report['episodes_planned']} episodes finished"
@@ -388,6 +432,7 @@ def evaluate(
         "interrupted": interrupted,
         "wall_s": round(time.perf_counter() - started, 1),
         "summary": summarise(records) if records else {},
+        "paired": paired_comparisons(records),
         "episodes": records,
     }
 

@@ -167,6 +167,18 @@ def median_ci(values: ArrayLike, level: float = 0.95) -> Interval:
     return Interval(median, float(x[j]), float(x[n - 1 - j]), n)
 
 
+def sign_test(wins: int, losses: int) -> float:
+    """Two-sided exact sign test: the probability, if either side were as likely to win each
+    untied pair, of a split at least as uneven as ``wins`` : ``losses`` (ties are left out)."""
+    for name, k in (("wins", wins), ("losses", losses)):
+        if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+            raise ValueError(f"sign_test: {name} must be an integer >= 0, got {k!r}")
+    n = wins + losses
+    if n == 0:
+        return 1.0
+    return min(1.0, 2.0 * _binomial_cdf(min(wins, losses), n))
+
+
 def empirical_quantile(values: ArrayLike, q: float) -> float:
     """The sample's ``q``-quantile as an order statistic: the smallest value with at least a
     share ``q`` of the sample at or below it (the inverse of the empirical distribution
