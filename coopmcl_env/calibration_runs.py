@@ -185,10 +185,17 @@ def self_calibrate(
     estimate = mcl.estimate().mean
     while not collector.full:
         if world.time > max_calibration_time_s:
+            # No leg driven: the camera never reported the robot a few frames in a row, and the
+            # pairs there are are lone (false) detections — the path never met the view.
+            why = (
+                f"the sweep drove {agent.legs_driven} legs through the view"
+                if agent.legs_driven
+                else "the sweep never started (no run of detections: any pairs are lone, likely false "
+                "detections); does the approach path pass through the camera's view?"
+            )
             raise RuntimeError(
                 f"self-calibration of {camera_id!r}: only {collector.n} of {target_pairs} pairs after "
-                f"{world.time:.0f} s of simulated time (coverage {collector.coverage:.2f}); does the approach "
-                "path pass through the camera's view?"
+                f"{world.time:.0f} s of simulated time (coverage {collector.coverage:.2f}); {why}"
             )
         v, w = agent.command(estimate, detected)
         detected = False

@@ -273,3 +273,15 @@ def test_self_calibration_end_to_end_in_the_office(office, camera_id):
     assert report["collisions"] == 0  # the laser shield keeps the zig-zag off the walls
     assert model.detection_sigma == (report["sigma_x"], report["sigma_y"])
     assert math.isfinite(report["wall_time_s"])
+
+
+@pytest.mark.parametrize(
+    ("camera_id", "limit_s", "message"),
+    [
+        ("cam2", 5.0, r"only 0 of 200 pairs after \d+ s .*the sweep never started"),  # far from the start
+        ("cam1", 90.0, r"of 200 pairs after \d+ s .*the sweep drove [1-9]\d* legs through the view"),
+    ],
+)
+def test_a_calibration_out_of_time_says_whether_the_camera_was_ever_met(office, camera_id, limit_s, message):
+    with pytest.raises(RuntimeError, match=message):
+        self_calibrate(office, camera_id, seed=0, camera_mode="geometric", max_calibration_time_s=limit_s)
