@@ -45,18 +45,24 @@ def compose(pose: ArrayLike, delta: ArrayLike) -> NDArray[np.float64]:
     return out
 
 
+@numba.njit(cache=True, inline="always")
+def mod_two_pi(y: float) -> float:
+    """``y % 2π`` (numpy's and Python's float modulo) in compiled code, skipping the slow
+    ``fmod`` when ``y`` is already in [0, 2π), where it is the identity — so bit-identical."""
+    two_pi = 2.0 * math.pi
+    return y if 0.0 <= y < two_pi else y % two_pi
+
+
 @numba.njit(cache=True)
 def _compose_each(poses, delta, out):  # pragma: no cover - compiled
     """compose(poses, delta) row by row: the numpy expression's operations in its order, and
     the same libm cos / sin, so the result is bit-identical (tested); one call instead of ten."""
-    two_pi = 2.0 * math.pi
     for i in range(poses.shape[0]):
         c = math.cos(poses[i, 2])
         s = math.sin(poses[i, 2])
         out[i, 0] = poses[i, 0] + c * delta[0] - s * delta[1]
         out[i, 1] = poses[i, 1] + s * delta[0] + c * delta[1]
-        y = math.pi - (poses[i, 2] + delta[2])
-        out[i, 2] = math.pi - (y if 0.0 <= y < two_pi else y % two_pi)  # fmod only when needed
+        out[i, 2] = math.pi - mod_two_pi(math.pi - (poses[i, 2] + delta[2]))  # wrap_angle
 
 
 def compose_each(poses: NDArray[np.float64], delta: ArrayLike) -> NDArray[np.float64]:

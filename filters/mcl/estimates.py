@@ -23,7 +23,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from filters.geometry import wrap_angle
+from filters.geometry import mod_two_pi, wrap_angle
 
 
 def weighted_mean(poses: NDArray[np.float64], weights: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -123,14 +123,6 @@ def belief_raster(
 
 
 # ---------------------------------------------------------------------- fused per-step summary
-@numba.njit(cache=True, inline="always")
-def _mod_two_pi(y: float) -> float:
-    """``y % 2π`` (numpy's and Python's float modulo), skipping the slow ``fmod`` when ``y`` is
-    already in [0, 2π), where it is the identity — so bit-identical."""
-    two_pi = 2.0 * math.pi
-    return y if 0.0 <= y < two_pi else y % two_pi
-
-
 @numba.njit(cache=True)
 def _sorted_by_key(keys):  # pragma: no cover - compiled
     """The particle indices in (key, index) order — a stable argsort — by one plain sort of
@@ -185,7 +177,7 @@ def _belief_summary(poses, w, bin_xy, n_theta, mean, cov):  # pragma: no cover -
     for i in range(n):
         dx = poses[i, 0] - mean[0]
         dy = poses[i, 1] - mean[1]
-        dt = math.pi - _mod_two_pi(math.pi - (poses[i, 2] - mean[2]))  # geometry.wrap_angle
+        dt = math.pi - mod_two_pi(math.pi - (poses[i, 2] - mean[2]))  # geometry.wrap_angle
         cov[0, 0] += w[i] * dx * dx
         cov[0, 1] += w[i] * dx * dy
         cov[0, 2] += w[i] * dx * dt
@@ -202,7 +194,7 @@ def _belief_summary(poses, w, bin_xy, n_theta, mean, cov):  # pragma: no cover -
     for i in range(n):
         ix[i] = math.floor(poses[i, 0] / bin_xy)
         iy[i] = math.floor(poses[i, 1] / bin_xy)
-        it[i] = min(math.floor(_mod_two_pi(poses[i, 2] + math.pi) * (n_theta / two_pi)), n_theta - 1)
+        it[i] = min(math.floor(mod_two_pi(poses[i, 2] + math.pi) * (n_theta / two_pi)), n_theta - 1)
     ny = iy.max() - iy.min() + 1
     keys = ((ix - ix.min()) * ny + (iy - iy.min())) * n_theta + it
     order = _sorted_by_key(keys)
@@ -266,7 +258,7 @@ def _raster_uint8(poses, w, origin_x, origin_y, cols_per_m, rows_per_m, height, 
         row = math.floor(y)
         if col < 0 or col >= width or row < 0 or row >= height:
             continue
-        k = min(math.floor(_mod_two_pi(poses[i, 2] + math.pi) * (n_headings / (2.0 * math.pi))), n_headings - 1)
+        k = min(math.floor(mod_two_pi(poses[i, 2] + math.pi) * (n_headings / (2.0 * math.pi))), n_headings - 1)
         cell = (k * height + row) * width + col
         if mass[cell] == 0.0:
             touched[n_touched] = cell  # a cell may be listed twice (zero weights): harmless

@@ -508,7 +508,7 @@ class CoopMCL:
     def _weigh(self, loglik: NDArray[np.float64], what: str, feeds_recovery: bool = False,
                affected: int | None = None, injected: int = 0) -> UpdateResult:
         c = self.config
-        loglik = np.where(np.isnan(loglik), -np.inf, loglik)
+        loglik = _nan_as_impossible(loglik)
         logw, log_avg = normalize_log_weights(self._logw + loglik)
         n_affected = self.n_particles if affected is None else affected
         if not math.isfinite(log_avg):
@@ -611,7 +611,7 @@ class CoopMCL:
         # how well the belief explains the scan, averaged over the belief *after* the scan:
         # log(Σ wᵢ·pᵢ² / Σ wᵢ·pᵢ) — not fooled by a spread belief (its well-placed particles
         # count) nor by one lucky particle of a wrong belief (it counts as one)
-        ll = np.where(np.isnan(loglik), -np.inf, loglik)
+        ll = _nan_as_impossible(loglik)
         _, predictive = normalize_log_weights(self._logw + ll)
         _, second = normalize_log_weights(self._logw + 2.0 * ll)
         belief = second - predictive if math.isfinite(predictive) else -math.inf
@@ -659,16 +659,14 @@ class CoopMCL:
         if m:
             trial = pool + rng.standard_normal((m, 3)) * np.asarray(c.recovery_jitter)
             trial[:, 2] = wrap_angle(trial[:, 2])
-            both = scan_loglik(np.concatenate([pool, trial]))
-            both = np.where(np.isnan(both), -np.inf, both)
+            both = _nan_as_impossible(scan_loglik(np.concatenate([pool, trial])))
             better = both[m:] > both[:m]
             pool = np.where(better[:, None], trial, pool)
             pool_loglik = np.where(better, both[m:], both[:m])
         else:
             pool_loglik = np.zeros(0)
         fresh = uniform_free_space(self.grid, rng, fresh_count, c.init_clearance)
-        fresh_loglik = scan_loglik(fresh)
-        fresh_loglik = np.where(np.isnan(fresh_loglik), -np.inf, fresh_loglik)
+        fresh_loglik = _nan_as_impossible(scan_loglik(fresh))
         keep_old = np.argsort(-pool_loglik, kind="stable")[: size // 2]
         keep_new = np.argsort(-fresh_loglik, kind="stable")[: size - keep_old.size]
         self._pool = np.concatenate([pool[keep_old], fresh[keep_new]])
@@ -778,3 +776,8 @@ def run_filter_on_log(
             if record:
                 steps.append(step)
     return steps
+
+
+def _nan_as_impossible(loglik: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Log-likelihoods with NaN (a pose the model cannot evaluate, e.g. off the map) as −inf."""
+    return np.where(np.isnan(loglik), -np.inf, loglik)
