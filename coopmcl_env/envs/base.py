@@ -159,7 +159,7 @@ def merge_config(
         if isinstance(default, Mapping) and key not in _FREE_FORM:
             out[key] = merge_config(base[key], value, default, name, root)
         elif key in _FREE_FORM:
-            # checked elsewhere, key by key over the base's: a user's {"laser_beams": 30} keeps
+            # checked elsewhere, key by key over the base's: a user's {"alpha1": 0.1} keeps
             # what a default or variant set there (CoopMCL-Calibrate-v0's recovery: False)
             out[key] = {**out[key], **copy.deepcopy(dict(_checked_value(name, value, default)))}
         else:
@@ -789,13 +789,9 @@ class CoopMCLEnv(gym.Env):
         )
 
     def _robot_task_state(self) -> dict[str, Any]:
-        """Task-specific robot-side state for :meth:`robot_state`. The default covers the
-        Calibrate task's pair collector by duck typing (``collector``/``target``; the robot's own
-        estimated positions and marker pixels); a task may override it."""
-        collector = getattr(self, "collector", None)
-        if collector is None:
-            return {}
-        return {"camera": getattr(self, "target", None), "collector": collector}
+        """Task-specific robot-side state for :meth:`robot_state` (none here; the Calibrate task
+        overrides it with its camera and the robot's own pair collector)."""
+        return {}
 
     # ------------------------------------------------------------------ scoring (truth)
     def pose_errors(self) -> tuple[float, float]:
