@@ -244,7 +244,7 @@ def self_calibrate(
         v, w = fit_agent.command(estimate, detected)
         detected = False
         for det, pose_then in run_tick(v, w):
-            p_d.add(provisional, pose_then[:2], det.detected, det.foreground)
+            p_d.add(provisional, pose_then[:2], det.detected, det.foreground_mask())
             if not det.detected:
                 continue
             detected = True

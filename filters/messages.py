@@ -7,6 +7,7 @@ log reader could produce them equally well. None of them carries ground truth.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -69,7 +70,9 @@ class CameraDetection:
 
     ``marker_pixel`` is the marker centroid (Xf, Yf) in pixels, or ``None`` when no robot was seen.
     ``foreground`` is the boolean image mask of occupied (foreground) pixels found by background
-    subtraction, the robot's own blob excluded; ``None`` means "no occlusion information".
+    subtraction, the robot's own blob excluded; ``None`` means "no occlusion information". A
+    source may defer the mask's work by giving a function of no arguments that returns it:
+    read it through :meth:`foreground_mask`, which calls that function once, on first use.
     """
 
     camera_id: str
@@ -77,8 +80,16 @@ class CameraDetection:
     arrival_stamp: float
     marker_pixel: NDArray[np.float64] | None
     confidence: float = 0.0
-    foreground: NDArray[np.bool_] | None = field(default=None, repr=False)
+    foreground: NDArray[np.bool_] | Callable[[], NDArray[np.bool_]] | None = field(default=None, repr=False)
 
     @property
     def detected(self) -> bool:
         return self.marker_pixel is not None
+
+    def foreground_mask(self) -> NDArray[np.bool_] | None:
+        """The foreground mask (None: no occlusion information), computed now if it was deferred."""
+        mask = self.foreground
+        if callable(mask):
+            mask = mask()
+            object.__setattr__(self, "foreground", mask)  # frozen, but the value is the same mask
+        return mask

@@ -477,13 +477,16 @@ def test_geometric_truth_answers_as_marker_in_view_and_foreground_mask(camera):
     for _ in range(150):
         pose = np.array([rng.uniform(0.5, 6.8), rng.uniform(0.5, 7.5), rng.uniform(-math.pi, math.pi)])
         xy = rng.uniform([0.3, 0.3], [11.7, 7.7], (int(rng.integers(0, 4)), 2))
-        for min_pixels in (1, 6):
-            pixel, foreground = camera.geometric_truth(pose, people_geometry(xy), min_pixels)
+        for min_pixels, defer in ((1, False), (6, False), (1, True), (6, True)):
+            pixel, foreground = camera.geometric_truth(pose, people_geometry(xy), min_pixels, defer_foreground=defer)
             in_view = camera.marker_in_view(pose, xy, min_pixels=min_pixels)
             assert (pixel is not None) == in_view
             if in_view:
                 np.testing.assert_array_equal(pixel, camera.marker_pixel(pose))
                 agree += 1
+            if defer and len(xy):
+                assert callable(foreground)  # the people pass waits for a reader
+                foreground = foreground()
             np.testing.assert_array_equal(foreground, camera.foreground_mask(pose, xy))
             assert not foreground.flags.writeable
-    assert agree > 10
+    assert agree > 20

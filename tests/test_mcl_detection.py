@@ -70,6 +70,28 @@ def test_negative_detection_without_occlusion_information_uses_the_whole_view():
     assert ratio == pytest.approx(0.1, rel=1e-6)
 
 
+def test_negative_reports_from_one_pose_are_used_once_positive_ones_always():
+    mcl, camera = _filter(n=2000, update_min_distance=0.2, update_min_angle=0.5)
+    deferred = []
+
+    def mask():
+        deferred.append(1)
+        return np.zeros((100, 100), dtype=bool)
+
+    unseen = CameraDetection("cam0", 0.0, 0.1, None, foreground=mask)
+    assert mcl.update_detection(unseen).affected > 0  # the first is used …
+    assert len(deferred) == 1
+    before = mcl.log_weights.copy()
+    for _ in range(5):  # … the same view from the same pose again is no new evidence,
+        assert mcl.update_detection(CameraDetection("cam0", 0.0, 0.1, None, foreground=mask)).affected == 0
+    np.testing.assert_array_equal(mcl.log_weights, before)
+    assert len(deferred) == 1  # and its deferred mask is never computed
+    seen = CameraDetection("cam0", 0.0, 0.1, camera.world_to_pixel(np.array([2.0, 2.0])))
+    assert mcl.update_detection(seen).affected == mcl.n_particles  # a detection always counts
+    mcl.predict(OdometryIncrement(0.0, 0.1, np.zeros(3), np.array([0.0, 0.0, 0.6])))
+    assert mcl.update_detection(CameraDetection("cam0", 0.1, 0.2, None)).affected > 0  # turned 0.6 rad
+
+
 def test_foreground_of_the_wrong_shape_is_refused():
     mcl, _ = _filter(n=100)
     with pytest.raises(ValueError, match="foreground"):

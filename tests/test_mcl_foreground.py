@@ -85,7 +85,8 @@ def test_walker_in_a_doorway_no_longer_favours_the_half_turned_twin(office):
             if width:
                 flagged = foreground_blobs(np.minimum(scan.ranges, 8.0), scan.angle_increment, 8.0, width, 0.3)
                 assert flagged[on_walker].mean() > 0.95  # a noisy reading at its edge may fall outside
-            z, angles, range_max = mcl._check_scan(scan)
+            ranges, range_max = mcl._check_scan(scan)
+            z, angles = mcl._beams_used(scan, ranges, range_max)
             truth_ll, twin_ll = mcl._scan_log_likelihood(np.array([truth, twin]), z, angles, range_max)
             gaps.append(truth_ll - twin_ll)
         margins[width] = float(np.mean(gaps))

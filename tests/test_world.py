@@ -38,7 +38,7 @@ def _fingerprint(messages) -> list:
             out.append(("frame", m.camera_id, m.stamp, m.image.tobytes()))
         else:
             pixel = None if m.marker_pixel is None else m.marker_pixel.tobytes()
-            out.append(("det", m.camera_id, m.stamp, pixel, m.foreground.tobytes()))
+            out.append(("det", m.camera_id, m.stamp, pixel, m.foreground_mask().tobytes()))
     return out
 
 

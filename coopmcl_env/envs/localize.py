@@ -23,6 +23,11 @@ class LocalizeEnv(CoopMCLEnv):
     truth as fast as possible — e.g. into a camera's view, or where the laser tells symmetric
     rooms apart.
 
+    The filter folds in a scan, or a camera's "not seen" report, only once the odometry has
+    moved 5 cm or turned 0.12 rad since the last one used (``filter.update_min_distance``,
+    ``filter.update_min_angle``; detections always count): ten reports a second from a robot
+    that has hardly moved would make the belief over-confident in whatever the first said.
+
     ## Action Space
 
     ``action.type = "discrete"`` (default): ``Discrete(5)`` — each action is a (v, ω) command,
@@ -128,4 +133,11 @@ class LocalizeEnv(CoopMCLEnv):
 
     @classmethod
     def default_config(cls) -> dict[str, Any]:
-        return super().default_config()
+        config = super().default_config()
+        # amcl's update gate, a quarter of its values: a scan, or a camera's "not seen", from
+        # where the last one was taken is no new evidence (MCLConfig.update_min_distance). On
+        # seeds 0–49, against every report used: look-ahead 98 % localized, median 4.6 s
+        # (100 %, 4.3 s), and the env runs 1.7 times as fast; amcl's own 0.2 m / 0.5 rad took
+        # look-ahead to 94 %, 9.1 s.
+        config["filter"] = {"update_min_distance": 0.05, "update_min_angle": 0.12}
+        return config

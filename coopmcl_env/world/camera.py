@@ -15,8 +15,10 @@ Timing: a camera captures at ``phase_s + k / rate_hz``; a frame reaches the robo
 
 from __future__ import annotations
 
+import functools
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import cv2
@@ -227,6 +229,7 @@ class SimCamera:
         self._robot_template[7:] = np.concatenate([robot.body_bgr, robot.top_bgr, robot.bumper_bgr, robot.marker_bgr])
         self._absent_robot = _readonly(np.zeros(kernels.ROBOT_PARAMS_SIZE))
         self._empty_foreground = _readonly(np.zeros((self.height, self.width), dtype=bool))
+        self._untouched_mask = np.zeros((self.height, self.width), dtype=bool)  # the marker-only pass's
 
     # ------------------------------------------------------------------ rendering
     def render(
@@ -351,26 +354,37 @@ class SimCamera:
         return int(np.count_nonzero(labels == kernels.LABEL_MARKER)) >= min_pixels
 
     def geometric_truth(
-        self, robot_pose: NDArray[np.float64], people: NDArray[np.float64], min_marker_pixels: int = 1
-    ) -> tuple[NDArray[np.float64] | None, NDArray[np.bool_]]:
-        """What the geometric detector model needs from one frame, in one pass over the bodies'
-        bounding boxes (no label image): the marker's true pixel if :meth:`marker_in_view` holds
-        with ``min_marker_pixels`` (else None), and the read-only people mask
-        :meth:`foreground_mask` — the same answers as those methods give.
+        self,
+        robot_pose: NDArray[np.float64],
+        people: NDArray[np.float64],
+        min_marker_pixels: int = 1,
+        defer_foreground: bool = False,
+    ) -> tuple[NDArray[np.float64] | None, NDArray[np.bool_] | Callable[[], NDArray[np.bool_]]]:
+        """What the geometric detector model needs from one frame, from the bodies' bounding
+        boxes (no label image): the marker's true pixel if :meth:`marker_in_view` holds with
+        ``min_marker_pixels`` (else None), and the read-only people mask :meth:`foreground_mask`
+        — the same answers as those methods give.
+
+        ``defer_foreground``: return the mask as a function of no arguments that computes it
+        (for :attr:`CameraDetection.foreground`, which resolves it on first use): the people
+        pass is most of the cost, and the robot's filter needs the mask only for the negative
+        reports it folds in. The marker is then counted in the robot's box alone.
 
         ``robot_pose`` is a finite (x, y, θ) and ``people`` the (N, 4) array of
         :func:`people_geometry`, both checked by the caller (the simulator, once per tick).
         A frame that shows no person gets one shared all-False mask."""
         robot = self._robot_template.copy()
         robot[1:4] = robot_pose
-        foreground = np.zeros((self.height, self.width), dtype=bool)
-        n_marker, n_person = kernels.truth_view(
-            self._camera_params, self._rays, self._static_depth, robot, people, self._person_params, foreground
-        )
-        if n_person == 0:
-            foreground = self._empty_foreground
+        if defer_foreground:
+            n_marker, _ = kernels.truth_view(
+                self._camera_params, self._rays, self._static_depth, robot, people, self._person_params,
+                self._untouched_mask, True,
+            )
+            foreground = functools.partial(self._people_mask, robot, people) if people.shape[0] else (
+                self._empty_foreground
+            )
         else:
-            foreground.flags.writeable = False
+            n_marker, foreground = self._truth_pass(robot, people)
         # marker_in_view's tests, cheapest first (they are all required): enough marker pixels,
         # the centre inside the image, no wall and no person on the line of sight to it.
         if n_marker < min_marker_pixels:
@@ -379,6 +393,20 @@ class SimCamera:
         if not bool(self.true_camera.in_image(pixel)) or self._marker_sight_blocked(robot_pose, people):
             return None, foreground
         return pixel, foreground
+
+    def _truth_pass(self, robot: NDArray[np.float64], people: NDArray[np.float64]) -> tuple[int, NDArray[np.bool_]]:
+        """(marker pixels, read-only people mask) from the full pass of :func:`kernels.truth_view`."""
+        foreground = np.zeros((self.height, self.width), dtype=bool)
+        n_marker, n_person = kernels.truth_view(
+            self._camera_params, self._rays, self._static_depth, robot, people, self._person_params, foreground
+        )
+        if n_person == 0:
+            return n_marker, self._empty_foreground
+        foreground.flags.writeable = False
+        return n_marker, foreground
+
+    def _people_mask(self, robot: NDArray[np.float64], people: NDArray[np.float64]) -> NDArray[np.bool_]:
+        return self._truth_pass(robot, people)[1]
 
     def foreground_mask(
         self,
@@ -535,8 +563,8 @@ def people_geometry(
     n = xy.shape[0]
     people = np.empty((n, 4))
     people[:, :2] = xy
-    people[:, 2] = np.broadcast_to(np.asarray(people_radius, dtype=np.float64), (n,))
-    people[:, 3] = np.broadcast_to(np.asarray(people_height, dtype=np.float64), (n,))
+    people[:, 2] = people_radius  # one shared value or one per person
+    people[:, 3] = people_height
     if not np.isfinite(people).all() or (people[:, 2:] <= 0).any():
         raise ValueError(f"{where}: people positions must be finite, radii and heights > 0")
     return people

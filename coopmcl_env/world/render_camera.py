@@ -751,13 +751,17 @@ def truth_view(
     people: NDArray[np.float64],
     person_params: NDArray[np.float64],
     foreground: NDArray[np.bool_],
+    marker_only: bool = False,
 ) -> tuple[int, int]:
     """The two truth figures the geometric detector needs, without a label image: marks the
     pixels that show a person in ``foreground`` (all False on entry) and returns (marker pixels,
     person pixels) — exactly the pixels whose label :func:`render_frame` sets to
     ``LABEL_MARKER`` / ``LABEL_PERSON0 + i``. The same boxes and the same per-pixel nearest-hit
     test as there (keep the two loops in step), minus the shading; only the bodies' bounding
-    boxes are visited, so a frame with no body in view costs the boxes alone."""
+    boxes are visited, so a frame with no body in view costs the boxes alone.
+
+    ``marker_only``: visit the robot's box alone — the marker count, exactly, without the
+    people pass (person pixels are then neither counted nor marked, ``foreground`` untouched)."""
     height, width = rays.shape[0], rays.shape[1]
     ox, oy, oz = cam[12], cam[13], cam[14]
     n_people = people.shape[0]
@@ -776,11 +780,12 @@ def truth_view(
     near = _body_near_bounds(ox, oy, oz, robot, people, person_params, n_bodies)
     n_marker = 0
     n_person = 0
-    for b in range(n_bodies):
+    first = n_people if marker_only else 0
+    for b in range(first, n_bodies):
         for v in range(boxes[b, 2], boxes[b, 3] + 1):
             for u in range(boxes[b, 0], boxes[b, 1] + 1):
                 seen_before = False
-                for e in range(b):
+                for e in range(first, b):
                     if boxes[e, 0] <= u <= boxes[e, 1] and boxes[e, 2] <= v <= boxes[e, 3]:
                         seen_before = True
                         break
@@ -789,7 +794,9 @@ def truth_view(
                 dx, dy, dz = rays[v, u, 0], rays[v, u, 1], rays[v, u, 2]
                 best = float(static_depth[v, u])
                 best_label = LABEL_STATIC
-                for i in range(b, n_bodies):
+                # Bodies before b cannot contain this pixel in the full pass (it would have been
+                # seen in their box); in the robot's pass alone they may, and are tested.
+                for i in range(0 if marker_only else b, n_bodies):
                     if best <= near[i] or not (boxes[i, 0] <= u <= boxes[i, 1] and boxes[i, 2] <= v <= boxes[i, 3]):
                         continue
                     if i == n_people:
@@ -806,8 +813,9 @@ def truth_view(
                             best = t
                             best_label = LABEL_PERSON0 + i
                 if best_label >= LABEL_PERSON0:
-                    foreground[v, u] = True
-                    n_person += 1
+                    if not marker_only:
+                        foreground[v, u] = True
+                        n_person += 1
                 elif best_label == LABEL_MARKER:
                     n_marker += 1
     return n_marker, n_person

@@ -296,11 +296,14 @@ class World:
         people: NDArray[np.float64],
     ) -> CameraDetection:
         """The detector's report reproduced from the truth: ``marker_in_view`` (with
-        ``min_marker_pixels``) and the people mask (``foreground_mask``) come from one pass over
-        the bodies' bounding boxes (:meth:`SimCamera.geometric_truth`), no label image."""
+        ``min_marker_pixels``) and the people mask (``foreground_mask``) come from the bodies'
+        bounding boxes (:meth:`SimCamera.geometric_truth`), no label image; the mask is deferred
+        until a reader asks for it (:meth:`CameraDetection.foreground_mask`)."""
         model = self.config.geometric
         rng = self._rng
-        true_pixel, foreground = camera.geometric_truth(self._pose, people, model.min_marker_pixels)
+        true_pixel, foreground = camera.geometric_truth(
+            self._pose, people, model.min_marker_pixels, defer_foreground=True
+        )
         in_view = true_pixel is not None
         pixel = None
         confidence = 0.0

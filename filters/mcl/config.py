@@ -49,11 +49,13 @@ class MCLConfig:
         range that stands for the point mass; ``laser_effective_beams``: the beams are treated as
         this many independent ones, i.e. the scan log-likelihood is multiplied by
         τ = min(1, laser_effective_beams / laser_beams) (``math.inf``: plain product);
-        ``update_min_distance`` (m), ``update_min_angle`` (rad): a scan is folded in only
-        once the odometry has moved this far or turned this much since the last one used, like
-        amcl's ``update_min_d``/``update_min_a`` (0.2 m, π/6 there): scans from one pose are not
-        independent evidence. Default 0, 0 (every scan): on the office's kidnapping test, amcl's
-        values re-localized 10 of 20 within 30 s against 16 of 20 with every scan;
+        ``update_min_distance`` (m), ``update_min_angle`` (rad): a scan — and a camera's
+        "not seen" report — is folded in only once the odometry has moved this far or turned
+        this much since that source's last report used, like amcl's ``update_min_d``/
+        ``update_min_a`` (0.2 m, π/6 there): reports from one pose are not independent
+        evidence. Detections are always used. Default 0, 0 (every report): on the office's
+        kidnapping test, amcl's values re-localized 10 of 20 within 30 s against 16 of 20 with
+        every scan (the Localize envs use 0.05 m, 0.12 rad: see their docstring);
         ``laser_min_ess_fraction``: a scan's likelihood is further tempered, only as much as
         needed, so that the belief keeps at least this share of N as effective sample size —
         progressive correction against particle deprivation while the belief is spread (see

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from filters.geometry import compose, relative, wrap_angle
+from filters.geometry import compose, wrap_angle
 from filters.maps import OccupancyGrid
 from filters.mcl.beam_model import BeamModelParams, ExpectedRanges, beam_log_likelihoods
 from filters.mcl.camera_interface import CameraModel
@@ -186,7 +186,8 @@ class CoopMCL:
         self._pool = np.zeros((0, 3))
         self._pool_idle = 0
         self._initialise_at_first_scan = False
-        self._since_laser: NDArray[np.float64] | None = None  # motion since the last scan used
+        self._odometry_pose: NDArray[np.float64] | None = None  # the latest odometry reading
+        self._odometry_at_use: dict[str, NDArray[np.float64] | None] = {}  # … when each gated source was last used
         self._at_stamp = None
 
     def _set(self, poses: NDArray[np.float64]) -> None:
@@ -240,23 +241,39 @@ class CoopMCL:
         if self._pool.shape[0]:
             self._pool = sample_motion_model_odometry(self._pool, before, after, alphas, rng)
         self._history.add(float(odom.stamp_before), before, float(odom.stamp), after)
-        if self._since_laser is not None:
-            self._since_laser = compose(self._since_laser, relative(before, after))
+        if self._odometry_pose is None:  # reports used before the first odometry: used from here
+            self._odometry_at_use = dict.fromkeys(self._odometry_at_use, before)
+        self._odometry_pose = after.copy()
+
+    def _too_little_motion(self, source: str) -> bool:
+        """amcl's ``update_min_d``/``update_min_a`` gate for one source of reports (the laser, or
+        one camera's negative reports): True while the odometry has neither moved
+        ``update_min_distance`` nor turned ``update_min_angle`` since that source's last report
+        used — reports taken from (almost) the same pose are not independent evidence, and
+        folding in each one would make the belief ever more certain of whatever the first one
+        said. Otherwise the report is let through and the source's reference pose moves here."""
+        c = self.config
+        now = self._odometry_pose
+        if source in self._odometry_at_use:
+            then = self._odometry_at_use[source]
+            moved = turned = 0.0  # no odometry yet: not moved since
+            if now is not None:
+                moved = math.hypot(now[0] - then[0], now[1] - then[1])
+                turned = abs(wrap_angle(float(now[2] - then[2])))
+            if moved < c.update_min_distance and turned < c.update_min_angle:
+                return True
+        self._odometry_at_use[source] = now
+        return False
 
     # ------------------------------------------------------------------ laser
     def update_laser(self, scan: LaserScan) -> UpdateResult:
         """Weight the particles by the scan (beam model or likelihood field, subsampled beams)."""
         self._require_reset()
-        z, angles, range_max = self._check_scan(scan)
+        ranges, range_max = self._check_scan(scan)
         c = self.config
-        since = self._since_laser
-        if since is not None and math.hypot(since[0], since[1]) < c.update_min_distance and (
-            abs(since[2]) < c.update_min_angle
-        ):
-            # Scans taken from (almost) the same pose are not independent evidence: folding in
-            # each one would make the belief ever more certain of whatever the first one said.
+        if self._too_little_motion("laser"):
             return self._no_change()
-        self._since_laser = np.zeros(3)
+        z, angles = self._beams_used(scan, ranges, range_max)
 
         def scan_loglik(poses: NDArray[np.float64]) -> NDArray[np.float64]:
             return self._scan_log_likelihood(poses, z, angles, range_max)
@@ -332,7 +349,8 @@ class CoopMCL:
         logw[mask] = math.log(mass / np.count_nonzero(mask))
         self._logw, _ = normalize_log_weights(logw)
 
-    def _check_scan(self, scan: LaserScan) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    def _check_scan(self, scan: LaserScan) -> tuple[NDArray[np.float64], float]:
+        """The scan's ranges and range_max, or ``ValueError`` naming the field that is wrong."""
         ranges = np.asarray(scan.ranges, dtype=np.float64)
         if ranges.ndim != 1 or ranges.size == 0:
             raise ValueError(f"LaserScan.ranges must be a non-empty 1-D array, got shape {ranges.shape}")
@@ -355,6 +373,13 @@ class CoopMCL:
         bad = np.flatnonzero(ranges < 0)
         if bad.size:
             raise ValueError(f"LaserScan.ranges contains negative ranges at beam(s) {bad[:10].tolist()}")
+        return ranges, range_max
+
+    def _beams_used(
+        self, scan: LaserScan, ranges: NDArray[np.float64], range_max: float
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The ranges and robot-frame angles of the beams weighed: ``laser_beams`` spread evenly
+        over the scan, minus those on a foreground blob."""
         index = self._beam_index.get(ranges.size)
         if index is None:
             count = min(self.config.laser_beams, ranges.size)
@@ -369,7 +394,7 @@ class CoopMCL:
         # +inf is "no return" (REP 117), as is anything beyond range_max.
         z = np.minimum(ranges[index], range_max)
         angles = float(scan.angle_min) + float(scan.angle_increment) * index
-        return z, angles, range_max
+        return z, angles
 
     def _expected_for(self, range_max: float) -> ExpectedRanges:
         expected = self._expected
@@ -393,6 +418,10 @@ class CoopMCL:
         camera = self._camera_for(detection, camera_model)
         if not math.isfinite(float(detection.stamp)):
             raise ValueError(f"CameraDetection.stamp must be finite, got {detection.stamp!r}")
+        if not detection.detected and self._too_little_motion(f"camera {camera.camera_id}"):
+            # "Not seen" from the pose of the last "not seen" says nothing new. A detection is
+            # always used: its pixel carries independent noise, and it is rare.
+            return self._no_change()
         injected = self._inject()
         xy = self._positions_at(float(detection.stamp))
         if detection.detected:
@@ -425,7 +454,7 @@ class CoopMCL:
         if not (0.0 <= p_detect <= 1.0):
             raise ValueError(f"camera {camera.camera_id!r}: detection_probability must be in [0, 1], got {p_detect}")
         p_detect = min(p_detect, self.config.max_detection_probability)
-        foreground = detection.foreground
+        foreground = detection.foreground_mask()
         if foreground is not None:
             foreground = np.asarray(foreground, dtype=bool)
             width, height = camera.image_size
