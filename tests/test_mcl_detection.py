@@ -92,6 +92,21 @@ def test_negative_reports_from_one_pose_are_used_once_positive_ones_always():
     assert mcl.update_detection(CameraDetection("cam0", 0.1, 0.2, None)).affected > 0  # turned 0.6 rad
 
 
+def test_a_deferred_mask_is_not_computed_when_no_particle_is_in_view():
+    grid = box_grid()
+    camera = RectangleCamera(rect=(1.0, 1.0, 3.0, 3.0), sigma=(0.15, 0.1), p_detect=0.9)
+    mcl = CoopMCL(grid, MCLConfig(n_particles=500), cameras=[camera])
+    mcl.reset_tracking([5.0, 3.0, 0.0], [0.01, 0.01, 0.01], np.random.default_rng(0))
+    assert not camera.sees(mcl.poses[:, :2]).any()
+    calls = []
+    before = mcl.log_weights.copy()
+    result = mcl.update_detection(CameraDetection("cam0", 0.0, 0.1, None, foreground=lambda: calls.append(1)))
+    assert result.affected == 0 and not calls
+    np.testing.assert_array_equal(mcl.log_weights, before)
+    with pytest.raises(ValueError, match="foreground"):  # a mask given outright is still checked
+        mcl.update_detection(CameraDetection("cam0", 0.0, 0.1, None, foreground=np.zeros((10, 10), bool)))
+
+
 def test_foreground_of_the_wrong_shape_is_refused():
     mcl, _ = _filter(n=100)
     with pytest.raises(ValueError, match="foreground"):

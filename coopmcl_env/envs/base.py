@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import copy
 import difflib
+import functools
 import hashlib
 import math
 import numbers
@@ -313,7 +314,9 @@ class RobotPerception:
         marker = self.detector.detect(frame.image)
         foreground = None
         if marker is None and need_foreground:
-            foreground = self.background.foreground(frame.image)
+            # The model is frozen, so the mask is a function of the frame alone: it is computed
+            # only if the filter folds this "not seen" in (its update gate may hold it back).
+            foreground = functools.partial(self.background.foreground, frame.image)
         pixel = None if marker is None else np.asarray(marker.pixel, dtype=np.float64)
         confidence = 0.0 if marker is None else float(marker.confidence)
         return CameraDetection(frame.camera_id, frame.stamp, frame.arrival_stamp, pixel, confidence, foreground)

@@ -454,15 +454,15 @@ class CoopMCL:
         if not (0.0 <= p_detect <= 1.0):
             raise ValueError(f"camera {camera.camera_id!r}: detection_probability must be in [0, 1], got {p_detect}")
         p_detect = min(p_detect, self.config.max_detection_probability)
-        foreground = detection.foreground_mask()
-        if foreground is not None:
-            foreground = np.asarray(foreground, dtype=bool)
-            width, height = camera.image_size
-            if foreground.shape != (height, width):
-                raise ValueError(
-                    f"CameraDetection.foreground has shape {foreground.shape}, camera {camera.camera_id!r} "
-                    f"images are {(height, width)} (height, width)"
-                )
+        deferred = callable(detection.foreground)
+        if not deferred:
+            foreground = _checked_foreground(detection.foreground, camera)
+        if not np.any(camera.sees(xy)):
+            # No particle where the camera looks: nothing to weigh, and no call for a deferred
+            # mask (on the real pipeline, a background subtraction of the whole frame).
+            return self._no_change(injected)
+        if deferred:
+            foreground = _checked_foreground(detection.foreground_mask(), camera)
         loglik, affected = negative_detection_model(xy, camera, foreground, p_detect)
         return self._weigh(loglik, f"negative detection by camera {camera.camera_id!r}",
                            affected=int(np.count_nonzero(affected)), injected=injected)
@@ -805,6 +805,20 @@ def run_filter_on_log(
             if record:
                 steps.append(step)
     return steps
+
+
+def _checked_foreground(mask: Any, camera: CameraModel) -> NDArray[np.bool_] | None:
+    """A detection's foreground mask as a boolean array of the camera's image shape (or None)."""
+    if mask is None:
+        return None
+    mask = np.asarray(mask, dtype=bool)
+    width, height = camera.image_size
+    if mask.shape != (height, width):
+        raise ValueError(
+            f"CameraDetection.foreground has shape {mask.shape}, camera {camera.camera_id!r} "
+            f"images are {(height, width)} (height, width)"
+        )
+    return mask
 
 
 def _nan_as_impossible(loglik: NDArray[np.float64]) -> NDArray[np.float64]:
