@@ -84,7 +84,13 @@ class MCLConfig:
         predicts the detected position no better than ``detection_reset_bayes_factor`` times a
         uniform belief would (Σ wᵢ·N(r; xᵢ, σ²) < factor / free area), that share of the
         particles is redrawn from the detection (position from the Gaussian, heading uniform)
-        and carries that share of the mass (0 disables it); ``odometry_history``:
+        and carries that share of the mass (0 disables it); ``negative_reset_probability``:
+        the same for negative reports, through the scan-proposal recovery — a "not seen" that
+        the belief gave a probability below this (it was sure the camera would see the robot)
+        asks the search for poses that explain the scan, and counts against the belief and
+        against the hypotheses the camera would have seen in the injection test: a belief
+        collapsed onto a twin room inside a camera's view is lost on normalising alone, as every
+        particle loses the same share (0 disables it); ``odometry_history``:
         seconds of odometry kept to apply late detections.
     Resampling
         ``resample_threshold``: resample when N_eff < threshold · N; ``kld_sampling``,
@@ -152,6 +158,7 @@ class MCLConfig:
     max_detection_probability: float = 0.95
     detection_reset_fraction: float = 0.3
     detection_reset_bayes_factor: float = 1.0
+    negative_reset_probability: float = 0.2
     odometry_history: float = 2.0
     # resampling
     resample_threshold: float = 0.5
@@ -262,6 +269,7 @@ class MCLConfig:
         _number(self, "max_detection_probability", minimum=0.0, maximum=1.0)
         _number(self, "detection_reset_fraction", minimum=0.0, maximum=1.0)
         _number(self, "detection_reset_bayes_factor", minimum=0.0)
+        _number(self, "negative_reset_probability", minimum=0.0, maximum=1.0)
         _number(self, "entropy_bin_xy", minimum=0.0, strict=True)
         _number(self, "entropy_bin_theta", minimum=0.0, strict=True)
         _number(self, "cluster_bin_xy", minimum=0.0, strict=True)

@@ -145,6 +145,7 @@ class CoopMCL:
         self._pending_injection = 0.0
         self._pool = np.zeros((0, 3))  # scan-proposal recovery: the search's hypotheses (see _search)
         self._pool_idle = 0
+        self._doubts: list[_CameraDoubt] = []  # "not seen" reports the belief was sure to be seen in
         self._at_stamp: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None = None
 
     # ------------------------------------------------------------------ cameras
@@ -185,6 +186,7 @@ class CoopMCL:
         self._pending_injection = 0.0
         self._pool = np.zeros((0, 3))
         self._pool_idle = 0
+        self._doubts = []
         self._initialise_at_first_scan = False
         self._odometry_pose: NDArray[np.float64] | None = None  # the latest odometry reading
         self._odometry_at_use: dict[str, NDArray[np.float64] | None] = {}  # … when each gated source was last used
@@ -464,8 +466,18 @@ class CoopMCL:
         if deferred:
             foreground = _checked_foreground(detection.foreground_mask(), camera)
         loglik, affected = negative_detection_model(xy, camera, foreground, p_detect)
-        return self._weigh(loglik, f"negative detection by camera {camera.camera_id!r}",
-                           affected=int(np.count_nonzero(affected)), injected=injected)
+        result = self._weigh(loglik, f"negative detection by camera {camera.camera_id!r}",
+                             affected=int(np.count_nonzero(affected)), injected=injected)
+        c = self.config
+        if (c.recovery and c.recovery_proposal == "scan" and c.negative_reset_probability > 0.0
+                and not result.recovered and result.log_likelihood < math.log(c.negative_reset_probability)):
+            # The belief was sure the camera would see the robot, and it did not: a confidently
+            # wrong belief (a twin room inside the view). Normalising forgives it — every
+            # particle lost the same share — so ask the scan search for poses the camera agrees
+            # with (see _inject_from_scan).
+            self._doubts.append(_CameraDoubt(camera, foreground, p_detect, result.log_likelihood))
+            self._pending_injection = max(self._pending_injection, c.recovery_max_fraction)
+        return result
 
     def _positions_at(self, stamp: float) -> NDArray[np.float64]:
         """The particles' (x, y) at ``stamp`` (:func:`poses_at_stamp`). The cameras' frames of
@@ -625,6 +637,7 @@ class CoopMCL:
         beam likelihood, that lets a kidnapped robot's pose be found among many candidates.
         """
         c = self.config
+        doubts, self._doubts = self._doubts, []
         if self._pending_injection <= 0.0:
             self._pool_idle += 1
             if self._pool_idle > POOL_IDLE_UPDATES:
@@ -644,6 +657,15 @@ class CoopMCL:
         _, predictive = normalize_log_weights(self._logw + ll)
         _, second = normalize_log_weights(self._logw + 2.0 * ll)
         belief = second - predictive if math.isfinite(predictive) else -math.inf
+        if doubts:
+            # the cameras' "not seen" since the last scan count against the belief and against
+            # every hypothesis they would have seen: a twin outside the view now wins
+            h_loglik = h_loglik + sum(doubt.log_likelihood(hypotheses[:, :2]) for doubt in doubts)
+            finite = np.isfinite(h_loglik)
+            if not finite.any():
+                return 0, loglik
+            best = float(h_loglik[finite].max())
+            belief += sum(doubt.belief_log_likelihood for doubt in doubts)
         if best - belief < c.recovery_min_log_ratio:
             return 0, loglik
         rng = self._rng
@@ -805,6 +827,21 @@ def run_filter_on_log(
             if record:
                 steps.append(step)
     return steps
+
+
+@dataclass(frozen=True)
+class _CameraDoubt:
+    """A camera's "not seen" that the belief gave a probability of e^``belief_log_likelihood``
+    (below ``MCLConfig.negative_reset_probability``), kept until the next scan's recovery test."""
+
+    camera: CameraModel
+    foreground: NDArray[np.bool_] | None
+    detection_probability: float
+    belief_log_likelihood: float
+
+    def log_likelihood(self, xy: NDArray[np.float64]) -> NDArray[np.float64]:
+        """log p("not seen" | robot at xy) for hypotheses (K, 2): the negative update's model."""
+        return negative_detection_model(xy, self.camera, self.foreground, self.detection_probability)[0]
 
 
 def _checked_foreground(mask: Any, camera: CameraModel) -> NDArray[np.bool_] | None:
