@@ -74,7 +74,8 @@ def test_errors_in_a_list_name_the_person_index() -> None:
         People([{"speed": 1.0}], grid)
     with pytest.raises(ValueError, match=r"people\[0\]"):
         People(["nobody"], grid)  # type: ignore[list-item]
-    for name, value in (("speed_jitter", -0.1), ("yield_margin", float("nan")), ("random_start", 1)):
+    bad = (("speed_jitter", -0.1), ("yield_margin", float("nan")), ("random_start", 1), ("patience_s", -1))
+    for name, value in bad:
         with pytest.raises(ValueError, match=rf"people\.{name}"):
             People([good], grid, **{name: value})
 
@@ -209,7 +210,7 @@ def test_speed_jitter_averages_out_to_the_speed() -> None:
 
 def test_yields_to_the_robot_then_goes_on() -> None:
     people = People([PersonSpec(route=[(2.0, 5.0), (12.0, 5.0)], speed=1.0, mode="pingpong")], open_floor(),
-                    speed_jitter=0.0, yield_margin=0.1)  # fmt: skip
+                    speed_jitter=0.0, yield_margin=0.1, patience_s=100.0)  # fmt: skip
     robot_xy, robot_radius = np.array([6.0, 5.0]), 0.25
     track = walk(people, 8.0, robot_xy=robot_xy, robot_radius=robot_radius)[:, 0]
     gaps = np.linalg.norm(track - robot_xy, axis=1)
@@ -221,6 +222,22 @@ def test_yields_to_the_robot_then_goes_on() -> None:
     for _ in range(20):
         people.step(0.1, rng, robot_xy=np.array([6.0, 8.0]), robot_radius=robot_radius)
     assert people.positions[0, 0] == pytest.approx(track[-1, 0] + 2.0, abs=1e-9)
+
+
+def test_a_back_and_forth_walker_kept_waiting_turns_back_a_loop_walker_waits() -> None:
+    robot_xy, robot_radius = np.array([6.0, 5.0]), 0.25
+    pingpong = People([PersonSpec(route=[(2.0, 5.0), (12.0, 5.0)], speed=1.0, mode="pingpong")], open_floor(),
+                      speed_jitter=0.0, patience_s=3.0)  # fmt: skip
+    track = walk(pingpong, 12.0, robot_xy=robot_xy, robot_radius=robot_radius)[:, 0]
+    arrived = int(np.argmax(track[:, 0] > 5.4))  # at the robot after ~3.4 s
+    waiting = track[arrived : arrived + 29, 0]  # … waits 3 s …
+    assert np.ptp(waiting) == pytest.approx(0.0, abs=1e-9)
+    assert track[arrived + 40, 0] < waiting[0] - 0.5  # … and walks back the way it came
+    assert np.all(np.linalg.norm(track - robot_xy, axis=1) >= 0.2 + 0.25 + 0.1 - 1e-9)
+    loop = People([PersonSpec(route=[(2.0, 5.0), (12.0, 5.0), (12.0, 8.0), (2.0, 8.0)], speed=1.0, mode="loop")],
+                  open_floor(), speed_jitter=0.0, patience_s=3.0)  # fmt: skip
+    track = walk(loop, 12.0, robot_xy=robot_xy, robot_radius=robot_radius)[:, 0]
+    assert track[-1, 0] == pytest.approx(6.0 - 0.55, abs=0.1)  # still waiting in front of the robot
 
 
 def test_a_person_overlapping_the_robot_may_walk_away_but_not_closer() -> None:

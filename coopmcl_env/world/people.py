@@ -8,7 +8,9 @@ are upright cylinders (radius, height) wearing a shirt colour for the cameras.
 Interaction, kept deliberately simple: a person *yields* to the robot — they wait while their
 next position would bring their disc within ``yield_margin`` of the robot's disc — and never
 push it. People walk through each other (routes that cross make them overlap briefly, which only
-the renderer sees). A robot parked on a route keeps its walker waiting until it leaves.
+the renderer sees). A walker of a back-and-forth route who has waited ``patience_s`` turns back
+the way they came (a robot that waits for them to pass would otherwise wait for ever, as they
+wait for it); a robot parked on a loop keeps its walker waiting until it leaves.
 
 Shirt colours avoid the magenta/purple hues of the robot's marker (BGR (255, 0, 255)), so that a
 camera's marker detector never mistakes a shirt for the robot; an explicit colour in that band is
@@ -191,15 +193,20 @@ def _walk(
     positions: NDArray[np.float64],
     headings: NDArray[np.float64],
     speed_factor: NDArray[np.float64],
+    turns_back: NDArray[np.bool_],
+    waited: NDArray[np.float64],
+    patience: float,
     dt: float,
     robot_x: float,
     robot_y: float,
     robot_reach: float,
 ) -> None:
-    """Advance every person by ``dt`` in place (arc, pause_left, positions, headings).
+    """Advance every person by ``dt`` in place (arc, pause_left, positions, headings, waited).
 
     ``robot_reach < 0`` means no robot. A person whose step would end with their disc within
-    ``radii + robot_reach`` of the robot centre, and not farther from it than now, waits.
+    ``radii + robot_reach`` of the robot centre, and not farther from it than now, waits; one
+    who ``turns_back`` (a back-and-forth cycle p0 … pK … p0, where arc s and cycle − s are the
+    same place) and has waited ``patience`` s goes on from cycle − s: back the way they came.
     """
     for i in range(arc.shape[0]):
         m = n_vertices[i]
@@ -233,7 +240,13 @@ def _walk(
             gap_new = math.hypot(x - robot_x, y - robot_y)
             gap_now = math.hypot(positions[i, 0] - robot_x, positions[i, 1] - robot_y)
             if gap_new < reach and gap_new <= gap_now:
+                waited[i] += walk_time
+                if turns_back[i] and waited[i] >= patience:
+                    arc[i] = cycle - s
+                    headings[i] = math.atan2(-math.sin(headings[i]), -math.cos(headings[i]))
+                    waited[i] = 0.0
                 continue
+        waited[i] = 0.0
         dx = vertices[i, seg + 1, 0] - vertices[i, seg, 0]
         dy = vertices[i, seg + 1, 1] - vertices[i, seg, 1]
         if dx != 0.0 or dy != 0.0:
@@ -257,7 +270,8 @@ class People:
     ``speed_jitter`` is the relative standard deviation of each step's walking speed (drawn
     afresh every step, truncated at zero speed); ``yield_margin`` the clearance (m) a person keeps
     from the robot's disc; ``random_start`` draws each person's start uniformly along their cycle
-    at :meth:`reset` instead of using ``start_offset``.
+    at :meth:`reset` instead of using ``start_offset``; ``patience_s`` how long a walker of a
+    back-and-forth route waits for the robot before turning back.
     """
 
     def __init__(
@@ -267,9 +281,12 @@ class People:
         speed_jitter: float = 0.05,
         yield_margin: float = 0.1,
         random_start: bool = False,
+        patience_s: float = 3.0,
     ) -> None:
         _check_number("people.speed_jitter", speed_jitter, minimum=0.0)
         _check_number("people.yield_margin", yield_margin, minimum=0.0)
+        _check_number("people.patience_s", patience_s, minimum=0.0)
+        self.patience_s = float(patience_s)
         if not isinstance(random_start, bool):
             raise ValueError(f"people.random_start must be True or False, got {random_start!r}")
         self.speed_jitter = float(speed_jitter)
@@ -300,8 +317,10 @@ class People:
         ]
         self.colours = _readonly(np.array(colours, dtype=np.uint8).reshape(n, 3))
 
+        self._turns_back = np.array([s.mode == "pingpong" and len(s.route) > 1 for s in self.specs], dtype=bool)
         self._arc = np.zeros(n)
         self._pause_left = np.zeros(n)
+        self._waited = np.zeros(n)
         self._positions = np.zeros((n, 2))
         self._headings = np.zeros(n)
         self._start_arc = np.array(
@@ -331,6 +350,7 @@ class People:
         if self.random_start:
             start = rng.random(len(self)) * self._cycle
         self._pause_left[:] = 0.0
+        self._waited[:] = 0.0
         self._place(start)
 
     def step(
@@ -356,7 +376,8 @@ class People:
             rx, ry, reach = float(rxy[0]), float(rxy[1]), float(robot_radius) + self.yield_margin
         _walk(
             self._vertices, self._cumulative, self._n_vertices, self._speeds, self._pauses, self.radii,
-            self._arc, self._pause_left, self._positions, self._headings, factor, float(dt), rx, ry, reach,
+            self._arc, self._pause_left, self._positions, self._headings, factor, self._turns_back, self._waited,
+            self.patience_s, float(dt), rx, ry, reach,
         )  # fmt: skip
 
     def _place(self, arc: NDArray[np.float64]) -> None:
