@@ -229,7 +229,7 @@ class SimCamera:
         self._robot_template[7:] = np.concatenate([robot.body_bgr, robot.top_bgr, robot.bumper_bgr, robot.marker_bgr])
         self._absent_robot = _readonly(np.zeros(kernels.ROBOT_PARAMS_SIZE))
         self._empty_foreground = _readonly(np.zeros((self.height, self.width), dtype=bool))
-        self._untouched_mask = np.zeros((self.height, self.width), dtype=bool)  # the marker-only pass's
+        self._untouched_mask = np.zeros((self.height, self.width), dtype=bool)  # never written: marker-only pass
 
     # ------------------------------------------------------------------ rendering
     def render(
