@@ -646,6 +646,9 @@ class CoopMCL:
         self._pool_idle = 0
         p, self._pending_injection = self._pending_injection, 0.0
         hypotheses, h_loglik = self._search(scan_loglik)
+        # the cameras' "not seen" since the last scan count against every hypothesis they would
+        # have seen, and against the belief (below): a twin outside the view then wins
+        h_loglik = h_loglik + sum(doubt.log_likelihood(hypotheses[:, :2]) for doubt in doubts)
         finite = np.isfinite(h_loglik)
         if not finite.any():
             return 0, loglik
@@ -657,15 +660,7 @@ class CoopMCL:
         _, predictive = normalize_log_weights(self._logw + ll)
         _, second = normalize_log_weights(self._logw + 2.0 * ll)
         belief = second - predictive if math.isfinite(predictive) else -math.inf
-        if doubts:
-            # the cameras' "not seen" since the last scan count against the belief and against
-            # every hypothesis they would have seen: a twin outside the view now wins
-            h_loglik = h_loglik + sum(doubt.log_likelihood(hypotheses[:, :2]) for doubt in doubts)
-            finite = np.isfinite(h_loglik)
-            if not finite.any():
-                return 0, loglik
-            best = float(h_loglik[finite].max())
-            belief += sum(doubt.belief_log_likelihood for doubt in doubts)
+        belief += sum(doubt.belief_log_likelihood for doubt in doubts)
         if best - belief < c.recovery_min_log_ratio:
             return 0, loglik
         rng = self._rng
