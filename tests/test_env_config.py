@@ -80,6 +80,23 @@ def test_free_form_filter_settings_merge_over_the_defaults():
         CalibrateEnv.configure({"filter": 3})
 
 
+@pytest.mark.parametrize(("env_id", "scans_weighed"), [("CoopMCL-Localize-v0", 0), ("CoopMCL-Calibrate-v0", 20)])
+def test_localize_envs_fold_in_no_scan_taken_where_the_last_one_was(env_id, scans_weighed):
+    """The Localize envs' update gate (5 cm / 0.12 rad): a robot standing still keeps receiving
+    scans, and the filter weighs none after the first; Calibrate-v0 tracks with every scan."""
+    env = gym.make(f"coopmcl_env:{env_id}", config={"action": {"actions": [[0.0, 0.0]]}, "world": {"people": False}})
+    env.reset(seed=0)
+    mcl = env.unwrapped.filter
+    weighed = []
+    weigh = mcl._scan_log_likelihood
+    mcl._scan_log_likelihood = lambda poses, *args: weighed.append(len(poses)) or weigh(poses, *args)
+    for _ in range(20):
+        env.step(0)
+    assert env.unwrapped.last_scan.stamp == pytest.approx(2.0)  # the scans kept coming
+    assert len(weighed) == scans_weighed
+    env.close()
+
+
 def test_merge_keeps_defaults_untouched():
     defaults = LocalizeEnv.default_config()
     merged = merge_config(defaults, {"reward": {"step_cost": 0.01}})
