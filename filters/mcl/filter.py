@@ -188,8 +188,9 @@ class CoopMCL:
         self._pool_idle = 0
         self._doubts = []
         self._initialise_at_first_scan = False
-        self._odometry_pose: NDArray[np.float64] | None = None  # the latest odometry reading
-        self._odometry_at_use: dict[str, NDArray[np.float64] | None] = {}  # … when each gated source was last used
+        # the (chained) odometry pose when each gated source's last report was used; None: before
+        # the first odometry
+        self._odometry_at_use: dict[str, NDArray[np.float64] | None] = {}
         self._at_stamp = None
 
     def _set(self, poses: NDArray[np.float64]) -> None:
@@ -242,10 +243,11 @@ class CoopMCL:
         self._poses = sample_motion_model_odometry(self._poses, before, after, alphas, rng)
         if self._pool.shape[0]:
             self._pool = sample_motion_model_odometry(self._pool, before, after, alphas, rng)
+        first = self._history.latest_pose is None
         self._history.add(float(odom.stamp_before), before, float(odom.stamp), after)
-        if self._odometry_pose is None:  # reports used before the first odometry: used from here
-            self._odometry_at_use = dict.fromkeys(self._odometry_at_use, before)
-        self._odometry_pose = after.copy()
+        if first:  # reports used before the first odometry were used where it starts
+            start = self._history.pose_at(float(odom.stamp_before))
+            self._odometry_at_use = dict.fromkeys(self._odometry_at_use, start)
 
     def _too_little_motion(self, source: str) -> bool:
         """amcl's ``update_min_d``/``update_min_a`` gate for one source of reports (the laser, or
@@ -255,7 +257,7 @@ class CoopMCL:
         folding in each one would make the belief ever more certain of whatever the first one
         said. Otherwise the report is let through and the source's reference pose moves here."""
         c = self.config
-        now = self._odometry_pose
+        now = self._history.latest_pose
         if source in self._odometry_at_use:
             then = self._odometry_at_use[source]
             moved = turned = 0.0  # no odometry yet: not moved since

@@ -47,6 +47,11 @@ class OdometryHistory:
     def latest_stamp(self) -> float | None:
         return self._stamps[-1] if self._stamps else None
 
+    @property
+    def latest_pose(self) -> NDArray[np.float64] | None:
+        """The newest (chained) odometry pose, None before the first increment."""
+        return self._poses[-1] if self._poses else None
+
     def add(
         self, stamp_before: float, pose_before: NDArray[np.float64], stamp: float, pose: NDArray[np.float64]
     ) -> None:
