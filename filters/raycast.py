@@ -51,6 +51,7 @@ __all__ = [
     "lookup_range_in_cell",
     "lookup_range_one",
     "lookup_ranges_kernel",
+    "range_in_row",
 ]
 
 DEFAULT_MEMORY_BUDGET_BYTES = 1 << 30
@@ -295,7 +296,8 @@ def _decode(code: int, offset_x: float, offset_y: float, inv_direction: NDArray[
     if level >= RANGE_LEVELS:
         return max_range
     face = code & 1
-    r = level * quantum - (offset_x + face * (offset_y - offset_x)) * inv_direction[k, face]
+    # unsigned indices: numba then skips the negative-index wrap-around test of every access
+    r = level * quantum - (offset_x + face * (offset_y - offset_x)) * inv_direction[np.uint64(k), np.uint64(face)]
     return min(max(r, 0.0), max_range)
 
 
@@ -378,8 +380,24 @@ def lookup_range_in_cell(
     0.5`` (callers add the robot-frame beam offsets in bins). Same value as
     :func:`lookup_range_one`."""
     k = _heading_bin(bin_position, table.shape[1])
-    return _decode(np.int64(table[index, k]), offset_x, offset_y, inv_direction, k, max_range / RANGE_LEVELS,
-                   max_range)
+    return _decode(np.int64(table[np.uint64(index), np.uint64(k)]), offset_x, offset_y, inv_direction, k,
+                   max_range / RANGE_LEVELS, max_range)
+
+
+@numba.njit(cache=True, inline="always")
+def range_in_row(
+    codes: NDArray[np.uint16],
+    inv_direction: NDArray[np.float64],
+    quantum: float,
+    max_range: float,
+    offset_x: float,
+    offset_y: float,
+    bin_position: float,
+) -> float:
+    """:func:`lookup_range_in_cell` with the cell's row of codes (``table[index]``) and the range
+    quantum (``max_range / RANGE_LEVELS``) taken out of the beam loop by the caller."""
+    k = _heading_bin(bin_position, codes.shape[0])
+    return _decode(np.int64(codes[np.uint64(k)]), offset_x, offset_y, inv_direction, k, quantum, max_range)
 
 
 @numba.njit(cache=True)

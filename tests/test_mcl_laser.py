@@ -134,11 +134,11 @@ def test_fused_range_table_path_equals_the_two_pass_path():
     assert np.all(np.isfinite(fused))
 
 
-def test_lazily_filled_table_equals_the_full_table_bit_for_bit():
-    # The scan table is filled on demand; the entries it computes are those of the full table
-    # (same formula), so the likelihoods equal an interpolation of beam_log_density_table, to
-    # the bit, whatever the order in which pose sets read it (the filter weighs augmented MCL's
-    # candidates and its particles with one scan).
+def test_scan_likelihood_is_the_bilinear_interpolation_of_the_sensor_table_bit_for_bit():
+    # The sensor table's rows are computed on demand by the density's formula, so they equal
+    # beam_log_density_table at the grid readings to the bit; a scan's likelihood is those rows
+    # interpolated in z, then in z*, whatever the order in which pose sets read them (the
+    # filter weighs the recovery's candidates and its particles with one scan).
     from filters.mcl import beam_model
     from filters.raycast import RangeTable
 
@@ -147,9 +147,24 @@ def test_lazily_filled_table_equals_the_full_table_bit_for_bit():
     rng = np.random.default_rng(5)
     angles = np.linspace(-math.pi, math.pi, 41)
     z = rng.uniform(0.0, 8.0, angles.size)
-    z[3] = 8.0
-    params, quantum = PARAMS[0], 0.02
-    full, inv_spacing = beam_model.beam_log_density_table(z, params, quantum)
+    z[3], z[4], z[5] = 8.0, 9.5, 2.0  # maximum, beyond it (clipped), exactly on a grid reading
+    # parameters no other test uses, so that the shared table starts empty
+    params, quantum = BeamModelParams(0.7, 0.1, 0.05, 0.15, 0.2, 0.1, 8.0, 0.05), 0.02
+    sensor = beam_model.sensor_model_table(params, quantum)
+    assert sensor.rows_computed == 0
+    grid_readings = np.linspace(0.0, 8.0, sensor.z_exp.size)
+    full, inv_spacing = beam_model.beam_log_density_table(grid_readings, params, quantum)
+    last = full.shape[1] - 1
+
+    def row(reading):
+        f = min(max(reading, 0.0), 8.0) * inv_spacing
+        i = int(f)
+        if i >= last or f == i:
+            return full[min(i, last)]
+        s = f - i
+        return full[i] * (1.0 - s) + full[i + 1] * s
+
+    rows = [row(reading) for reading in z]
 
     def reference(poses):
         ranges = table.ranges(poses, angles)
@@ -159,12 +174,12 @@ def test_lazily_filled_table_equals_the_full_table_bit_for_bit():
             for b in range(angles.size):
                 f = ranges[n, b] * inv_spacing
                 if not f > 0.0:
-                    acc += full[b, 0]
-                elif int(f) >= full.shape[1] - 1:
-                    acc += full[b, -1]
+                    acc += rows[b][0]
+                elif int(f) >= last:
+                    acc += rows[b][-1]
                 else:
                     k, t = int(f), f - int(f)
-                    acc += full[b, k] * (1.0 - t) + full[b, k + 1] * t
+                    acc += rows[b][k] * (1.0 - t) + rows[b][k + 1] * t
             out[n] = 0.4 * acc
         return out
 
@@ -174,7 +189,25 @@ def test_lazily_filled_table_equals_the_full_table_bit_for_bit():
     for poses in (few, many, few):
         got = beam_log_likelihoods(table, poses, z, angles, params, 0.4, quantum=quantum)
         np.testing.assert_array_equal(got, reference(poses))
-    lazy = beam_model.scan_log_table(z, params, quantum).table
-    computed = ~np.isnan(lazy)
-    assert 0 < computed.sum() < lazy.size
-    np.testing.assert_array_equal(lazy[computed], full[computed])
+    # two rows per reading at most; one for readings on the grid and at or beyond the maximum
+    assert 0 < sensor.rows_computed <= 2 * angles.size - 3
+    np.testing.assert_array_equal(sensor.log_density[sensor.ready], full[sensor.ready])
+
+
+@pytest.mark.parametrize("params", PARAMS[:3])
+def test_scan_rows_follow_the_density_within_the_interpolation_bound(params):
+    # Off the grid readings the rows interpolate log p in z: within h²/(3σ²) of the density's
+    # own values (beam_log_density_table at the readings themselves), except within one grid
+    # step of the jumps at z = z* and at the edge of the maximum-range bin.
+    from filters.mcl import beam_model
+
+    quantum = 0.02
+    rng = np.random.default_rng(7)
+    z = rng.uniform(0.0, params.max_range - params.max_range_bin - quantum, 300)
+    exact, _ = beam_model.beam_log_density_table(z, params, quantum)
+    rows = beam_model.sensor_model_table(params, quantum).scan_rows(z)
+    z_exp = np.linspace(0.0, params.max_range, exact.shape[1])
+    away = np.abs(z_exp[None, :] - z[:, None]) > quantum
+    error = np.abs(rows - exact)[away]
+    assert error.max() <= quantum**2 / (3 * params.sigma_hit**2)
+    assert np.median(error) < 1e-5

@@ -22,16 +22,15 @@ independent (the same unmapped person, the same pose error affect neighbours), a
 (``laser_effective_beams``) tempers the over-confidence of the plain product; τ = 1 is the
 textbook product. No ``p += p³`` heuristics.
 
-Fast path. For a scan, log p(z_b | z*) depends on the particle only through z*; so the filter
-first tabulates, per beam, log p on a grid of z* (spacing ``range_quantum``, ~400 entries at
-8 m, exact at the grid points) — lazily, each entry the first time a particle reads it
-(:class:`ScanLogTable`), so a concentrated belief pays for a few entries per beam —, then one
-compiled loop over the particles finds each
-particle's cell in the ray-cast :class:`~filters.raycast.RangeTable` once
+Fast path. log p(z | z*) is tabulated once per set of parameters on a square (z, z*) grid of
+spacing ``range_quantum`` (:class:`SensorModelTable`, ~400 × 400 at 8 m, exact at the grid
+points, each reading row computed the first time a scan needs it). A scan turns into one row per
+beam over z* (interpolated in z between grid readings), and one compiled loop over the
+particles finds each particle's cell in the ray-cast :class:`~filters.raycast.RangeTable` once
 (``raycast.lookup_cell``), and for each beam decodes the expected range
-(``raycast.lookup_range_in_cell``), reads the log table with linear interpolation and sums — no
-(N, B) intermediate and no transcendental function per particle and beam. Any other
-:class:`ExpectedRanges` backend goes through two passes per chunk of particles (fill the
+(``raycast.range_in_row``), reads the beam's row with linear interpolation in z* and sums — no
+(N, B) intermediate and, once the table's rows exist, no transcendental function at all. Any
+other :class:`ExpectedRanges` backend goes through two passes per chunk of particles (fill the
 chunk's (n, B) expected ranges, then interpolate and sum).
 """
 
@@ -45,10 +44,21 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from filters.raycast import RangeTable, lookup_cell, lookup_range_in_cell
+from filters.raycast import RANGE_LEVELS, RangeTable, lookup_cell, range_in_row
 
 CHUNK_PARTICLES = 2048
 """Particles per pass of the two compiled loops (2048 × 60 float64 = 1 MB, cache-sized)."""
+
+TOUCH_BLOCK = 16
+"""Particles whose range-table rows the fused kernel touches (one read per cache line) before it
+reads any of them beam by beam: the touches are independent loads that the processor overlaps,
+where the beam loop would wait for one row at a time. Pays when the particles are spread over
+the map (a 20,000-candidate global start: about a quarter less time, with :data:`SORT_MIN_PARTICLES`)."""
+
+SORT_MIN_PARTICLES = 4096
+"""Pose sets at least this large are weighed in the order of their range-table rows (then put
+back): the 77 MiB office table is read front to back instead of at random (about a fifth less
+time for the global start's 20,000 candidates). Smaller sets are not worth the sort."""
 
 MIN_EXPECTED_RANGE = 1e-3
 """Expected ranges below this (m) are treated as this, so that p_short's normaliser exists."""
@@ -112,7 +122,7 @@ def beam_range_finder_model(z: ArrayLike, z_expected: ArrayLike, params: BeamMod
     return out.reshape(zb.shape)
 
 
-# ---------------------------------------------------------------------- per-scan table
+# ---------------------------------------------------------------------- the (z, z*) table
 @lru_cache(maxsize=32)
 def _expected_grid(params: BeamModelParams, quantum: float) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                                                      NDArray[np.float64], float]:
@@ -132,7 +142,7 @@ def _expected_grid(params: BeamModelParams, quantum: float) -> tuple[NDArray[np.
 
 @numba.njit(cache=True, inline="always")
 def _beam_constants(z, lam, z_max, z_rand, max_range, bin_width):
-    """Per beam: the clipped reading z, the part of p that does not depend on z* (p_max and
+    """Per reading: the clipped reading z, the part of p that does not depend on z* (p_max and
     p_rand, weighted) and e^{−λz}, the reading's factor of p_short."""
     zb = min(max(z, 0.0), max_range)
     constant = z_rand / max_range + (z_max / bin_width if zb >= max_range - bin_width else 0.0)
@@ -160,16 +170,12 @@ def _fill_log_table(z, z_exp, hit_norm, short_norm, sigma, lam, z_max, z_rand, m
             table[b, k] = _log_entry(zb, constant, short_shape, z_exp[k], hit_norm[k], short_norm[k], inv_sigma)
 
 
-@numba.njit(cache=True)
-def _fill_beam_constants(z, lam, z_max, z_rand, max_range, bin_width, beams):
-    for b in range(z.shape[0]):
-        beams[b, 0], beams[b, 1], beams[b, 2] = _beam_constants(z[b], lam, z_max, z_rand, max_range, bin_width)
-
-
 def beam_log_density_table(
     z: NDArray[np.float64], params: BeamModelParams, quantum: float
 ) -> tuple[NDArray[np.float64], float]:
-    """(B, K) table of log p(z_b | z*_k) on the z* grid, and 1 / grid spacing."""
+    """(B, K) table of log p(z_b | z*_k) for the readings ``z`` on the z* grid, and 1 / grid
+    spacing — the density's formula, evaluated in full (the reference the fast path is tested
+    against)."""
     z_exp, hit_norm, short_norm, inv_spacing = _expected_grid(params, float(quantum))
     table = np.empty((z.shape[0], z_exp.shape[0]))
     _fill_log_table(
@@ -179,42 +185,101 @@ def beam_log_density_table(
     return table, inv_spacing
 
 
-class ScanLogTable(NamedTuple):
-    """The table of :func:`beam_log_density_table` for one scan, filled *lazily*: an entry is
-    computed (by the same formula, so to the same bits) the first time a particle's expected
-    range reads it, and NaN until then. A tracked robot's particles read a few entries per beam
-    out of ~400, so most of the exp/log work of a full table is never done. ``beams`` (B, 3)
-    holds each beam's :func:`_beam_constants`."""
+@numba.njit(cache=True)
+def _scan_rows(z, log_density, ready, z_grid, z_exp, hit_norm, short_norm, sigma, lam, z_max, z_rand, max_range,
+               bin_width, inv_spacing, rows):
+    """``rows[b]`` = log p(z_b | z*) on the z* grid, interpolated linearly between the two grid
+    readings either side of z_b; the sensor table's rows are computed the first time a reading
+    needs them (``ready``)."""
+    last = z_grid.shape[0] - 1
+    inv_sigma = 1.0 / sigma
+    for b in range(z.shape[0]):
+        i, s = _grid_position(min(max(z[b], 0.0), max_range) * inv_spacing, last)
+        if s == 0.0:
+            s = -1.0  # exactly on a grid reading: its row alone (no 0 · −inf)
+        for j in range(i, i + (1 if s < 0.0 else 2)):
+            if not ready[j]:
+                zj, constant, short_shape = _beam_constants(z_grid[j], lam, z_max, z_rand, max_range, bin_width)
+                for k in range(z_exp.shape[0]):
+                    log_density[j, k] = _log_entry(zj, constant, short_shape, z_exp[k], hit_norm[k], short_norm[k],
+                                                   inv_sigma)
+                ready[j] = True
+        if s < 0.0:
+            rows[b, :] = log_density[i, :]
+        else:
+            for k in range(z_exp.shape[0]):
+                rows[b, k] = log_density[i, k] * (1.0 - s) + log_density[i + 1, k] * s
 
-    table: NDArray[np.float64]
-    beams: NDArray[np.float64]
-    z_exp: NDArray[np.float64]
-    hit_norm: NDArray[np.float64]
-    short_norm: NDArray[np.float64]
-    inv_sigma: float
-    inv_spacing: float
+
+class SensorModelTable:
+    """log p(z_i | z*_k) of one set of :class:`BeamModelParams` on a square grid: readings z_i and
+    expected ranges z*_k both every ``quantum`` metres over [0, max_range] (K × K, K ≈ 400 at
+    8 m and 2 cm: 1.3 MB).
+
+    A row (one grid reading against every z*) is computed by the density's formula the first
+    time a scan has a reading next to it, and kept: readings recur from scan to scan, so after
+    the first scans weighing a scan costs no exp and no log at all, however spread the belief
+    is. (A per-scan table filled entry by entry, the previous design, paid ~25 ns per entry read
+    for the first time — about 0.2 ms per scan while the belief was spread over the office.)
+    Rows are allocated up front and written on first use, so a long-range laser's table (30 m:
+    12 MB) only occupies the rows its readings touch.
+
+    :meth:`scan_rows` turns one scan's readings into per-beam rows over z*, interpolating
+    linearly in z between the two grid readings around each; the likelihood kernels then
+    interpolate those rows linearly in z*. The scan's log-likelihood is thus the bilinear
+    interpolation of log p on the grid: exact at the grid points, and within h²/(3σ²) of the
+    density (h = ``quantum``, σ = ``sigma_hit``: 3e-3 nats per beam at 2 cm and 0.2 m; tested)
+    more than one grid step away from its two jumps — at z = z*, where p_short ends, and at the
+    maximum-range bin's edge — which the interpolation spreads over that step, as the
+    interpolation in z* alone did before.
+    """
+
+    def __init__(self, params: BeamModelParams, quantum: float) -> None:
+        self.params = params
+        self.quantum = float(quantum)
+        self.z_exp, self.hit_norm, self.short_norm, self.inv_spacing = _expected_grid(params, self.quantum)
+        size = self.z_exp.shape[0]
+        self.z_grid = np.linspace(0.0, params.max_range, size)
+        self.log_density = np.empty((size, size))
+        self.ready = np.zeros(size, dtype=np.bool_)
+
+    @property
+    def rows_computed(self) -> int:
+        """How many of the K reading rows have been computed so far."""
+        return int(np.count_nonzero(self.ready))
+
+    def scan_rows(self, z: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(B, K) rows log p(z_b | z*_k) for the scan's readings ``z`` (see the class docstring)."""
+        p = self.params
+        z = np.ascontiguousarray(z, dtype=np.float64)
+        rows = np.empty((z.shape[0], self.z_exp.shape[0]))
+        _scan_rows(z, self.log_density, self.ready, self.z_grid, self.z_exp, self.hit_norm, self.short_norm,
+                   p.sigma_hit, p.lambda_short, p.z_max, p.z_rand, p.max_range, p.max_range_bin, self.inv_spacing,
+                   rows)
+        return rows
 
 
-_LAST_SCAN: list[tuple[tuple, ScanLogTable]] = []
+@lru_cache(maxsize=32)
+def sensor_model_table(params: BeamModelParams, quantum: float) -> SensorModelTable:
+    """The :class:`SensorModelTable` of these parameters, shared by every filter that uses them."""
+    return SensorModelTable(params, quantum)
 
 
-def scan_log_table(z: NDArray[np.float64], params: BeamModelParams, quantum: float) -> ScanLogTable:
-    """The lazily filled table of one scan's beams ``z``. The last scan's is kept: the filter
-    may weigh several pose sets with one scan (its particles and augmented MCL's candidates),
-    and they share the entries already computed."""
+_LAST_SCAN: list[tuple[tuple, NDArray[np.float64]]] = []
+
+
+def scan_log_rows(z: NDArray[np.float64], params: BeamModelParams, quantum: float) -> NDArray[np.float64]:
+    """One scan's (B, K) rows (:meth:`SensorModelTable.scan_rows`). The last scan's are kept:
+    the filter may weigh several pose sets with one scan (its particles and the recovery's
+    candidates)."""
     z = np.ascontiguousarray(z, dtype=np.float64)
     key = (params, float(quantum), z.tobytes())
     if _LAST_SCAN and _LAST_SCAN[0][0] == key:
         return _LAST_SCAN[0][1]
-    z_exp, hit_norm, short_norm, inv_spacing = _expected_grid(params, float(quantum))
-    beams = np.empty((z.shape[0], 3))
-    _fill_beam_constants(
-        z, params.lambda_short, params.z_max, params.z_rand, params.max_range, params.max_range_bin, beams
-    )
-    table = np.full((z.shape[0], z_exp.shape[0]), np.nan)
-    scan = ScanLogTable(table, beams, z_exp, hit_norm, short_norm, 1.0 / params.sigma_hit, inv_spacing)
-    _LAST_SCAN[:] = [(key, scan)]
-    return scan
+    rows = sensor_model_table(params, float(quantum)).scan_rows(z)
+    rows.flags.writeable = False
+    _LAST_SCAN[:] = [(key, rows)]
+    return rows
 
 
 # ---------------------------------------------------------------------- scan likelihood
@@ -231,65 +296,83 @@ def _grid_position(f, last):
     return k, f - k
 
 
-# The kernels below read the lazily filled table inline — a helper taking the arrays would
-# cost more per call than the lookup itself. Each entry they need is first computed if it is
-# still NaN (a computed entry is finite or −inf), then read:
-#
-#     for j in range(k, k + (1 if t < 0 else 2)):
-#         if isnan(log_table[b, j]): log_table[b, j] = _log_entry(beam b's constants, grid point j)
-#     value = log_table[b, k] if t < 0 else log_table[b, k]·(1 − t) + log_table[b, k + 1]·t
+@numba.njit(cache=True, inline="always")
+def _read_row(rows, b, f, last):
+    """log p of beam ``b`` at fractional z* index ``f``: its row interpolated linearly
+    (unsigned indices spare numba's negative-index test on every read)."""
+    k, t = _grid_position(f, last)
+    if t < 0.0:
+        return rows[b, np.uint64(k)]
+    return rows[b, np.uint64(k)] * (1.0 - t) + rows[b, np.uint64(k + 1)] * t
 
 
 @numba.njit(cache=True)
-def _beam_scan_from_expected(expected, log_table, beams, z_exp, hit_norm, short_norm, inv_sigma, inv_spacing,
-                             tempering, out):
-    last = log_table.shape[1] - 1
+def _beam_scan_from_expected(expected, rows, inv_spacing, tempering, out):
+    last = rows.shape[1] - 1
     for n in range(expected.shape[0]):
         acc = 0.0
         for b in range(expected.shape[1]):
-            k, t = _grid_position(expected[n, b] * inv_spacing, last)
-            for j in range(k, k + (1 if t < 0.0 else 2)):
-                if math.isnan(log_table[b, j]):
-                    log_table[b, j] = _log_entry(beams[b, 0], beams[b, 1], beams[b, 2], z_exp[j], hit_norm[j],
-                                                 short_norm[j], inv_sigma)
-            acc += log_table[b, k] if t < 0.0 else log_table[b, k] * (1.0 - t) + log_table[b, k + 1] * t
+            acc += _read_row(rows, np.uint64(b), expected[n, b] * inv_spacing, last)
         out[n] = tempering * acc
 
 
 @numba.njit(cache=True)
 def _beam_scan_fused(table, cell_index, inv_direction, origin_x, origin_y, resolution, max_range,
-                     poses, beam_angles, log_table, beams, z_exp, hit_norm, short_norm, inv_sigma, inv_spacing,
-                     tempering, out):
+                     poses, beam_angles, rows, inv_spacing, tempering, out):
     """τ·Σ_b log p(z_b | z*_b) per particle, the expected ranges read from the range table on
     the fly (one cell lookup per particle). A blocked or off-map particle, or a non-finite
-    heading, sees every expected range as 0, as :meth:`RangeTable.ranges` reports it."""
+    heading, sees every expected range as 0, as :meth:`RangeTable.ranges` reports it.
+
+    Particles go through in blocks of :data:`TOUCH_BLOCK`: first their cells are looked up and
+    their rows touched, then their beams are read. Returns the sum of the touched codes, which
+    means nothing: it is returned so that the compiler keeps the touches."""
     n_beams = beam_angles.shape[0]
-    last = log_table.shape[1] - 1
-    bins_per_radian = table.shape[1] / (2.0 * math.pi)
+    n_headings = table.shape[1]
+    last = rows.shape[1] - 1
+    bins_per_radian = n_headings / (2.0 * math.pi)
     beam_bins = beam_angles * bins_per_radian
+    quantum = max_range / RANGE_LEVELS
     at_zero = 0.0
     for b in range(n_beams):
-        if math.isnan(log_table[b, 0]):
-            log_table[b, 0] = _log_entry(beams[b, 0], beams[b, 1], beams[b, 2], z_exp[0], hit_norm[0], short_norm[0],
-                                         inv_sigma)
-        at_zero += log_table[b, 0]
-    for n in range(poses.shape[0]):
-        index, offset_x, offset_y = lookup_cell(cell_index, origin_x, origin_y, resolution, poses[n, 0], poses[n, 1])
-        theta = poses[n, 2]
-        if index < 0 or not math.isfinite(theta):
-            out[n] = tempering * at_zero
-            continue
-        base = theta * bins_per_radian + 0.5
-        acc = 0.0
-        for b in range(n_beams):
-            r = lookup_range_in_cell(table, inv_direction, max_range, index, offset_x, offset_y, base + beam_bins[b])
-            k, t = _grid_position(r * inv_spacing, last)
-            for j in range(k, k + (1 if t < 0.0 else 2)):
-                if math.isnan(log_table[b, j]):
-                    log_table[b, j] = _log_entry(beams[b, 0], beams[b, 1], beams[b, 2], z_exp[j], hit_norm[j],
-                                                 short_norm[j], inv_sigma)
-            acc += log_table[b, k] if t < 0.0 else log_table[b, k] * (1.0 - t) + log_table[b, k + 1] * t
-        out[n] = tempering * acc
+        at_zero += rows[b, 0]
+    cells = np.empty(TOUCH_BLOCK, dtype=np.int64)
+    offsets = np.empty((TOUCH_BLOCK, 2))
+    touched = 0
+    for start in range(0, poses.shape[0], TOUCH_BLOCK):
+        stop = min(start + TOUCH_BLOCK, poses.shape[0])
+        for n in range(start, stop):
+            index, offset_x, offset_y = lookup_cell(cell_index, origin_x, origin_y, resolution, poses[n, 0],
+                                                    poses[n, 1])
+            cells[n - start], offsets[n - start, 0], offsets[n - start, 1] = index, offset_x, offset_y
+            if index >= 0:
+                for k in range(0, n_headings, 32):  # 32 uint16 codes: one 64-byte cache line
+                    touched += table[np.uint64(index), np.uint64(k)]
+        for n in range(start, stop):
+            index, offset_x, offset_y = cells[n - start], offsets[n - start, 0], offsets[n - start, 1]
+            theta = poses[n, 2]
+            if index < 0 or not math.isfinite(theta):
+                out[n] = tempering * at_zero
+                continue
+            codes = table[np.uint64(index)]
+            base = theta * bins_per_radian + 0.5
+            acc = 0.0
+            for b in range(n_beams):
+                ub = np.uint64(b)
+                r = range_in_row(codes, inv_direction, quantum, max_range, offset_x, offset_y, base + beam_bins[ub])
+                acc += _read_row(rows, ub, r * inv_spacing, last)
+            out[n] = tempering * acc
+    return touched
+
+
+def _table_order(table: RangeTable, poses: NDArray[np.float64]) -> NDArray[np.intp]:
+    """The order of ``poses`` by their cell's row in ``table`` (blocked and off-map poses first)."""
+    col = np.floor((poses[:, 0] - table.origin[0]) / table.resolution)
+    row = np.floor((poses[:, 1] - table.origin[1]) / table.resolution)
+    height, width = table.cell_index.shape
+    inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
+    rows = np.where(inside, row, 0).astype(np.intp)
+    cols = np.where(inside, col, 0).astype(np.intp)
+    return np.argsort(np.where(inside, table.cell_index[rows, cols], -1), kind="stable")
 
 
 def laser_poses(poses: NDArray[np.float64], laser_pose: tuple[float, float, float]) -> NDArray[np.float64]:
@@ -321,8 +404,8 @@ def beam_log_likelihoods(
     (tests use analytic ones), whose particles go through in chunks of :data:`CHUNK_PARTICLES`,
     so the expected ranges of a chunk stay in cache between the two compiled passes.
     """
-    scan = scan_log_table(z, params, quantum)
-    lazy = (scan.table, scan.beams, scan.z_exp, scan.hit_norm, scan.short_norm, scan.inv_sigma, scan.inv_spacing)
+    rows = scan_log_rows(z, params, quantum)
+    inv_spacing = sensor_model_table(params, float(quantum)).inv_spacing
     angles = np.ascontiguousarray(beam_angles, dtype=np.float64)
     p = np.ascontiguousarray(laser_poses(np.asarray(poses, dtype=np.float64), laser_pose))
     n = p.shape[0]
@@ -331,11 +414,17 @@ def beam_log_likelihoods(
     # ``range_table``, and gets the fused pass too.
     table = expected if isinstance(expected, RangeTable) else getattr(expected, "range_table", None)
     if isinstance(table, RangeTable):
-        _beam_scan_fused(*table.kernel_args(), p, angles, *lazy, float(tempering), out)
+        if n < SORT_MIN_PARTICLES:
+            _beam_scan_fused(*table.kernel_args(), p, angles, rows, inv_spacing, float(tempering), out)
+            return out
+        order = _table_order(table, p)
+        in_order = np.empty(n)
+        _beam_scan_fused(*table.kernel_args(), p[order], angles, rows, inv_spacing, float(tempering), in_order)
+        out[order] = in_order
         return out
     buffer = np.empty((min(n, CHUNK_PARTICLES), angles.shape[0]))
     for start in range(0, n, CHUNK_PARTICLES):
         stop = min(start + CHUNK_PARTICLES, n)
         ranges = expected.ranges(p[start:stop], angles, out=buffer[: stop - start])
-        _beam_scan_from_expected(ranges, *lazy, float(tempering), out[start:stop])
+        _beam_scan_from_expected(ranges, rows, inv_spacing, float(tempering), out[start:stop])
     return out

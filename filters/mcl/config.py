@@ -67,10 +67,11 @@ class MCLConfig:
         covers 40° of the scan with readings the beam model can only call "short", which end up
         favouring whichever pose has a wall where the person stands (on the office's kidnapping
         test, the half-turned twin of a robot waiting in a doorway);
-        ``range_quantum``: spacing (m) of the per-scan table of log p(z | z*) over z*, linearly
-        interpolated; ``likelihood_field_max_distance``: distances to obstacles are capped here
-        (m); ``laser_pose``: the laser's (x, y, θ) in the robot frame; ``range_table_headings``:
-        heading bins of the expected-range table.
+        ``range_quantum``: spacing (m) of the table of log p(z | z*) over readings z and
+        expected ranges z*, interpolated bilinearly
+        (:class:`~filters.mcl.beam_model.SensorModelTable`); ``likelihood_field_max_distance``:
+        distances to obstacles are capped here (m); ``laser_pose``: the laser's (x, y, θ) in the
+        robot frame; ``range_table_headings``: heading bins of the expected-range table.
     Cameras
         ``detection_epsilon``: weight of the uniform part mixed into the positive-detection
         likelihood; ``detection_sigma_floor`` (m): the positive update uses
