@@ -15,6 +15,15 @@ from numpy.typing import ArrayLike, NDArray
 _TWO_PI = 2.0 * math.pi
 
 
+def all_finite(values: NDArray[np.float64]) -> bool:
+    """Whether every entry of a float array is finite — for the handful of numbers (a pose, a
+    pixel, a few people) that the simulator and the filter check on every tick: a Python loop
+    over ``tolist()`` costs a tenth of ``np.isfinite(a).all()`` at that size."""
+    if values.size > 16:
+        return bool(np.isfinite(values).all())
+    return all(map(math.isfinite, values.ravel().tolist()))
+
+
 def wrap_angle(angle: ArrayLike) -> NDArray[np.float64] | float:
     """Wrap angles to (-pi, pi]; scalars stay scalars."""
     if isinstance(angle, (float, int)):

@@ -1,4 +1,4 @@
-"""Low-variance resampling (property tests), KLD-sampling's adaptive size, augmented-MCL recovery."""
+"""Low-variance resampling (property tests), KLD-sampling's adaptive size, augmented MCL, adaptive tempering."""
 
 import math
 
@@ -168,3 +168,43 @@ def test_scan_recovery_search_keeps_its_pool_between_scans_and_drops_it_when_idl
     for _ in range(POOL_IDLE_UPDATES + 60):
         mcl.update_laser(_scan(grid, kidnapped))
     assert mcl._pool.shape == (0, 3)
+
+
+def _ess(log_weights):
+    w = np.exp(log_weights - log_weights.max())
+    return w.sum() ** 2 / np.dot(w, w)
+
+
+@pytest.mark.parametrize("n, prior_sd, target_fraction", [(400, 0.0, 0.5), (400, 0.5, 0.1), (20_000, 2.0, 0.02)])
+def test_adaptive_tempering_finds_the_largest_scale_that_keeps_the_target_ess(n, prior_sd, target_fraction):
+    from filters.mcl.particles import adaptive_tempering
+
+    rng = np.random.default_rng(11)
+    prior = rng.normal(0.0, prior_sd, n)
+    loglik = rng.normal(0.0, 60.0, n)
+    target = target_fraction * n
+    scale = adaptive_tempering(prior, loglik, target)
+    low, high = 0.0, 1.0  # reference: bisection to the last bit
+    for _ in range(80):
+        mid = 0.5 * (low + high)
+        low, high = (mid, high) if _ess(prior + mid * loglik) >= target else (low, mid)
+    assert 0.0 < scale < 1.0
+    assert _ess(prior + scale * loglik) >= target * (1 - 1e-12)  # from the feasible side
+    assert scale == pytest.approx(low, abs=1e-8)
+
+
+def test_adaptive_tempering_ends_of_the_range():
+    from filters.mcl.particles import adaptive_tempering
+
+    rng = np.random.default_rng(12)
+    flat = np.zeros(400)
+    gentle = rng.normal(0.0, 0.01, 400)
+    assert adaptive_tempering(flat, gentle, 200.0) == 1.0  # the full likelihood keeps N_eff
+    degenerate = np.full(400, -1e3)
+    degenerate[0] = 0.0  # one particle holds the belief: no scale reaches 200
+    assert adaptive_tempering(degenerate, rng.normal(0.0, 50.0, 400), 200.0) == 0.0
+    assert adaptive_tempering(flat, rng.normal(0.0, 50.0, 400), 0.0) == 1.0  # disabled
+    with_nan = rng.normal(0.0, 50.0, 400)
+    with_nan[:5] = np.nan  # non-finite entries take no part
+    scale = adaptive_tempering(flat, with_nan, 100.0)
+    assert _ess(scale * with_nan[5:]) >= 100.0 * (1 - 1e-12)

@@ -29,6 +29,7 @@ from coopmcl_env.world import appearance as look
 from coopmcl_env.world import render_camera as kernels
 from coopmcl_env.world.visibility import visible_floor_mask
 from filters.camera_model import TsaiCamera, TsaiIntrinsics
+from filters.geometry import all_finite
 from filters.maps import OccupancyGrid
 from filters.messages import CameraFrame
 
@@ -519,7 +520,7 @@ class SimCamera:
         if robot_pose is None:
             return self._absent_robot
         pose = np.asarray(robot_pose, dtype=np.float64)
-        if pose.shape != (3,) or not np.isfinite(pose).all():
+        if pose.shape != (3,) or not all_finite(pose):
             raise ValueError(f"camera {self.spec.id!r}: robot_pose must be finite (x, y, theta), got {pose!r}")
         vector = self._robot_template.copy()
         vector[1:4] = pose
@@ -565,7 +566,7 @@ def people_geometry(
     people[:, :2] = xy
     people[:, 2] = people_radius  # one shared value or one per person
     people[:, 3] = people_height
-    if not np.isfinite(people).all() or (people[:, 2:] <= 0).any():
+    if not all_finite(people) or (people[:, 2:] <= 0).any():
         raise ValueError(f"{where}: people positions must be finite, radii and heights > 0")
     return people
 

@@ -28,6 +28,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from filters.geometry import all_finite
 from filters.maps import OccupancyGrid
 from filters.messages import LaserScan
 from filters.raycast import cast_ray_one
@@ -274,7 +275,7 @@ class LaserSimulator:
     @staticmethod
     def _check_pose(pose: ArrayLike) -> tuple[float, float, float]:
         p = np.asarray(pose, dtype=np.float64)
-        if p.shape != (3,) or not np.isfinite(p).all():
+        if p.shape != (3,) or not all_finite(p):
             raise ValueError(f"pose must be a finite (x, y, theta), got {pose!r}")
         return float(p[0]), float(p[1]), float(p[2])
 
@@ -290,6 +291,6 @@ class LaserSimulator:
             raise ValueError(
                 f"people_xy must have shape (P, 2) and people_radius shape (P,), got {xy.shape} and {radius.shape}"
             )
-        if not (np.isfinite(xy).all() and np.isfinite(radius).all() and (radius > 0).all()):
+        if not (all_finite(xy) and all_finite(radius) and (radius > 0).all()):
             raise ValueError("people_xy must be finite and people_radius finite and positive")
         return xy, radius

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from filters.geometry import odometry_to_rot_trans_rot, wrap_angle
+from filters.geometry import all_finite, odometry_to_rot_trans_rot, wrap_angle
 from filters.messages import OdometryIncrement
 
 __all__ = ["OdometryConfig", "OdometrySimulator", "increment_variances", "perturb"]
@@ -187,7 +187,7 @@ class OdometrySimulator:
 
 def _finite_pose(pose: ArrayLike, name: str) -> NDArray[np.float64]:
     p = np.array(pose, dtype=np.float64)
-    if p.shape != (3,) or not np.isfinite(p).all():
+    if p.shape != (3,) or not all_finite(p):
         raise ValueError(f"{name} must be a finite (x, y, theta), got {pose!r}")
     return p
 

@@ -32,6 +32,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from filters.geometry import all_finite
 from filters.maps import OccupancyGrid
 
 __all__ = ["MARKER_BGR", "MODES", "PALETTE_BGR", "People", "PersonSpec", "is_marker_like"]
@@ -371,7 +372,7 @@ class People:
             rx, ry, reach = 0.0, 0.0, -1.0
         else:
             rxy = np.asarray(robot_xy, dtype=np.float64)
-            if rxy.ndim != 1 or rxy.shape[0] not in (2, 3) or not np.isfinite(rxy).all():
+            if rxy.ndim != 1 or rxy.shape[0] not in (2, 3) or not all_finite(rxy):
                 raise ValueError(f"robot_xy must be a finite (x, y) or pose, got {robot_xy!r}")
             rx, ry, reach = float(rxy[0]), float(rxy[1]), float(robot_radius) + self.yield_margin
         _walk(

@@ -27,6 +27,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from filters.geometry import all_finite
 from filters.maps import OccupancyGrid
 
 __all__ = ["DiffDriveRobot", "RobotConfig", "StepResult"]
@@ -320,13 +321,13 @@ class DiffDriveRobot:
             pr = np.full(pxy.shape[0], float(pr))
         if pr.shape != (pxy.shape[0],):
             raise ValueError(f"people_radius must be a number or have shape ({pxy.shape[0]},), got {pr.shape}")
-        if not (np.isfinite(pxy).all() and np.isfinite(pr).all() and (pr >= 0).all()):
+        if not (all_finite(pxy) and all_finite(pr) and (pr >= 0).all()):
             raise ValueError("people_xy must be finite and people_radius finite and >= 0")
         return pxy, np.ascontiguousarray(pr)
 
 
 def _check_pose(pose: ArrayLike) -> tuple[float, float, float]:
     p = np.asarray(pose, dtype=np.float64)
-    if p.shape != (3,) or not np.isfinite(p).all():
+    if p.shape != (3,) or not all_finite(p):
         raise ValueError(f"pose must be a finite (x, y, theta), got {pose!r}")
     return float(p[0]), float(p[1]), float(p[2])

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from filters.geometry import compose, wrap_angle
+from filters.geometry import all_finite, compose, wrap_angle
 from filters.maps import OccupancyGrid
 from filters.mcl.beam_model import BeamModelParams, ExpectedRanges, beam_log_likelihoods
 from filters.mcl.camera_interface import CameraModel
@@ -140,6 +140,7 @@ class CoopMCL:
         self._rng: np.random.Generator | None = None
         self._poses = np.zeros((0, 3))
         self._logw = np.zeros(0)
+        self._weights_cache: tuple[NDArray[np.float64], NDArray[np.float64], float] | None = None
         self._log_w_slow = -math.inf
         self._log_w_fast = -math.inf
         self._pending_injection = 0.0
@@ -219,8 +220,19 @@ class CoopMCL:
 
     @property
     def weights(self) -> NDArray[np.float64]:
-        """(N,) normalised weights."""
-        return np.exp(self._logw)
+        """(N,) normalised weights (read-only)."""
+        return self._weights_and_ess()[0]
+
+    def _weights_and_ess(self) -> tuple[NDArray[np.float64], float]:
+        """The weights and N_eff of the current log-weights, computed once per weight state: the
+        env, the policies and the no-change updates read them several times a tick. Every change
+        of the weights assigns a new ``_logw`` array, which is what the cache is keyed on."""
+        cached = self._weights_cache
+        if cached is None or cached[0] is not self._logw:
+            w = np.exp(self._logw)
+            w.flags.writeable = False
+            cached = self._weights_cache = (self._logw, w, effective_sample_size(w) if w.size else 0.0)
+        return cached[1], cached[2]
 
     @property
     def n_particles(self) -> int:
@@ -233,7 +245,7 @@ class CoopMCL:
         before = np.asarray(odom.pose_before, dtype=np.float64)
         after = np.asarray(odom.pose, dtype=np.float64)
         for name, value in (("pose_before", before), ("pose", after)):
-            if value.shape != (3,) or not np.isfinite(value).all():
+            if value.shape != (3,) or not all_finite(value):
                 raise ValueError(f"OdometryIncrement.{name} must be a finite (x, y, theta), got {value!r}")
         for name in ("stamp_before", "stamp"):
             if not math.isfinite(float(getattr(odom, name))):
@@ -371,11 +383,11 @@ class CoopMCL:
         for name in ("angle_min", "angle_increment", "stamp"):
             if not math.isfinite(float(getattr(scan, name))):
                 raise ValueError(f"LaserScan.{name} must be finite, got {getattr(scan, name)!r}")
-        bad = np.flatnonzero(np.isnan(ranges))
-        if bad.size:
-            raise ValueError(f"LaserScan.ranges contains NaN at beam(s) {bad[:10].tolist()}")
-        bad = np.flatnonzero(ranges < 0)
-        if bad.size:
+        if not (ranges >= 0.0).all():  # one pass for the good scan; NaN fails the test too
+            bad = np.flatnonzero(np.isnan(ranges))
+            if bad.size:
+                raise ValueError(f"LaserScan.ranges contains NaN at beam(s) {bad[:10].tolist()}")
+            bad = np.flatnonzero(ranges < 0)
             raise ValueError(f"LaserScan.ranges contains negative ranges at beam(s) {bad[:10].tolist()}")
         return ranges, range_max
 
@@ -721,7 +733,7 @@ class CoopMCL:
         return self._pool, np.concatenate([pool_loglik[keep_old], fresh_loglik[keep_new]])
 
     def _no_change(self, injected: int = 0) -> UpdateResult:
-        return UpdateResult(0.0, effective_sample_size(self.weights), False, injected, False, self.n_particles, 0)
+        return UpdateResult(0.0, self._weights_and_ess()[1], False, injected, False, self.n_particles, 0)
 
     # ------------------------------------------------------------------ estimates
     def estimate(self, kind: str = "mean") -> PoseEstimate:
@@ -751,7 +763,7 @@ class CoopMCL:
         return belief_entropy(self._poses, self.weights, self.config.entropy_bin_xy, self.config.entropy_bin_theta)
 
     def effective_sample_size(self) -> float:
-        return effective_sample_size(self.weights)
+        return self._weights_and_ess()[1]
 
     def sample_error(self, reference_xy: ArrayLike) -> float:
         """The paper's error metric against a reference the caller brings (scoring only)."""

@@ -109,10 +109,14 @@ def weights_and_ess(log_weights: NDArray[np.float64]) -> tuple[NDArray[np.float6
 
 
 def adaptive_tempering(
-    log_weights: NDArray[np.float64], loglik: NDArray[np.float64], min_ess: float, iterations: int = 30
+    log_weights: NDArray[np.float64], loglik: NDArray[np.float64], min_ess: float, tolerance: float = 1e-9,
+    iterations: int = 60,
 ) -> float:
-    """The largest s in (0, 1] such that the weights ``w·L^s`` keep an effective sample size of at
-    least ``min_ess`` (1.0 when the full likelihood already does; bisection otherwise).
+    """The largest s in [0, 1] such that the weights ``w·L^s`` keep an effective sample size of at
+    least ``min_ess``: 1.0 when the full likelihood already does; otherwise the root of
+    log N_eff(s) = log min_ess, bracketed and found by the Illinois variant of regula falsi, to
+    ``tolerance`` in s (about eight N_eff evaluations, where bisection took thirty), from the
+    feasible side. 0.0 when even the weights alone are below ``min_ess``.
 
     Why: a likelihood far sharper than the particles' spacing picks a few lucky particles and
     erases every hypothesis between them (particle deprivation — 400 particles spread over an
@@ -126,20 +130,37 @@ def adaptive_tempering(
         return 1.0
     base = log_weights[finite]
     ll = loglik[finite] - loglik[finite].max()
+    log_target = math.log(min_ess)
 
-    def ess(scale: float) -> float:
+    def gap(scale: float) -> float:  # log N_eff(scale) − log min_ess, decreasing in scale
         lw = base + scale * ll
-        lw = lw - lw.max()
-        w = np.exp(lw)
-        return float(w.sum() ** 2 / (w * w).sum())
+        w = np.exp(lw - lw.max())
+        return 2.0 * math.log(w.sum()) - math.log(np.dot(w, w)) - log_target
 
-    if ess(1.0) >= min_ess:
+    high, gap_high = 1.0, gap(1.0)
+    if gap_high >= 0.0:
         return 1.0
-    low, high = 0.0, 1.0
+    low, gap_low = 0.0, gap(0.0)
+    if gap_low < 0.0:
+        return 0.0
+    kept = 0  # which end the last step moved (+1 low, −1 high): Illinois halves the other's gap
     for _ in range(iterations):
-        mid = 0.5 * (low + high)
-        if ess(mid) >= min_ess:
-            low = mid
+        if high - low <= tolerance:
+            break
+        mid = (low * gap_high - high * gap_low) / (gap_high - gap_low)
+        if not low < mid < high:
+            mid = 0.5 * (low + high)
+        gap_mid = gap(mid)
+        if gap_mid >= 0.0:
+            low, gap_low = mid, gap_mid
+            if kept == 1:
+                gap_high *= 0.5
+            kept = 1
         else:
-            high = mid
+            high, gap_high = mid, gap_mid
+            if kept == -1:
+                gap_low *= 0.5
+            kept = -1
+        if abs(gap_mid) < 1e-12:
+            break
     return low
