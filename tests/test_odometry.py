@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from coopmcl_env.world.odometry import OdometryConfig, OdometrySimulator, increment_variances, perturb
+from coopmcl_env.world.odometry import OdometryConfig, OdometrySimulator, increment_variances, perturb, perturb_one
 from filters.geometry import compose, odometry_to_rot_trans_rot, relative, wrap_angle
 from filters.messages import OdometryIncrement
 
@@ -217,3 +217,17 @@ def test_same_seed_same_odometry_bit_for_bit() -> None:
     np.testing.assert_array_equal(a, b)
     c = run_drift(range(5, 7), 300)
     assert not np.array_equal(a, c)
+
+
+@pytest.mark.parametrize("fold", [True, False])
+def test_scalar_perturbation_is_the_vectorised_one_bit_for_bit(fold: bool) -> None:
+    # The simulator's per-tick path (perturb_one) and the array path (perturb) must agree to the
+    # bit, draws included, so that either may serve a seeded rollout.
+    config = OdometryConfig(alpha1=0.05, alpha2=0.01, alpha3=0.03, alpha4=0.02, fold_reverse_rotations=fold)
+    cases = np.random.default_rng(2).uniform(-3.2, 3.2, (200, 3))
+    cases[:20, 1] = 0.0  # turns in place
+    cases[20:40, 0] = cases[20:40, 2] = 0.0  # straight runs
+    for k, (rot1, trans, rot2) in enumerate(cases):
+        one = perturb_one(float(rot1), float(trans), float(rot2), np.random.default_rng(k), config)
+        many = perturb(rot1, trans, rot2, np.random.default_rng(k), config)
+        assert one == tuple(float(v) for v in many)

@@ -120,6 +120,22 @@ def perturb(
     )
 
 
+def perturb_one(
+    rot1: float, trans: float, rot2: float, rng: np.random.Generator, config: OdometryConfig
+) -> tuple[float, float, float]:
+    """:func:`perturb` of one increment in Python floats: the same operations in the same order
+    and the same draw, so bit-identical (tested), without a dozen array calls per tick."""
+    m1, m2 = abs(rot1), abs(rot2)
+    if config.fold_reverse_rotations:
+        m1, m2 = min(m1, math.pi - m1), min(m2, math.pi - m2)
+    r1_sq, r2_sq, t_sq = m1 * m1, m2 * m2, trans * trans
+    var_rot1 = config.alpha1 * r1_sq + config.alpha2 * t_sq
+    var_trans = config.alpha3 * t_sq + config.alpha4 * (r1_sq + r2_sq)
+    var_rot2 = config.alpha1 * r2_sq + config.alpha2 * t_sq
+    z0, z1, z2 = rng.standard_normal(3).tolist()
+    return rot1 - math.sqrt(var_rot1) * z0, trans - math.sqrt(var_trans) * z1, rot2 - math.sqrt(var_rot2) * z2
+
+
 class OdometrySimulator:
     """Turns true motion into the odometry messages a robot's wheel encoders would report.
 
@@ -170,8 +186,7 @@ class OdometrySimulator:
         if stamp < self._stamp:
             raise ValueError(f"stamp {stamp} is earlier than the previous odometry stamp {self._stamp}")
         rot1, trans, rot2 = odometry_to_rot_trans_rot(before, after)
-        n_rot1, n_trans, n_rot2 = perturb(rot1, trans, rot2, rng, self.config)
-        n_rot1, n_trans, n_rot2 = float(n_rot1), float(n_trans), float(n_rot2)
+        n_rot1, n_trans, n_rot2 = perturb_one(float(rot1), float(trans), float(rot2), rng, self.config)
         x, y, theta = self._pose
         heading = theta + n_rot1
         pose_after = np.array(
