@@ -366,6 +366,9 @@ def test_frame_times_partition_ticks_without_drift() -> None:
     spec = CameraSpec("cam-t", (1.0, 1.0, 2.8), yaw=0.0, pitch=0.7, rate_hz=15.0, latency_s=0.12, phase_s=0.01)
     ticks = np.arange(0, 1001) * 0.1
     stamps = np.concatenate([spec.frame_times(t0, t1) for t0, t1 in itertools.pairwise(ticks)])
+    counts = [spec.frame_count(t0, t1) for t0, t1 in itertools.pairwise(ticks)]
+    assert counts == [spec.frame_times(t0, t1).size for t0, t1 in itertools.pairwise(ticks)]
+    assert set(counts) == {1, 2}  # 15 Hz on 10 Hz ticks
     expected = 0.01 + np.arange(0, 1500) / 15.0
     assert stamps.size == expected.size and np.allclose(stamps, expected, atol=1e-9)
     schedule = spec.capture_schedule(0.0, 0.2)

@@ -123,7 +123,8 @@ def test_fused_range_table_path_equals_the_two_pass_path():
             return table.ranges(poses, beam_angles, out=out)
 
     rng = np.random.default_rng(3)
-    poses = np.c_[rng.uniform(-0.5, 6.5, 3000), rng.uniform(-0.5, 4.5, 3000), rng.uniform(-7, 7, 3000)]
+    n = 6000  # above SORT_MIN_PARTICLES: weighed in table order, then put back
+    poses = np.c_[rng.uniform(-0.5, 6.5, n), rng.uniform(-0.5, 4.5, n), rng.uniform(-7, 7, n)]
     poses[0, 2] = np.nan
     angles = np.linspace(-math.pi / 2, math.pi / 2, 37)
     z = rng.uniform(0.0, 8.0, angles.size)
@@ -132,6 +133,8 @@ def test_fused_range_table_path_equals_the_two_pass_path():
     two_pass = beam_log_likelihoods(TwoPass(), poses, z, angles, PARAMS[0], 0.3)
     np.testing.assert_array_equal(fused, two_pass)
     assert np.all(np.isfinite(fused))
+    few = beam_log_likelihoods(table, poses[:100], z, angles, PARAMS[0], 0.3)  # in input order
+    np.testing.assert_array_equal(few, fused[:100])
 
 
 def test_scan_likelihood_is_the_bilinear_interpolation_of_the_sensor_table_bit_for_bit():

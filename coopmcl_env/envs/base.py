@@ -632,6 +632,7 @@ class CoopMCLEnv(gym.Env):
         self.cam_last_positive = np.full(n, -math.inf)
         self.entropy = self.entropy_max
         self.estimate_mean = np.zeros(3)
+        self._pose_errors: tuple[float, float] | None = None
         self.estimate_cov = np.eye(3)
         self.ess = 0.0
         self.weights = np.zeros(0)
@@ -754,6 +755,7 @@ class CoopMCLEnv(gym.Env):
         self.weights = w
         summary = belief_summary(f.poses, w, f.config.entropy_bin_xy, f.config.entropy_bin_theta)
         self.estimate_mean, self.estimate_cov = summary.mean, summary.cov
+        self._pose_errors = None
         self.entropy, self.ess = summary.entropy, summary.ess
 
     # ------------------------------------------------------------------ the robot's side
@@ -799,9 +801,11 @@ class CoopMCLEnv(gym.Env):
     # ------------------------------------------------------------------ scoring (truth)
     def pose_errors(self) -> tuple[float, float]:
         """(position error m, heading error rad) of the estimate against the truth."""
-        true = self.world.true_pose
-        err = float(math.hypot(self.estimate_mean[0] - true[0], self.estimate_mean[1] - true[1]))
-        return err, abs(float(wrap_angle(self.estimate_mean[2] - true[2])))
+        if self._pose_errors is None:  # once per step: termination, success and info all ask
+            true = self.world.true_pose
+            err = float(math.hypot(self.estimate_mean[0] - true[0], self.estimate_mean[1] - true[1]))
+            self._pose_errors = (err, abs(float(wrap_angle(self.estimate_mean[2] - true[2]))))
+        return self._pose_errors
 
     @property
     def spread(self) -> float:

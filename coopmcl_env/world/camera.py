@@ -98,11 +98,19 @@ class CameraSpec:
     def frame_times(self, t0: float, t1: float) -> NDArray[np.float64]:
         """Capture stamps in ``[t0, t1)``. Successive ticks ``[t0, t1)``, ``[t1, t2)`` share no
         stamp and miss none (stamps are computed from the frame index, so they do not drift)."""
+        k0, k1 = self._frame_indices(t0, t1)
+        return self.phase_s + np.arange(k0, k1, dtype=np.float64) / self.rate_hz
+
+    def frame_count(self, t0: float, t1: float) -> int:
+        """How many frames :meth:`frame_times` has in ``[t0, t1)``, without building them."""
+        k0, k1 = self._frame_indices(t0, t1)
+        return max(k1 - k0, 0)
+
+    def _frame_indices(self, t0: float, t1: float) -> tuple[int, int]:
         if not t1 >= t0:
             raise ValueError(f"camera {self.id!r}: need t0 <= t1, got t0={t0}, t1={t1}")
-        k0 = math.ceil((t0 - self.phase_s) * self.rate_hz - 1e-9)
-        k1 = math.ceil((t1 - self.phase_s) * self.rate_hz - 1e-9)
-        return self.phase_s + np.arange(k0, k1, dtype=np.float64) / self.rate_hz
+        return (math.ceil((t0 - self.phase_s) * self.rate_hz - 1e-9),
+                math.ceil((t1 - self.phase_s) * self.rate_hz - 1e-9))
 
     def arrival_time(self, stamp: float) -> float:
         return stamp + self.latency_s

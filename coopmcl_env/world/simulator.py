@@ -272,7 +272,7 @@ class World:
         xy, radii, heights, colours = self.people_state()
         people = None  # the (N, 4) geometry of the geometric mode, built on the first frame
         for cid, camera in self.cameras.items():
-            if camera.frame_times(t0, t1).size == 0:
+            if camera.spec.frame_count(t0, t1) == 0:
                 continue
             stamp = self._time
             self._advance_lighting(cid)

@@ -365,14 +365,18 @@ def _beam_scan_fused(table, cell_index, inv_direction, origin_x, origin_y, resol
 
 
 def _table_order(table: RangeTable, poses: NDArray[np.float64]) -> NDArray[np.intp]:
-    """The order of ``poses`` by their cell's row in ``table`` (blocked and off-map poses first)."""
+    """An order of ``poses`` by their cell's row in ``table`` (blocked and off-map poses first),
+    sorted on 16-bit row buckets — numpy's radix sort, a tenth of a comparison sort's time; rows
+    in one bucket are a few kilobytes apart."""
     col = np.floor((poses[:, 0] - table.origin[0]) / table.resolution)
     row = np.floor((poses[:, 1] - table.origin[1]) / table.resolution)
     height, width = table.cell_index.shape
     inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
     rows = np.where(inside, row, 0).astype(np.intp)
     cols = np.where(inside, col, 0).astype(np.intp)
-    return np.argsort(np.where(inside, table.cell_index[rows, cols], -1), kind="stable")
+    keys = np.where(inside, table.cell_index[rows, cols], -1) + 1  # 0: blocked or off the map
+    shift = max(0, (table.table.shape[0] + 1).bit_length() - 16)
+    return np.argsort((keys >> shift).astype(np.uint16), kind="stable")
 
 
 def laser_poses(poses: NDArray[np.float64], laser_pose: tuple[float, float, float]) -> NDArray[np.float64]:
