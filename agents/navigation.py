@@ -40,8 +40,9 @@ class LaserShield:
 
     A command is unsafe when the robot, driving it for ``horizon`` seconds (sampled every
     ``sample_s``), would come within ``radius + margin`` of a scan point. Turning in place
-    cannot bring a disc closer to a wall, so it is always allowed; when the robot is already too
-    close ahead, only commands that move it away (or turn in place) pass.
+    cannot bring a disc closer to a wall, so it is always allowed; a point already within reach
+    may not come any closer, point by point (a command moving away from it, or turning in place,
+    passes).
     """
 
     radius: float = 0.25
@@ -83,12 +84,13 @@ class LaserShield:
         y = np.where(small, 0.0, v / safe_w * (1.0 - np.cos(th)))
         d2 = (x[:, :, None] - pts[None, None, :, 0]) ** 2 + (y[:, :, None] - pts[None, None, :, 1]) ** 2
         reach = self.radius + self.margin
-        now = float(np.min(pts[:, 0] ** 2 + pts[:, 1] ** 2))
-        worst = d2.min(axis=(1, 2))
-        ok = worst >= reach * reach
-        # Already inside the margin: a command is fine if it does not get any closer.
-        if now < reach * reach:
-            ok |= worst >= now - 1e-9
+        now = pts[:, 0] ** 2 + pts[:, 1] ** 2  # (P,)
+        closest = d2.min(axis=1)  # (K, P): how near each command brings each point
+        # Every point must stay out of reach, except that one already within reach must not come
+        # any closer: point by point, so that a stray short reading (a return from a few
+        # centimetres, which the nearest-point rule took as the distance to beat) cannot clear
+        # a command that drives into the wall beside it.
+        ok = np.all(closest >= np.minimum(reach * reach, now - 1e-9)[None, :], axis=1)
         ok |= np.abs(cmd[:, 0]) < 1e-9
         return ok
 

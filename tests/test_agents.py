@@ -124,6 +124,23 @@ def test_shield_stops_at_a_wall_but_lets_the_robot_turn():
     assert LaserShield().safe([[0.3, 0.0]], scan).tolist() == [True]
 
 
+def test_shield_is_not_cleared_by_a_short_reading_beside_a_wall():
+    # A wall 0.29 m away at 60° to the left (inside the 0.29 m reach), and a pair of short
+    # readings (1.3 cm, which the median of three keeps) in the same direction — the scan the
+    # zig-zag had when it drove into the office's wall. Driving on brings the disc closer to the
+    # wall and must be refused; it was passed while the rule compared the whole trajectory with
+    # the nearest point only (the robot moved away from the stray readings, so "no closer").
+    angles = np.linspace(-math.pi / 2, math.pi / 2, 181)
+    ranges = np.full(181, 8.0)
+    wall = np.abs(angles - math.radians(60)) < math.radians(20)
+    ranges[wall] = 0.29 / np.cos(angles[wall] - math.radians(60))
+    ranges[[143, 144]] = 0.013
+    scan = LaserScan(0.0, float(angles[0]), float(angles[1] - angles[0]), 8.0, ranges)
+    shield = LaserShield()
+    assert shield.safe([[0.17, -0.79], [0.2, 0.0]], scan).tolist() == [False, False]
+    assert shield.safe([[0.0, -0.8], [-0.1, 0.0]], scan).tolist() == [True, True]  # turn, or back away
+
+
 def test_dijkstra_paths_keep_clear_of_walls(env):
     state = env.unwrapped.robot_state()
     grid = CostGrid(state.grid, radius=0.33)
