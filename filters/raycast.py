@@ -379,9 +379,8 @@ def lookup_range_in_cell(
     the beam's world heading given in heading bins plus one half: ``heading · n_headings / 2π +
     0.5`` (callers add the robot-frame beam offsets in bins). Same value as
     :func:`lookup_range_one`."""
-    k = _heading_bin(bin_position, table.shape[1])
-    return _decode(np.int64(table[np.uint64(index), np.uint64(k)]), offset_x, offset_y, inv_direction, k,
-                   max_range / RANGE_LEVELS, max_range)
+    return range_in_row(table[np.uint64(index)], inv_direction, max_range / RANGE_LEVELS, max_range, offset_x,
+                        offset_y, bin_position)
 
 
 @numba.njit(cache=True, inline="always")
@@ -394,8 +393,9 @@ def range_in_row(
     offset_y: float,
     bin_position: float,
 ) -> float:
-    """:func:`lookup_range_in_cell` with the cell's row of codes (``table[index]``) and the range
-    quantum (``max_range / RANGE_LEVELS``) taken out of the beam loop by the caller."""
+    """Expected range (m) of one beam from a cell's row of codes (``table[index]`` for the cell
+    :func:`lookup_cell` found), as :func:`lookup_range_in_cell` gives it, with the row and the
+    range quantum (``max_range / RANGE_LEVELS``) taken out of the beam loop by the caller."""
     k = _heading_bin(bin_position, codes.shape[0])
     return _decode(np.int64(codes[np.uint64(k)]), offset_x, offset_y, inv_direction, k, quantum, max_range)
 

@@ -14,11 +14,15 @@ from hypothesis import strategies as st
 from coopmcl_env.assets import BUILTIN_MAPS
 from filters.maps import OccupancyGrid, load_map
 from filters.raycast import (
+    RANGE_LEVELS,
     RangeTable,
     cast_rays,
     cast_rays_reference,
+    lookup_cell,
+    lookup_range_in_cell,
     lookup_range_one,
     lookup_ranges_kernel,
+    range_in_row,
 )
 
 MAX_RANGE = 8.0
@@ -234,6 +238,21 @@ def _user_fused_kernel(args_table, cell_index, inv_direction, ox, oy, res, max_r
                                          poses[n, 0], poses[n, 1], poses[n, 2] + beams[b])
 
 
+@numba.njit
+def _user_cell_kernel(args_table, cell_index, inv_direction, ox, oy, res, max_range, poses, beams, by_cell, by_row):
+    # the per-particle half (lookup_cell) once, then each beam — from the table or the cell's row
+    bins_per_radian = args_table.shape[1] / (2.0 * np.pi)
+    quantum = max_range / RANGE_LEVELS
+    for n in range(poses.shape[0]):
+        index, offset_x, offset_y = lookup_cell(cell_index, ox, oy, res, poses[n, 0], poses[n, 1])
+        for b in range(beams.shape[0]):
+            position = (poses[n, 2] + beams[b]) * bins_per_radian + 0.5
+            by_cell[n, b] = lookup_range_in_cell(args_table, inv_direction, max_range, index, offset_x, offset_y,
+                                                 position)
+            by_row[n, b] = range_in_row(args_table[index], inv_direction, quantum, max_range, offset_x, offset_y,
+                                        position)
+
+
 def test_kernel_pieces_compose_in_a_user_kernel():
     grid = load_map(BUILTIN_MAPS["lse-arena"])
     table = RangeTable.for_grid(grid, MAX_RANGE)
@@ -244,6 +263,11 @@ def test_kernel_pieces_compose_in_a_user_kernel():
     lookup_ranges_kernel(*table.kernel_args(), poses, BEAMS, direct)
     np.testing.assert_allclose(fused, direct, atol=1e-12)
     np.testing.assert_array_equal(direct, table.ranges(poses, BEAMS))
+    inside = poses[:-1]  # lookup_cell's −1 (off the map) is for the caller to handle
+    by_cell, by_row = np.empty((inside.shape[0], BEAMS.size)), np.empty((inside.shape[0], BEAMS.size))
+    _user_cell_kernel(*table.kernel_args(), inside, BEAMS, by_cell, by_row)
+    np.testing.assert_array_equal(by_cell, direct[:-1])
+    np.testing.assert_array_equal(by_row, direct[:-1])
 
 
 def test_range_table_arrays_are_read_only_and_cached_by_map_content():
