@@ -115,7 +115,7 @@ def adaptive_tempering(
     """The largest s in [0, 1] such that the weights ``w·L^s`` keep an effective sample size of at
     least ``min_ess``: 1.0 when the full likelihood already does; otherwise the root of
     log N_eff(s) = log min_ess, bracketed and found by the Illinois variant of regula falsi, to
-    ``tolerance`` in s (about eight N_eff evaluations, where bisection took thirty), from the
+    ``tolerance`` in s (8–16 N_eff evaluations, where bisection took 31), from the
     feasible side. 0.0 when even the weights alone are below ``min_ess``.
 
     Why: a likelihood far sharper than the particles' spacing picks a few lucky particles and
@@ -135,7 +135,9 @@ def adaptive_tempering(
     def gap(scale: float) -> float:  # log N_eff(scale) − log min_ess, decreasing in scale
         lw = base + scale * ll
         w = np.exp(lw - lw.max())
-        return 2.0 * math.log(w.sum()) - math.log(np.dot(w, w)) - log_target
+        # (w * w).sum(), not np.dot: BLAS splits a long dot product over its threads, and the
+        # global start's 20,000 candidates would then be weighed differently on every core count
+        return 2.0 * math.log(w.sum()) - math.log((w * w).sum()) - log_target
 
     high, gap_high = 1.0, gap(1.0)
     if gap_high >= 0.0:
