@@ -222,7 +222,7 @@ class SensorModelTable:
     is. (A per-scan table filled entry by entry, the previous design, paid ~25 ns per entry read
     for the first time — about 0.2 ms per scan while the belief was spread over the office.)
     Rows are allocated up front and written on first use, so a long-range laser's table (30 m:
-    12 MB) only occupies the rows its readings touch.
+    18 MB) only occupies the rows its readings touch.
 
     :meth:`scan_rows` turns one scan's readings into per-beam rows over z*, interpolating
     linearly in z between the two grid readings around each; the likelihood kernels then
