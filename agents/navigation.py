@@ -40,9 +40,9 @@ class LaserShield:
 
     A command is unsafe when the robot, driving it for ``horizon`` seconds (sampled every
     ``sample_s``), would come within ``radius + margin`` of a scan point. Turning in place
-    cannot bring a disc closer to a wall, so it is always allowed; a point already within reach
-    may not come any closer, point by point (a command moving away from it, or turning in place,
-    passes).
+    cannot bring a disc closer to a wall, so it is always allowed; when the robot is already too
+    close, only commands that bring it no closer to the nearest point (or turn in place) pass.
+    Returns from inside the robot's own body (under half its radius) are ignored.
     """
 
     radius: float = 0.25
@@ -65,7 +65,10 @@ class LaserShield:
                 continue
             r = denoised_ranges(scan)
             a = scan.angle_min + scan.angle_increment * np.arange(r.size)
-            keep = np.isfinite(r) & (r < min(scan.range_max - 1e-6, self.max_points))
+            # Returns from within half the robot's radius come from inside its own body: sensor
+            # artefacts, not obstacles. Kept, a stray 1 cm reading became the distance "not to get
+            # closer than" and cleared a command that drove into the wall beside it.
+            keep = np.isfinite(r) & (r < min(scan.range_max - 1e-6, self.max_points)) & (r >= 0.5 * self.radius)
             out.append(np.stack([r[keep] * np.cos(a[keep]), r[keep] * np.sin(a[keep])], axis=1))
         return np.concatenate(out)
 
@@ -84,13 +87,12 @@ class LaserShield:
         y = np.where(small, 0.0, v / safe_w * (1.0 - np.cos(th)))
         d2 = (x[:, :, None] - pts[None, None, :, 0]) ** 2 + (y[:, :, None] - pts[None, None, :, 1]) ** 2
         reach = self.radius + self.margin
-        now = pts[:, 0] ** 2 + pts[:, 1] ** 2  # (P,)
-        closest = d2.min(axis=1)  # (K, P): how near each command brings each point
-        # Every point must stay out of reach, except that one already within reach must not come
-        # any closer: point by point, so that a stray short reading (a return from a few
-        # centimetres, which the nearest-point rule took as the distance to beat) cannot clear
-        # a command that drives into the wall beside it.
-        ok = np.all(closest >= np.minimum(reach * reach, now - 1e-9)[None, :], axis=1)
+        now = float(np.min(pts[:, 0] ** 2 + pts[:, 1] ** 2))
+        worst = d2.min(axis=(1, 2))
+        ok = worst >= reach * reach
+        # Already inside the margin: a command is fine if it does not get any closer.
+        if now < reach * reach:
+            ok |= worst >= now - 1e-9
         ok |= np.abs(cmd[:, 0]) < 1e-9
         return ok
 

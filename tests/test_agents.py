@@ -128,8 +128,8 @@ def test_shield_is_not_cleared_by_a_short_reading_beside_a_wall():
     # A wall 0.29 m away at 60° to the left (inside the 0.29 m reach), and a pair of short
     # readings (1.3 cm, which the median of three keeps) in the same direction — the scan the
     # zig-zag had when it drove into the office's wall. Driving on brings the disc closer to the
-    # wall and must be refused; it was passed while the rule compared the whole trajectory with
-    # the nearest point only (the robot moved away from the stray readings, so "no closer").
+    # wall and must be refused; it was passed while the stray readings, from inside the robot's
+    # own body, counted as the nearest point (the robot moved away from them: "no closer").
     angles = np.linspace(-math.pi / 2, math.pi / 2, 181)
     ranges = np.full(181, 8.0)
     wall = np.abs(angles - math.radians(60)) < math.radians(20)
