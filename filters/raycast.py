@@ -621,6 +621,18 @@ class RangeTable:
             self.origin[0], self.origin[1], self.resolution, self.max_range,
         )
 
+    def rows_of(self, xy: ArrayLike) -> NDArray[np.intp]:
+        """(N,) table row of each (N, ≥2) position's cell, −1 for a blocked or off-map one: the
+        vectorised :func:`lookup_cell`."""
+        p = np.asarray(xy, dtype=np.float64)
+        col = np.floor((p[:, 0] - self.origin[0]) / self.resolution)
+        row = np.floor((p[:, 1] - self.origin[1]) / self.resolution)
+        height, width = self.cell_index.shape
+        inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
+        rows = np.where(inside, row, 0).astype(np.intp)
+        cols = np.where(inside, col, 0).astype(np.intp)
+        return np.where(inside, self.cell_index[rows, cols], -1).astype(np.intp)
+
     def ranges(
         self, poses: ArrayLike, beam_angles: ArrayLike, out: NDArray[np.float64] | None = None
     ) -> NDArray[np.float64]:

@@ -268,6 +268,9 @@ def test_kernel_pieces_compose_in_a_user_kernel():
     _user_cell_kernel(*table.kernel_args(), inside, BEAMS, by_cell, by_row)
     np.testing.assert_array_equal(by_cell, direct[:-1])
     np.testing.assert_array_equal(by_row, direct[:-1])
+    args = table.kernel_args()  # the vectorised lookup_cell agrees with it, off the map included
+    expected_rows = [lookup_cell(args[1], args[3], args[4], args[5], x, y)[0] for x, y, _ in poses]
+    np.testing.assert_array_equal(table.rows_of(poses), expected_rows)
 
 
 def test_range_table_arrays_are_read_only_and_cached_by_map_content():

@@ -161,13 +161,19 @@ def _log_entry(zb, constant, short_shape, z_exp, hit_norm, short_norm, inv_sigma
     return math.log(p) if p > 0.0 else -math.inf
 
 
+@numba.njit(cache=True, inline="always")
+def _fill_log_row(z, z_exp, hit_norm, short_norm, inv_sigma, lam, z_max, z_rand, max_range, bin_width, row):
+    """``row[k]`` = log p(z | z*_k) for one reading ``z`` over the z* grid."""
+    zb, constant, short_shape = _beam_constants(z, lam, z_max, z_rand, max_range, bin_width)
+    for k in range(z_exp.shape[0]):
+        row[k] = _log_entry(zb, constant, short_shape, z_exp[k], hit_norm[k], short_norm[k], inv_sigma)
+
+
 @numba.njit(cache=True)
 def _fill_log_table(z, z_exp, hit_norm, short_norm, sigma, lam, z_max, z_rand, max_range, bin_width, table):
     inv_sigma = 1.0 / sigma
     for b in range(z.shape[0]):
-        zb, constant, short_shape = _beam_constants(z[b], lam, z_max, z_rand, max_range, bin_width)
-        for k in range(z_exp.shape[0]):
-            table[b, k] = _log_entry(zb, constant, short_shape, z_exp[k], hit_norm[k], short_norm[k], inv_sigma)
+        _fill_log_row(z[b], z_exp, hit_norm, short_norm, inv_sigma, lam, z_max, z_rand, max_range, bin_width, table[b])
 
 
 def beam_log_density_table(
@@ -199,10 +205,8 @@ def _scan_rows(z, log_density, ready, z_grid, z_exp, hit_norm, short_norm, sigma
             s = -1.0  # exactly on a grid reading: its row alone (no 0 · −inf)
         for j in range(i, i + (1 if s < 0.0 else 2)):
             if not ready[j]:
-                zj, constant, short_shape = _beam_constants(z_grid[j], lam, z_max, z_rand, max_range, bin_width)
-                for k in range(z_exp.shape[0]):
-                    log_density[j, k] = _log_entry(zj, constant, short_shape, z_exp[k], hit_norm[k], short_norm[k],
-                                                   inv_sigma)
+                _fill_log_row(z_grid[j], z_exp, hit_norm, short_norm, inv_sigma, lam, z_max, z_rand, max_range,
+                              bin_width, log_density[j])
                 ready[j] = True
         if s < 0.0:
             rows[b, :] = log_density[i, :]
@@ -268,15 +272,15 @@ def sensor_model_table(params: BeamModelParams, quantum: float) -> SensorModelTa
 _LAST_SCAN: list[tuple[tuple, NDArray[np.float64]]] = []
 
 
-def scan_log_rows(z: NDArray[np.float64], params: BeamModelParams, quantum: float) -> NDArray[np.float64]:
+def scan_log_rows(z: NDArray[np.float64], sensor: SensorModelTable) -> NDArray[np.float64]:
     """One scan's (B, K) rows (:meth:`SensorModelTable.scan_rows`). The last scan's are kept:
     the filter may weigh several pose sets with one scan (its particles and the recovery's
     candidates)."""
     z = np.ascontiguousarray(z, dtype=np.float64)
-    key = (params, float(quantum), z.tobytes())
+    key = (sensor.params, sensor.quantum, z.tobytes())
     if _LAST_SCAN and _LAST_SCAN[0][0] == key:
         return _LAST_SCAN[0][1]
-    rows = sensor_model_table(params, float(quantum)).scan_rows(z)
+    rows = sensor.scan_rows(z)
     rows.flags.writeable = False
     _LAST_SCAN[:] = [(key, rows)]
     return rows
@@ -368,13 +372,7 @@ def _table_order(table: RangeTable, poses: NDArray[np.float64]) -> NDArray[np.in
     """An order of ``poses`` by their cell's row in ``table`` (blocked and off-map poses first),
     sorted on 16-bit row buckets — numpy's radix sort, a tenth of a comparison sort's time; rows
     in one bucket are a few kilobytes apart."""
-    col = np.floor((poses[:, 0] - table.origin[0]) / table.resolution)
-    row = np.floor((poses[:, 1] - table.origin[1]) / table.resolution)
-    height, width = table.cell_index.shape
-    inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
-    rows = np.where(inside, row, 0).astype(np.intp)
-    cols = np.where(inside, col, 0).astype(np.intp)
-    keys = np.where(inside, table.cell_index[rows, cols], -1) + 1  # 0: blocked or off the map
+    keys = table.rows_of(poses) + 1  # 0: blocked or off the map
     shift = max(0, (table.table.shape[0] + 1).bit_length() - 16)
     return np.argsort((keys >> shift).astype(np.uint16), kind="stable")
 
@@ -408,8 +406,8 @@ def beam_log_likelihoods(
     (tests use analytic ones), whose particles go through in chunks of :data:`CHUNK_PARTICLES`,
     so the expected ranges of a chunk stay in cache between the two compiled passes.
     """
-    rows = scan_log_rows(z, params, quantum)
-    inv_spacing = sensor_model_table(params, float(quantum)).inv_spacing
+    sensor = sensor_model_table(params, float(quantum))
+    rows, inv_spacing = scan_log_rows(z, sensor), sensor.inv_spacing
     angles = np.ascontiguousarray(beam_angles, dtype=np.float64)
     p = np.ascontiguousarray(laser_poses(np.asarray(poses, dtype=np.float64), laser_pose))
     n = p.shape[0]
