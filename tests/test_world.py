@@ -9,6 +9,7 @@ import pytest
 
 from coopmcl_env.assets import BUILTIN_MAPS
 from coopmcl_env.world.laser import LaserConfig
+from coopmcl_env.world.odometry import OdometrySimulator
 from coopmcl_env.world.scenario import load_scenario, scenario_path_for_map
 from coopmcl_env.world.simulator import GeometricDetectorModel, World, WorldConfig
 from filters.messages import CameraDetection, CameraFrame, LaserScan, OdometryIncrement
@@ -130,3 +131,56 @@ def test_bad_world_settings(office):
         world.reset(np.random.default_rng(0), [0.0, 0.0])
     with pytest.raises(ValueError, match="overlaps"):
         world.reset(np.random.default_rng(0), [0.0, 0.0, 0.0])  # the map's corner is a wall
+
+
+def test_the_ticks_checked_paths_give_what_the_public_methods_give(office):
+    # The world's tick calls the parts' *_checked methods (its own pose, the crowd's own
+    # arrays); they must be the public methods minus the argument checks, draw for draw.
+    world = World(office, WorldConfig(camera_mode="geometric", occluders=True))
+    world.reset(np.random.default_rng(3), office.places["A"])
+    for _ in range(20):
+        world.step(0.3, 0.1)
+    pose = world.true_pose
+    xy, radii, _, _ = world.people_state()
+    assert xy.shape[0] > 0  # the crowd is in the checks
+
+    stepped = world.robot.step(pose, 0.3, -0.4, xy, radii)
+    checked = world.robot.step_checked(*pose.tolist(), 0.3, -0.4, xy, radii)
+    assert np.array_equal(stepped.pose, checked.pose) and stepped.collided == checked.collided
+    assert stepped.travelled == checked.travelled
+
+    scans = [
+        world.laser.scan(pose, 2.5, np.random.default_rng(1), xy, radii),
+        world.laser.scan_checked(*pose.tolist(), 2.5, np.random.default_rng(1), xy, radii),
+    ]
+    assert np.array_equal(scans[0].ranges, scans[1].ranges) and scans[0].stamp == scans[1].stamp
+
+    after = pose + np.array([0.05, 0.01, 0.1])
+    increments = []
+    for name in ("update", "update_checked"):
+        sim = OdometrySimulator(world.odometry.config)
+        sim.reset(np.zeros(3), 0.0)
+        increments.append(getattr(sim, name)(pose, after, 0.1, np.random.default_rng(2)))
+    assert np.array_equal(increments[0].pose, increments[1].pose)
+
+    positions = []
+    for checked_path in (False, True):
+        people = world.people
+        people.reset(np.random.default_rng(4))
+        rng = np.random.default_rng(5)
+        for _ in range(30):
+            if checked_path:
+                people.step_checked(0.1, rng, 2.0, 6.0, 0.25)
+            else:
+                people.step(0.1, rng, robot_xy=np.array([2.0, 6.0]), robot_radius=0.25)
+        positions.append(people.positions)
+    assert np.array_equal(positions[0], positions[1])
+
+
+def test_world_step_still_refuses_a_command_the_robot_cannot_drive(office):
+    world = World(office, WorldConfig(camera_mode="geometric"))
+    world.reset(np.random.default_rng(0), office.places["A"])
+    with pytest.raises(ValueError, match="max_linear_speed"):
+        world.step(50.0, 0.0)
+    with pytest.raises(ValueError, match="finite"):
+        world.step(float("nan"), 0.0)

@@ -240,7 +240,16 @@ class LaserSimulator:
         if isinstance(stamp, bool) or not isinstance(stamp, Real) or not math.isfinite(stamp):
             raise ValueError(f"stamp must be a finite time in seconds, got {stamp!r}")
         x, y, theta = self._check_pose(pose)
-        truth = self._true_ranges(x, y, theta, *self._check_people(people_xy, people_radius))
+        return self.scan_checked(x, y, theta, float(stamp), rng, *self._check_people(people_xy, people_radius))
+
+    def scan_checked(
+        self, x: float, y: float, theta: float, stamp: float, rng: np.random.Generator,
+        people_xy: NDArray[np.float64], people_radius: NDArray[np.float64],
+    ) -> LaserScan:
+        """:meth:`scan` with its arguments already checked — the simulator's tick: a finite
+        pose as three floats, a finite float stamp, the episode's generator, and people as
+        C-contiguous float64 (P, 2) and (P,) arrays of finite positions and radii > 0."""
+        truth = self._true_ranges(x, y, theta, people_xy, people_radius)
         cfg = self.config
         uniforms = rng.random((2, cfg.n_beams))
         normals = rng.standard_normal(cfg.n_beams)
@@ -251,7 +260,7 @@ class LaserSimulator:
         )
         ranges.flags.writeable = False
         return LaserScan(
-            stamp=float(stamp),
+            stamp=stamp,
             angle_min=cfg.angle_min,
             angle_increment=cfg.angle_increment,
             range_max=float(cfg.max_range),

@@ -185,7 +185,15 @@ class OdometrySimulator:
         stamp = _finite_stamp(stamp)
         if stamp < self._stamp:
             raise ValueError(f"stamp {stamp} is earlier than the previous odometry stamp {self._stamp}")
-        rot1, trans, rot2 = odometry_to_rot_trans_rot(before, after)
+        return self.update_checked(before, after, stamp, rng)
+
+    def update_checked(
+        self, true_before: NDArray[np.float64], true_after: NDArray[np.float64], stamp: float,
+        rng: np.random.Generator,
+    ) -> OdometryIncrement:
+        """:meth:`update` with its arguments already checked — the simulator's tick: finite
+        (3,) float64 poses, a float stamp not before the last one, after :meth:`reset`."""
+        rot1, trans, rot2 = odometry_to_rot_trans_rot(true_before, true_after)
         n_rot1, n_trans, n_rot2 = perturb_one(float(rot1), float(trans), float(rot2), rng, self.config)
         x, y, theta = self._pose
         heading = theta + n_rot1

@@ -367,14 +367,25 @@ class People:
         """
         _check_number("dt", dt, minimum=0.0, strict=True)
         _check_number("robot_radius", robot_radius, minimum=0.0)
-        factor = np.maximum(1.0 + self.speed_jitter * rng.standard_normal(len(self)), 0.0)
         if robot_xy is None:
+            self.step_checked(float(dt), rng, 0.0, 0.0, None)
+            return
+        rxy = np.asarray(robot_xy, dtype=np.float64)
+        if rxy.ndim != 1 or rxy.shape[0] not in (2, 3) or not all_finite(rxy):
+            raise ValueError(f"robot_xy must be a finite (x, y) or pose, got {robot_xy!r}")
+        self.step_checked(float(dt), rng, float(rxy[0]), float(rxy[1]), float(robot_radius))
+
+    def step_checked(
+        self, dt: float, rng: np.random.Generator, robot_x: float, robot_y: float, robot_radius: float | None
+    ) -> None:
+        """:meth:`step` with its arguments already checked — the simulator's tick: ``dt`` > 0,
+        the robot's finite position as two floats and its radius >= 0 (None: no robot to yield
+        to)."""
+        factor = np.maximum(1.0 + self.speed_jitter * rng.standard_normal(len(self)), 0.0)
+        if robot_radius is None:
             rx, ry, reach = 0.0, 0.0, -1.0
         else:
-            rxy = np.asarray(robot_xy, dtype=np.float64)
-            if rxy.ndim != 1 or rxy.shape[0] not in (2, 3) or not all_finite(rxy):
-                raise ValueError(f"robot_xy must be a finite (x, y) or pose, got {robot_xy!r}")
-            rx, ry, reach = float(rxy[0]), float(rxy[1]), float(robot_radius) + self.yield_margin
+            rx, ry, reach = robot_x, robot_y, robot_radius + self.yield_margin
         _walk(
             self._vertices, self._cumulative, self._n_vertices, self._speeds, self._pauses, self.radii,
             self._arc, self._pause_left, self._positions, self._headings, factor, self._turns_back, self._waited,

@@ -268,12 +268,22 @@ class DiffDriveRobot:
         v, w = float(v), float(w)
         self.config.check_command(v, w)
         pxy, pr = self._people_arrays(people_xy, people_radius)
-        radius = self.config.radius
-        if _disc_hits_grid(x, y, radius, self._blocked, self._ox, self._oy, self._res):
+        if _disc_hits_grid(x, y, self.config.radius, self._blocked, self._ox, self._oy, self._res):
             raise ValueError(f"pose {[x, y, theta]} overlaps a blocked cell or the outside of the map")
+        return self.step_checked(x, y, theta, v, w, pxy, pr)
+
+    def step_checked(
+        self, x: float, y: float, theta: float, v: float, w: float,
+        people_xy: NDArray[np.float64], people_radius: NDArray[np.float64],
+    ) -> StepResult:
+        """:meth:`step` with its arguments already checked — the simulator's tick, whose pose
+        is the robot's own last result and whose people are the crowd's own arrays: a free pose
+        as three floats, an allowed float command, people as C-contiguous float64 (P, 2) and
+        (P,) arrays of finite positions and radii >= 0."""
         n_sub = self.n_substeps(v)
         nx, ny, nth, done = _integrate(
-            x, y, theta, v, w, self.config.dt, n_sub, radius, self._blocked, self._ox, self._oy, self._res, pxy, pr
+            x, y, theta, v, w, self.config.dt, n_sub, self.config.radius, self._blocked, self._ox, self._oy,
+            self._res, people_xy, people_radius,
         )
         travelled = abs(v) * self.config.dt * done / n_sub
         return StepResult(pose=np.array([nx, ny, nth]), collided=done < n_sub, travelled=travelled)

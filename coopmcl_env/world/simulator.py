@@ -39,6 +39,19 @@ from filters.messages import CameraDetection, CameraFrame, LaserScan, OdometryIn
 CAMERA_MODES = ("image", "geometric")
 Message = OdometryIncrement | LaserScan | CameraFrame | CameraDetection
 _EPS = 1e-9
+PeopleState = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.uint8]]
+"""(positions (P, 2), radii (P,), heights (P,), colours BGR (P, 3)) of the people at one instant."""
+
+
+def _readonly_empty(shape: tuple[int, ...], dtype: type = np.float64) -> NDArray:
+    a = np.zeros(shape, dtype=dtype)
+    a.flags.writeable = False
+    return a
+
+
+_NO_PEOPLE_XY = _readonly_empty((0, 2))
+_NO_PEOPLE_R = _readonly_empty((0,))
+_NO_PEOPLE_BGR = _readonly_empty((0, 3), np.uint8)
 
 
 @dataclass(frozen=True)
@@ -188,18 +201,25 @@ class World:
             raise RuntimeError("World.step() called before reset()")
         rng = self._rng
         dt = self.config.dt
+        v, w = float(v), float(w)
+        self.robot.config.check_command(v, w)
+        # Below, the parts get arguments the world has checked already (its own pose, the
+        # crowd's own arrays, its clock): their public methods' checks cost more than their work.
         before = self._pose
-        result = self.robot.step(before, v, w, *self._people_obstacles())
+        x, y, theta = before.tolist()
+        result = self.robot.step_checked(x, y, theta, v, w, *self._people_obstacles())
         self._pose = result.pose
         self._tick += 1
         # Time from the tick count, so that it does not drift by rounding over long episodes.
         t0, t1 = self._time, self._tick * dt
         if self.people is not None:
-            self.people.step(dt, rng, robot_xy=self._pose[:2], robot_radius=self.config.robot.radius)
+            nx, ny, _ = self._pose.tolist()
+            self.people.step_checked(dt, rng, nx, ny, self.config.robot.radius)
         self._time = t1
-        messages: list[Message] = [self.odometry.update(before, self._pose, t1, rng)]
-        self._scan_if_due(messages)
-        self._capture_cameras(t0 + _EPS, t1 + _EPS, messages)
+        messages: list[Message] = [self.odometry.update_checked(before, self._pose, t1, rng)]
+        people = self.people_state()
+        self._scan_if_due(messages, people)
+        self._capture_cameras(t0 + _EPS, t1 + _EPS, messages, people)
         self._deliver(messages)
         return WorldStep(t1, tuple(messages), result.collided, result.travelled)
 
@@ -218,11 +238,10 @@ class World:
         """The pose the robot's dead reckoning believes, in its odometry frame."""
         return self.odometry.pose.copy()
 
-    def people_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.uint8]]:
+    def people_state(self) -> PeopleState:
         """(positions (P, 2), radii, heights, colours BGR) of everyone in the world now."""
         if self.people is None:
-            empty = np.zeros(0)
-            return np.zeros((0, 2)), empty, empty, np.zeros((0, 3), np.uint8)
+            return _NO_PEOPLE_XY, _NO_PEOPLE_R, _NO_PEOPLE_R, _NO_PEOPLE_BGR
         p = self.people
         return p.positions, p.radii, p.heights, p.colours
 
@@ -243,9 +262,11 @@ class World:
         return [camera.render(None, None, stamp=self._time, rng=self._rng, lighting=float(g)) for g in gains]
 
     # ------------------------------------------------------------------ internals
-    def _people_obstacles(self) -> tuple[NDArray[np.float64] | None, NDArray[np.float64] | None]:
+    def _people_obstacles(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(positions (P, 2), radii (P,)) of the people now — float64 and C-contiguous, as the
+        parts' checked paths take them (empty without people)."""
         if self.people is None:
-            return None, None
+            return _NO_PEOPLE_XY, _NO_PEOPLE_R
         return self.people.positions, self.people.radii
 
     def _random_free_pose(self, rng: np.random.Generator) -> NDArray[np.float64]:
@@ -256,20 +277,24 @@ class World:
                 return pose
         raise RuntimeError(f"no free pose for the robot found on map {self.grid.name!r}")
 
-    def _scan_if_due(self, messages: list[Message]) -> None:
+    def _scan_if_due(self, messages: list[Message], people: PeopleState | None = None) -> None:
         if self._time + _EPS < self._next_laser:
             return
-        xy, radii, _, _ = self.people_state()
-        messages.append(self.laser.scan(self._pose, self._time, self._rng, xy, radii))
+        xy, radii, _, _ = self.people_state() if people is None else people
+        x, y, theta = self._pose.tolist()
+        messages.append(self.laser.scan_checked(x, y, theta, self._time, self._rng, xy, radii))
         period = 1.0 / self.config.laser.rate_hz
         # Scans fall on the tick grid: a laser slower than the tick skips ticks.
         self._next_laser = self._next_laser + period * max(1, math.floor((self._time - self._next_laser) / period + 1))
 
-    def _capture_cameras(self, t0: float, t1: float, messages: Sequence[Message]) -> None:
+    def _capture_cameras(
+        self, t0: float, t1: float, messages: Sequence[Message], people_now: PeopleState | None = None
+    ) -> None:
         """Take the frames falling due in ``[t0, t1)``; they show the world as it is at this
-        tick and carry its time as their stamp."""
+        tick (``people_now``: its :meth:`people_state`, if at hand) and carry its time as their
+        stamp."""
         rng = self._rng
-        xy, radii, heights, colours = self.people_state()
+        xy, radii, heights, colours = self.people_state() if people_now is None else people_now
         people = None  # the (N, 4) geometry of the geometric mode, built on the first frame
         for cid, camera in self.cameras.items():
             if camera.spec.frame_count(t0, t1) == 0:
