@@ -89,6 +89,16 @@ def test_sees_matches_the_true_view(office):
     outside = np.array([[-5.0, -5.0], [np.nan, 1.0], [1e6, 0.0]])
     assert not model.sees(outside).any()
     assert model.sees(np.zeros((0, 2))).shape == (0,)
+    # sees_any: sees(...).any(), for sets with and without a seen position
+    assert not model.sees_any(outside) and not model.sees_any(np.zeros((0, 2)))
+    rng = np.random.default_rng(0)
+    answers = set()
+    for _ in range(40):
+        subset = xy[rng.choice(xy.shape[0], size=4)]
+        answers.add(model.sees_any(subset))
+        assert model.sees_any(subset) == bool(model.sees(subset).any())
+    assert answers == {True, False}
+    assert model.sees_any(np.vstack([outside, xy[seen][:1]]))
 
 
 def test_save_load_round_trip(office, tmp_path):

@@ -141,6 +141,7 @@ class CoopMCL:
         self._poses = np.zeros((0, 3))
         self._logw = np.zeros(0)
         self._weights_cache: tuple[NDArray[np.float64], NDArray[np.float64], float] | None = None
+        self._unchanged: tuple[NDArray[np.float64], UpdateResult] | None = None
         self._log_w_slow = -math.inf
         self._log_w_fast = -math.inf
         self._pending_injection = 0.0
@@ -473,7 +474,7 @@ class CoopMCL:
         deferred = callable(detection.foreground)
         if not deferred:
             foreground = _checked_foreground(detection.foreground, camera)
-        if not np.any(camera.sees(xy)):
+        if not _sees_any(camera, xy):
             # No particle where the camera looks: nothing to weigh, and no call for a deferred
             # mask (on the real pipeline, a background subtraction of the whole frame).
             return self._no_change(injected)
@@ -733,7 +734,15 @@ class CoopMCL:
         return self._pool, np.concatenate([pool_loglik[keep_old], fresh_loglik[keep_new]])
 
     def _no_change(self, injected: int = 0) -> UpdateResult:
-        return UpdateResult(0.0, self._weights_and_ess()[1], False, injected, False, self.n_particles, 0)
+        # Most reports change nothing (gated, or no particle in view): one shared result per
+        # weight state, keyed as _weights_and_ess is.
+        cached = self._unchanged
+        if injected == 0 and cached is not None and cached[0] is self._logw:
+            return cached[1]
+        result = UpdateResult(0.0, self._weights_and_ess()[1], False, injected, False, self.n_particles, 0)
+        if injected == 0:
+            self._unchanged = (self._logw, result)
+        return result
 
     # ------------------------------------------------------------------ estimates
     def estimate(self, kind: str = "mean") -> PoseEstimate:
@@ -851,6 +860,13 @@ class _CameraDoubt:
     def log_likelihood(self, xy: NDArray[np.float64]) -> NDArray[np.float64]:
         """log p("not seen" | robot at xy) for hypotheses (K, 2): the negative update's model."""
         return negative_detection_model(xy, self.camera, self.foreground, self.detection_probability)[0]
+
+
+def _sees_any(camera: CameraModel, xy: NDArray[np.float64]) -> bool:
+    """Whether the camera sees any of the positions: its ``sees_any`` if it has one (the
+    calibrated camera's stops at the first), else ``sees(xy).any()``."""
+    fast = getattr(camera, "sees_any", None)
+    return bool(fast(xy)) if fast is not None else bool(np.asarray(camera.sees(xy), dtype=bool).any())
 
 
 def _checked_foreground(mask: Any, camera: CameraModel) -> NDArray[np.bool_] | None:
