@@ -62,43 +62,6 @@ def floor_frame_camera(plane_camera: TsaiCamera, plane_height: float) -> TsaiCam
     return TsaiCamera(plane_camera.intrinsics, r, plane_camera.translation - h * r[:, 2])
 
 
-@numba.njit(cache=True, inline="always")
-def _marker_pixel_in_view(x, y, region, grid_frame, camera):  # pragma: no cover - compiled
-    """(in view, u, v) of one robot position: whether :meth:`CalibratedCamera.sees` holds, and
-    the marker's pixel when it does. Arguments as :func:`_marker_view_kernel`'s."""
-    if not (math.isfinite(x) and math.isfinite(y)):
-        return False, 0.0, 0.0
-    col = math.floor((x - grid_frame[0]) / grid_frame[2])
-    row = math.floor((y - grid_frame[1]) / grid_frame[2])
-    rows, cols = region.shape
-    if not (0 <= row < rows and 0 <= col < cols) or not region[int(row), int(col)]:
-        return False, 0.0, 0.0
-    h = camera[12]
-    f, kappa1, sx, dpx, dpy, cx, cy = camera[13], camera[14], camera[15], camera[16], camera[17], camera[18], camera[19]
-    xc = camera[0] * x + camera[1] * y + camera[2] * h + camera[9]
-    yc = camera[3] * x + camera[4] * y + camera[5] * h + camera[10]
-    zc = camera[6] * x + camera[7] * y + camera[8] * h + camera[11]
-    if not zc > 1e-9:
-        return False, 0.0, 0.0
-    xu = f * xc / zc
-    yu = f * yc / zc
-    ru = math.sqrt(xu * xu + yu * yu)
-    rd = ru
-    for _ in range(20):
-        step = (kappa1 * rd * rd * rd + rd - ru) / (3.0 * kappa1 * rd * rd + 1.0)
-        rd = rd - step
-        if abs(step) < 1e-12:
-            break
-    if not (math.isfinite(rd) and rd >= 0.0) or abs(kappa1 * rd * rd * rd + rd - ru) > 1e-9 * max(ru, 1.0):
-        return False, 0.0, 0.0
-    scale = rd / ru if ru > 0.0 else 1.0
-    u = sx * (xu * scale) / dpx + cx
-    v = (yu * scale) / dpy + cy
-    if not (-0.5 <= u <= camera[20] - 0.5 and -0.5 <= v <= camera[21] - 0.5):
-        return False, 0.0, 0.0
-    return True, u, v
-
-
 @numba.njit(cache=True)
 def _marker_view_kernel(
     xy: NDArray[np.float64],
@@ -108,7 +71,8 @@ def _marker_view_kernel(
     foreground: NDArray[np.bool_],
     seen: NDArray[np.bool_],
     occluded: NDArray[np.bool_],
-) -> None:
+    stop_at_first: bool = False,
+) -> int:
     """:meth:`CalibratedCamera.sees` and, for the positions it sees, whether the marker's pixel
     (rounded to the nearest pixel centre) is set in ``foreground`` — one pass, no temporaries.
 
@@ -118,27 +82,56 @@ def _marker_view_kernel(
     run per point to 1e-12 mm, the same no-root rule), so pixels agree with it to ~1e-12 px;
     only the comparisons against the image edges and the rounding to a pixel use them.
     ``foreground`` of shape (0, 0) means no occlusion information (``occluded`` stays False).
+    Returns how many positions are seen; ``stop_at_first``: stop at the first one seen (the
+    entries after it are left unset), for :meth:`CalibratedCamera.sees_any`.
     """
+    n_seen = 0
+    ox, oy, res = grid_frame[0], grid_frame[1], grid_frame[2]
+    rows, cols = region.shape
+    h = camera[12]
+    f, kappa1, sx, dpx, dpy, cx, cy = camera[13], camera[14], camera[15], camera[16], camera[17], camera[18], camera[19]
+    width, height = camera[20], camera[21]
     fg_rows, fg_cols = foreground.shape
     for n in range(xy.shape[0]):
-        in_view, u, v = _marker_pixel_in_view(xy[n, 0], xy[n, 1], region, grid_frame, camera)
-        seen[n] = in_view
+        seen[n] = False
         occluded[n] = False
-        if not in_view:
+        x, y = xy[n, 0], xy[n, 1]
+        if not (math.isfinite(x) and math.isfinite(y)):
             continue
+        col = math.floor((x - ox) / res)
+        row = math.floor((y - oy) / res)
+        if not (0 <= row < rows and 0 <= col < cols) or not region[int(row), int(col)]:
+            continue
+        xc = camera[0] * x + camera[1] * y + camera[2] * h + camera[9]
+        yc = camera[3] * x + camera[4] * y + camera[5] * h + camera[10]
+        zc = camera[6] * x + camera[7] * y + camera[8] * h + camera[11]
+        if not zc > 1e-9:
+            continue
+        xu = f * xc / zc
+        yu = f * yc / zc
+        ru = math.sqrt(xu * xu + yu * yu)
+        rd = ru
+        for _ in range(20):
+            step = (kappa1 * rd * rd * rd + rd - ru) / (3.0 * kappa1 * rd * rd + 1.0)
+            rd = rd - step
+            if abs(step) < 1e-12:
+                break
+        if not (math.isfinite(rd) and rd >= 0.0) or abs(kappa1 * rd * rd * rd + rd - ru) > 1e-9 * max(ru, 1.0):
+            continue
+        scale = rd / ru if ru > 0.0 else 1.0
+        u = sx * (xu * scale) / dpx + cx
+        v = (yu * scale) / dpy + cy
+        if not (-0.5 <= u <= width - 0.5 and -0.5 <= v <= height - 0.5):
+            continue
+        seen[n] = True
+        n_seen += 1
+        if stop_at_first:
+            return n_seen
         pu = round(u)  # np.rint: halves to even, as marker_occluded rounds
         pv = round(v)
         if 0 <= pv < fg_rows and 0 <= pu < fg_cols:
             occluded[n] = foreground[int(pv), int(pu)]
-
-
-@numba.njit(cache=True)
-def _sees_any_kernel(xy, region, grid_frame, camera):  # pragma: no cover - compiled
-    """Whether :meth:`CalibratedCamera.sees` holds for any of the positions (stops at the first)."""
-    for n in range(xy.shape[0]):  # noqa: SIM110 - numba compiles no generator into any()
-        if _marker_pixel_in_view(xy[n, 0], xy[n, 1], region, grid_frame, camera)[0]:
-            return True
-    return False
+    return n_seen
 
 
 class CalibratedCamera:
@@ -286,10 +279,12 @@ class CalibratedCamera:
         return self.marker_view(xy)[0]
 
     def sees_any(self, xy: NDArray[np.float64]) -> bool:
-        """``sees(xy).any()``, stopping at the first position seen and allocating nothing: the
-        filter asks it of every particle set before a "not seen" report."""
+        """``sees(xy).any()``, stopping at the first position seen: the filter asks it of every
+        particle set before a "not seen" report."""
         p = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
-        return bool(_sees_any_kernel(p, self._region, self._grid_frame, self._kernel_camera))
+        scratch = np.empty(p.shape[0], dtype=bool)
+        return _marker_view_kernel(p, self._region, self._grid_frame, self._kernel_camera, self._no_foreground,
+                                   scratch, scratch, True) > 0
 
     def marker_view(
         self, xy: ArrayLike, foreground: NDArray[np.bool_] | None = None
