@@ -123,20 +123,6 @@ def belief_raster(
 
 
 # ---------------------------------------------------------------------- fused per-step summary
-@numba.njit(cache=True)
-def _sorted_by_key(keys):  # pragma: no cover - compiled
-    """The particle indices in (key, index) order — a stable argsort — by one plain sort of
-    key·2^b + index when that fits in 63 bits (a third of the time of a merge sort)."""
-    n = keys.shape[0]
-    bits = 1
-    while (1 << bits) < n:
-        bits += 1
-    if keys.max() >= (1 << (62 - bits)):
-        return np.argsort(keys, kind="mergesort")
-    packed = np.sort((keys << bits) | np.arange(n))
-    return packed & ((1 << bits) - 1)
-
-
 class BeliefSummary(NamedTuple):
     """What an environment reads of the belief every step: the weighted mean pose, its (3, 3)
     covariance, the histogram entropy (nats) and the effective sample size."""
@@ -153,8 +139,8 @@ def _belief_summary(poses, w, bin_xy, n_theta, mean, cov):  # pragma: no cover -
     effective_sample_size over normalised weights ``w``, fused into one compiled call: each of
     those is a dozen small numpy calls on 400 particles, and their Python overhead, not their
     arithmetic, was the cost (~100 µs per step). Returns (Σ w·(−log p) over occupied bins, Σ w²).
-    The histogram sorts the bin keys stably, so each bin's mass is summed in particle order, as
-    ``np.bincount`` does."""
+    Each bin's mass is summed in particle order, as ``np.bincount`` does (:func:`_bin_masses`),
+    and the bins' terms in the order of their keys, as the bincount lists them."""
     n = poses.shape[0]
     two_pi = 2.0 * math.pi
     sx = 0.0
@@ -197,20 +183,49 @@ def _belief_summary(poses, w, bin_xy, n_theta, mean, cov):  # pragma: no cover -
         it[i] = min(math.floor(mod_two_pi(poses[i, 2] + math.pi) * (n_theta / two_pi)), n_theta - 1)
     ny = iy.max() - iy.min() + 1
     keys = ((ix - ix.min()) * ny + (iy - iy.min())) * n_theta + it
-    order = _sorted_by_key(keys)
+    bins, masses = _bin_masses(keys, w)
     neg_p_log_p = 0.0
-    start = 0
-    while start < n:
-        key = keys[order[start]]
-        mass = 0.0
-        stop = start
-        while stop < n and keys[order[stop]] == key:
-            mass += w[order[stop]]
-            stop += 1
+    for j in np.argsort(bins):
+        mass = masses[j]
         if mass > 0.0:
             neg_p_log_p -= mass * math.log(mass)
-        start = stop
     return neg_p_log_p, squares
+
+
+@numba.njit(cache=True)
+def _bin_masses(keys, w):  # pragma: no cover - compiled
+    """The distinct non-negative ``keys`` and the sum of ``w`` over each, in particle order (as
+    ``np.bincount`` sums), by open addressing: a converged belief has a handful of bins, and
+    hashing 400 keys costs a fraction of sorting them."""
+    n = keys.shape[0]
+    size = 16
+    while size < 2 * n:
+        size *= 2
+    bits = 0
+    while (1 << bits) < size:
+        bits += 1
+    shift = np.uint64(64 - bits)
+    mask = size - 1
+    slot_key = np.full(size, -1, dtype=np.int64)
+    slot_mass = np.zeros(size)
+    slot_order = np.empty(n, dtype=np.int64)  # slots in the order their bin first appeared
+    used = 0
+    for i in range(n):
+        key = keys[i]
+        h = np.int64((np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)) >> shift)
+        while slot_key[h] != key and slot_key[h] != -1:
+            h = (h + 1) & mask
+        if slot_key[h] == -1:
+            slot_key[h] = key
+            slot_order[used] = h
+            used += 1
+        slot_mass[h] += w[i]
+    bins = np.empty(used, dtype=np.int64)
+    masses = np.empty(used)
+    for j in range(used):
+        bins[j] = slot_key[slot_order[j]]
+        masses[j] = slot_mass[slot_order[j]]
+    return bins, masses
 
 
 def belief_summary(
