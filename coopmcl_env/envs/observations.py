@@ -167,7 +167,8 @@ class _Features:
             ],
             dtype=np.float32,
         )
-        return np.clip(values, self.summary_low, self.summary_high)
+        # np.clip's bounds, as two ufuncs in place (np.clip's dispatch costs more than the work)
+        return np.minimum(np.maximum(values, self.summary_low, out=values), self.summary_high, out=values)
 
     def laser(self) -> NDArray[np.float32]:
         scan = self.env.last_scan
@@ -178,7 +179,7 @@ class _Features:
             self._beam_index = np.round(np.linspace(0, ranges.size - 1, self.n_beams)).astype(np.intp)
             self._beam_count = ranges.size
         z = ranges[self._beam_index] * (1.0 / scan.range_max)
-        return np.clip(z, 0.0, 1.0).astype(np.float32)
+        return np.minimum(np.maximum(z, 0.0, out=z), 1.0, out=z).astype(np.float32)
 
     def cameras(self) -> NDArray[np.float32]:
         env = self.env
@@ -187,8 +188,7 @@ class _Features:
         out[:n, 0] = [cid in env.robot_cameras for cid in env.camera_ids]
         out[:n, 1] = env.cam_frame_now
         out[:n, 2] = env.cam_detected
-        with np.errstate(over="ignore"):
-            out[:n, 3] = np.exp(-(env.time - env.cam_last_positive) / RECENCY_S)
+        out[:n, 3] = np.exp(-(env.time - env.cam_last_positive) / RECENCY_S)  # stamps <= now: no overflow
         return out.reshape(-1)
 
     def task(self) -> NDArray[np.float32]:

@@ -569,13 +569,21 @@ def people_geometry(
     height), as the kernels take them; ``ValueError`` unless positions are finite and radii and
     heights > 0. The simulator builds it once per tick for all its cameras."""
     xy = np.zeros((0, 2)) if people_xy is None else np.asarray(people_xy, dtype=np.float64).reshape(-1, 2)
-    n = xy.shape[0]
-    people = np.empty((n, 4))
-    people[:, :2] = xy
-    people[:, 2] = people_radius  # one shared value or one per person
-    people[:, 3] = people_height
+    people = people_geometry_checked(xy, people_radius, people_height)
     if not all_finite(people) or (people[:, 2:] <= 0).any():
         raise ValueError(f"{where}: people positions must be finite, radii and heights > 0")
+    return people
+
+
+def people_geometry_checked(
+    people_xy: NDArray[np.float64], people_radius: ArrayLike, people_height: ArrayLike
+) -> NDArray[np.float64]:
+    """:func:`people_geometry` of people already checked — the simulator's crowd, once per
+    tick: (P, 2) float64 positions, finite; radii and heights > 0."""
+    people = np.empty((people_xy.shape[0], 4))
+    people[:, :2] = people_xy
+    people[:, 2] = people_radius  # one shared value or one per person
+    people[:, 3] = people_height
     return people
 
 

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from coopmcl_env.world.camera import SimCamera, people_geometry
+from coopmcl_env.world.camera import SimCamera, people_geometry_checked
 from coopmcl_env.world.laser import LaserConfig, LaserSimulator
 from coopmcl_env.world.odometry import OdometryConfig, OdometrySimulator
 from coopmcl_env.world.people import People
@@ -308,7 +308,7 @@ class World:
                 )
             else:
                 if people is None:
-                    people = people_geometry(xy, radii, heights, "world")
+                    people = people_geometry_checked(xy, radii, heights)
                 message = self._geometric_detection(camera, stamp, arrival, people)
             self._sequence += 1
             heapq.heappush(self._queue, (arrival, self._sequence, message))
