@@ -15,11 +15,15 @@ ROOT = Path(__file__).resolve().parents[1]
 CHILD = """
 import hashlib, numpy as np, gymnasium as gym
 import coopmcl_env
+from filters.mcl.estimates import sample_error
 from filters.mcl.particles import adaptive_tempering
 h = hashlib.sha256()
 rng = np.random.default_rng(0)
 for _ in range(20):  # the global start's tempering, on 20,000 candidates
     h.update(np.float64(adaptive_tempering(np.zeros(20_000), rng.normal(0.0, 80.0, 20_000), 400.0)).tobytes())
+for _ in range(5):  # the paper's error that info reports, of a 100,000-particle belief
+    big = rng.normal(0.0, 5.0, (100_000, 3))
+    h.update(np.float64(sample_error(big, rng.random(100_000), (1.0, 2.0))).tobytes())
 for env_id, config, seed in (("CoopMCL-Localize-v0", {"cameras": {"mode": "geometric"}}, 0),
                              ("CoopMCL-Localize-LaserOnly-v0", {"map": "willow-garage-office"}, 39)):
     env = gym.make("coopmcl_env:" + env_id, config=config)

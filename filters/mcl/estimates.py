@@ -57,8 +57,22 @@ def sample_error(poses: NDArray[np.float64], weights: NDArray[np.float64], refer
     """The paper's error: the (weighted) average distance of all samples from a reference
     position. For scoring only — the caller brings the reference (e.g. the true position)."""
     ref = np.asarray(reference_xy, dtype=np.float64).reshape(-1)[:2]
-    w = weights / weights.sum()
-    return float(w @ np.hypot(poses[:, 0] - ref[0], poses[:, 1] - ref[1]))
+    return float(_sample_error(np.ascontiguousarray(poses, dtype=np.float64),
+                               np.ascontiguousarray(weights, dtype=np.float64), float(ref[0]), float(ref[1])))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _sample_error(poses, weights, ref_x, ref_y):  # pragma: no cover - compiled
+    """Σ w·|p − ref| / Σ w in one pass, summed in particle order: no BLAS, whose dot product
+    splits long vectors over threads and so changes the last bits with the thread count (an
+    environment reports this every step)."""
+    total = 0.0
+    weighted = 0.0
+    for i in range(poses.shape[0]):
+        w = weights[i]
+        total += w
+        weighted += w * math.hypot(poses[i, 0] - ref_x, poses[i, 1] - ref_y)
+    return weighted / total
 
 
 def _theta_bins(bin_theta: float) -> int:
