@@ -49,11 +49,14 @@ from filters.raycast import RANGE_LEVELS, RangeTable, lookup_cell, range_in_row
 CHUNK_PARTICLES = 2048
 """Particles per pass of the two compiled loops (2048 × 60 float64 = 1 MB, cache-sized)."""
 
-TOUCH_BLOCK = 16
-"""Particles whose range-table rows the fused kernel touches (one read per cache line) before it
-reads any of them beam by beam: the touches are independent loads that the processor overlaps,
-where the beam loop would wait for one row at a time. Pays when the particles are spread over
-the map (a 20,000-candidate global start: about a quarter less time, with :data:`SORT_MIN_PARTICLES`)."""
+TOUCH_BLOCK = 32
+"""Particles the fused kernel takes at a time. It first touches their range-table rows (one read
+per cache line): independent loads that the processor overlaps, where the beam loop would wait
+for one row at a time — this pays when the particles are spread over the map (a 20,000-candidate
+global start: about a quarter less time, with :data:`SORT_MIN_PARTICLES`). It then reads their
+expected ranges, and last looks them up in the scan's rows one beam at a time across the block,
+so that a beam's row (3 KB) stays in the first-level cache (10–20 % less time than particle by
+particle, where every lookup went to a different beam's row)."""
 
 SORT_MIN_PARTICLES = 4096
 """Pose sets at least this large are weighed in the order of their range-table rows (then put
@@ -327,44 +330,51 @@ def _beam_scan_fused(table, cell_index, inv_direction, origin_x, origin_y, resol
     the fly (one cell lookup per particle). A blocked or off-map particle, or a non-finite
     heading, sees every expected range as 0, as :meth:`RangeTable.ranges` reports it.
 
-    Particles go through in blocks of :data:`TOUCH_BLOCK`: first their cells are looked up and
-    their rows touched, then their beams are read. Returns the sum of the touched codes, which
-    means nothing: it is returned so that the compiler keeps the touches."""
+    Particles go through in blocks of :data:`TOUCH_BLOCK`: their cells are looked up and their
+    rows touched; their expected ranges are read, as fractional indices into the z* grid,
+    beam-major; then each beam's row is read for the whole block. Each particle's sum still runs
+    over the beams in order. Returns the sum of the touched codes, which means nothing: it is
+    returned so that the compiler keeps the touches."""
     n_beams = beam_angles.shape[0]
     n_headings = table.shape[1]
     last = rows.shape[1] - 1
     bins_per_radian = n_headings / (2.0 * math.pi)
     beam_bins = beam_angles * bins_per_radian
     quantum = max_range / RANGE_LEVELS
-    at_zero = 0.0
-    for b in range(n_beams):
-        at_zero += rows[b, 0]
     cells = np.empty(TOUCH_BLOCK, dtype=np.int64)
     offsets = np.empty((TOUCH_BLOCK, 2))
+    grid_index = np.empty((n_beams, TOUCH_BLOCK))  # z* / spacing of each beam of each particle
+    acc = np.empty(TOUCH_BLOCK)
     touched = 0
     for start in range(0, poses.shape[0], TOUCH_BLOCK):
-        stop = min(start + TOUCH_BLOCK, poses.shape[0])
-        for n in range(start, stop):
-            index, offset_x, offset_y = lookup_cell(cell_index, origin_x, origin_y, resolution, poses[n, 0],
-                                                    poses[n, 1])
-            cells[n - start], offsets[n - start, 0], offsets[n - start, 1] = index, offset_x, offset_y
+        size = min(TOUCH_BLOCK, poses.shape[0] - start)
+        for j in range(size):
+            index, offset_x, offset_y = lookup_cell(cell_index, origin_x, origin_y, resolution,
+                                                    poses[start + j, 0], poses[start + j, 1])
+            cells[j], offsets[j, 0], offsets[j, 1] = index, offset_x, offset_y
             if index >= 0:
                 for k in range(0, n_headings, 32):  # 32 uint16 codes: one 64-byte cache line
                     touched += table[np.uint64(index), np.uint64(k)]
-        for n in range(start, stop):
-            index, offset_x, offset_y = cells[n - start], offsets[n - start, 0], offsets[n - start, 1]
-            theta = poses[n, 2]
-            if index < 0 or not math.isfinite(theta):
-                out[n] = tempering * at_zero
+        for j in range(size):
+            theta = poses[start + j, 2]
+            if cells[j] < 0 or not math.isfinite(theta):
+                for b in range(n_beams):
+                    grid_index[b, j] = 0.0  # every expected range 0
                 continue
-            codes = table[np.uint64(index)]
+            codes = table[np.uint64(cells[j])]
             base = theta * bins_per_radian + 0.5
-            acc = 0.0
             for b in range(n_beams):
-                ub = np.uint64(b)
-                r = range_in_row(codes, inv_direction, quantum, max_range, offset_x, offset_y, base + beam_bins[ub])
-                acc += _read_row(rows, ub, r * inv_spacing, last)
-            out[n] = tempering * acc
+                r = range_in_row(codes, inv_direction, quantum, max_range, offsets[j, 0], offsets[j, 1],
+                                 base + beam_bins[np.uint64(b)])
+                grid_index[b, j] = r * inv_spacing
+        for j in range(size):
+            acc[j] = 0.0
+        for b in range(n_beams):
+            ub = np.uint64(b)
+            for j in range(size):
+                acc[j] += _read_row(rows, ub, grid_index[b, j], last)
+        for j in range(size):
+            out[start + j] = tempering * acc[j]
     return touched
 
 
