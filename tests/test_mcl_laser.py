@@ -135,6 +135,9 @@ def test_fused_range_table_path_equals_the_two_pass_path():
     assert np.all(np.isfinite(fused))
     few = beam_log_likelihoods(table, poses[:100], z, angles, PARAMS[0], 0.3)  # in input order
     np.testing.assert_array_equal(few, fused[:100])
+    for size in (0, 1, 31, 32, 33):  # the kernel's blocks of TOUCH_BLOCK particles, whole and partial
+        part = beam_log_likelihoods(table, poses[1:1 + size], z, angles, PARAMS[0], 0.3)
+        np.testing.assert_array_equal(part, two_pass[1:1 + size])
 
 
 def test_scan_likelihood_is_the_bilinear_interpolation_of_the_sensor_table_bit_for_bit():
