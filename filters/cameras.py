@@ -282,7 +282,7 @@ class CalibratedCamera:
         """``sees(xy).any()``, stopping at the first position seen: the filter asks it of every
         particle set before a "not seen" report."""
         p = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
-        scratch = np.empty(p.shape[0], dtype=bool)
+        scratch = np.empty(p.shape[0], dtype=bool)  # the per-position answers, unread: one array for both
         return _marker_view_kernel(p, self._region, self._grid_frame, self._kernel_camera, self._no_foreground,
                                    scratch, scratch, True) > 0
 
