@@ -217,9 +217,9 @@ class World:
             self.people.step_checked(dt, rng, nx, ny, self.config.robot.radius)
         self._time = t1
         messages: list[Message] = [self.odometry.update_checked(before, self._pose, t1, rng)]
-        people = self.people_state()
-        self._scan_if_due(messages, people)
-        self._capture_cameras(t0 + _EPS, t1 + _EPS, messages, people)
+        people_now = self.people_state()
+        self._scan_if_due(messages, people_now)
+        self._capture_cameras(t0 + _EPS, t1 + _EPS, messages, people_now)
         self._deliver(messages)
         return WorldStep(t1, tuple(messages), result.collided, result.travelled)
 
@@ -277,10 +277,10 @@ class World:
                 return pose
         raise RuntimeError(f"no free pose for the robot found on map {self.grid.name!r}")
 
-    def _scan_if_due(self, messages: list[Message], people: PeopleState | None = None) -> None:
+    def _scan_if_due(self, messages: list[Message], people_now: PeopleState | None = None) -> None:
         if self._time + _EPS < self._next_laser:
             return
-        xy, radii, _, _ = self.people_state() if people is None else people
+        xy, radii, _, _ = self.people_state() if people_now is None else people_now
         x, y, theta = self._pose.tolist()
         messages.append(self.laser.scan_checked(x, y, theta, self._time, self._rng, xy, radii))
         period = 1.0 / self.config.laser.rate_hz
