@@ -23,14 +23,25 @@ BUILTIN_MAPS: dict[str, Path] = {
 #: own, built from a real log: see its SOURCE.md).
 REAL_MAPS = tuple(name for name in BUILTIN_MAPS if name not in ("office", "intel-lab"))
 
+#: Names of generated offices start with this, then the seed (``procedural-office-7``).
+PROCEDURAL_PREFIX = "procedural-office-"
+
 
 def map_path(name_or_path: str | Path) -> Path:
-    """A built-in map's name (``"office"``, ``"willow-garage-office"``, …) or a path to a
-    map_server YAML → the YAML path. A path that does not exist is an error naming it."""
+    """A built-in map's name (``"office"``, ``"willow-garage-office"``, …), a procedural office's
+    (``"procedural-office-<seed>"``, generated on first use: :mod:`coopmcl_env.world.procedural_office`)
+    or a path to a map_server YAML → the YAML path. A path that does not exist is an error naming it."""
     if isinstance(name_or_path, str) and name_or_path in BUILTIN_MAPS:
         return BUILTIN_MAPS[name_or_path]
+    if isinstance(name_or_path, str) and name_or_path.startswith(PROCEDURAL_PREFIX):
+        from coopmcl_env.world.procedural_office import procedural_map_path
+
+        return procedural_map_path(name_or_path)
     path = Path(name_or_path)
     if not path.is_file():
         known = ", ".join(BUILTIN_MAPS)
-        raise FileNotFoundError(f"map {str(name_or_path)!r}: no such file, and not a built-in map ({known})")
+        raise FileNotFoundError(
+            f"map {str(name_or_path)!r}: no such file, and not a built-in map ({known}) "
+            f"nor a procedural office ({PROCEDURAL_PREFIX}<seed>)"
+        )
     return path

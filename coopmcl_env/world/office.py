@@ -117,17 +117,23 @@ def office_rectangles() -> list[Rect]:
     return walls
 
 
-def build_office_grid() -> OccupancyGrid:
-    """Rasterise the rectangles: a cell is occupied when its centre lies inside one."""
-    rows, cols = round(HEIGHT_M / RESOLUTION), round(WIDTH_M / RESOLUTION)
+def rasterise(rects: list[Rect], width_m: float, height_m: float, resolution: float, name: str) -> OccupancyGrid:
+    """A grid of ``width_m`` × ``height_m`` (origin at its south-west corner): a cell is occupied
+    when its centre lies inside one of the rectangles."""
+    rows, cols = round(height_m / resolution), round(width_m / resolution)
     data = np.full((rows, cols), FREE, dtype=np.int8)
-    xs = (np.arange(cols) + 0.5) * RESOLUTION
-    ys = (np.arange(rows) + 0.5) * RESOLUTION
-    for x0, y0, x1, y1 in office_rectangles():
+    xs = (np.arange(cols) + 0.5) * resolution
+    ys = (np.arange(rows) + 0.5) * resolution
+    for x0, y0, x1, y1 in rects:
         in_x = (xs > x0) & (xs < x1)
         in_y = (ys > y0) & (ys < y1)
         data[np.ix_(in_y, in_x)] = OCCUPIED
-    return OccupancyGrid(data=data, resolution=RESOLUTION, origin=(0.0, 0.0), name="office")
+    return OccupancyGrid(data=data, resolution=resolution, origin=(0.0, 0.0), name=name)
+
+
+def build_office_grid() -> OccupancyGrid:
+    """The built-in office's grid (:func:`office_rectangles`, rasterised)."""
+    return rasterise(office_rectangles(), WIDTH_M, HEIGHT_M, RESOLUTION, "office")
 
 
 def office_intrinsics(cx: float, cy: float) -> TsaiIntrinsics:

@@ -1,0 +1,215 @@
+"""Procedurally generated offices: a corridor with rooms on both sides, drawn from a seed.
+
+For training and evaluating beyond the built-in office: ``config={"map": "procedural-office-7"}``
+gives office number 7 (any non-negative integer), generated on first use into the user cache
+(``~/.cache/coopmcl/procedural``) as ``map_server`` files, so that everything that reads a map —
+the scenario generator, which places cameras, places and a walker on it, and the robot's
+self-calibration, cached by the map's content — treats it like any other map.
+
+Layout, every measure drawn from the seed's generator::
+
+    +------+--------+-----+---------+      north rooms, 2.8–4.6 m wide, 3.2–4.5 m deep
+    |  N1  d  N2    | N3  |   N4    |      (d: a door between two rooms, some of the time)
+    +--d---+----d---+--d--+----d----+
+    |             corridor 1.6–2.4 m   |   one door (0.9–1.2 m) per room
+    +----d-+---d----+--d---+--d-----+
+    |  S1  |  S2    |  S3  |   S4   |      south rooms, their own widths
+    +------+--------+------+--------+
+
+Rooms hold desks and cabinets against their back and side walls, clear of the door's approach;
+half of the sides repeat one room width (all but the last room, which fills the side), so that
+rooms look alike to the laser (the built-in office's twin-room problem, in new places). A layout
+whose free floor is not one piece for the robot (0.25 m radius) is drawn again.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from filters.maps import OccupancyGrid, save_map
+
+from .office import Rect, rasterise
+
+#: Map names that :func:`coopmcl_env.assets.map_path` resolves to a generated office.
+NAME_PATTERN = re.compile(r"^procedural-office-(\d+)$")
+RESOLUTION = 0.05
+OUTER_WALL = 0.15
+INNER_WALL = 0.10
+ROBOT_CLEARANCE = 0.25  # m: the free floor must be connected for a disc of this radius
+#: Bump when the generator changes, so that cached maps of an older generator are not reused.
+GENERATOR_VERSION = 1
+
+
+@dataclass(frozen=True)
+class OfficeShape:
+    """The ranges a procedural office's measures are drawn from (metres)."""
+
+    rooms_per_side: tuple[int, int] = (3, 5)
+    room_width: tuple[float, float] = (2.8, 4.6)
+    room_depth: tuple[float, float] = (3.2, 4.5)
+    corridor_width: tuple[float, float] = (1.6, 2.4)
+    door_width: tuple[float, float] = (0.9, 1.2)
+    furniture_per_room: tuple[int, int] = (0, 3)
+    twin_rooms: float = 0.5  # probability that a side repeats one room width
+    connecting_door: float = 0.3  # probability of a door between neighbouring rooms
+
+
+@dataclass(frozen=True)
+class OfficePlan:
+    """One drawn office: its obstacles as rectangles (x0, y0, x1, y1), its size and its rooms' widths
+    (south side, north side; metres)."""
+
+    rects: list[Rect]
+    width: float
+    height: float
+    room_widths: tuple[tuple[float, ...], tuple[float, ...]]
+
+
+def office_plan(rng: np.random.Generator, shape: OfficeShape = OfficeShape()) -> OfficePlan:
+    """Draw one office's plan from ``rng``."""
+    corridor = rng.uniform(*shape.corridor_width)
+    depth_south, depth_north = rng.uniform(*shape.room_depth, size=2)
+    n_rooms = int(rng.integers(shape.rooms_per_side[0], shape.rooms_per_side[1] + 1))
+    widths = [_room_widths(rng, n_rooms, shape) for _ in range(2)]
+    # Both sides span the same length: the shorter side's last room takes up the difference.
+    length = max(sum(w) for w in widths)
+    for w in widths:
+        w[-1] += length - sum(w)
+    width = length + 2 * OUTER_WALL + (n_rooms - 1) * INNER_WALL
+    corridor_y0 = OUTER_WALL + depth_south + INNER_WALL
+    corridor_y1 = corridor_y0 + corridor
+    height = corridor_y1 + INNER_WALL + depth_north + OUTER_WALL
+    walls: list[Rect] = [
+        (0.0, 0.0, width, OUTER_WALL),
+        (0.0, height - OUTER_WALL, width, height),
+        (0.0, 0.0, OUTER_WALL, height),
+        (width - OUTER_WALL, 0.0, width, height),
+    ]
+    sides = (  # room widths, the rooms' floor from y0 to y1, the corridor wall's south face, door on top
+        (widths[0], OUTER_WALL, corridor_y0 - INNER_WALL, corridor_y0 - INNER_WALL, True),
+        (widths[1], corridor_y1 + INNER_WALL, height - OUTER_WALL, corridor_y1, False),
+    )
+    for room_widths, y0, y1, door_wall_y, door_on_top in sides:
+        x = OUTER_WALL
+        door_spans = []
+        for i, w in enumerate(room_widths):
+            door = rng.uniform(*shape.door_width)
+            door_x = x + rng.uniform(0.3, max(0.3, w - door - 0.3))
+            door_spans.append((door_x, door_x + door))
+            walls += _furniture(rng, (x, y0, x + w, y1), (door_x, door_x + door), door_on_top, shape)
+            x += w
+            if i < len(room_widths) - 1:  # the partition to the next room, perhaps with a door
+                if rng.random() < shape.connecting_door:
+                    gap = rng.uniform(*shape.door_width)
+                    g0 = y0 + rng.uniform(0.3, (y1 - y0) - gap - 0.3)
+                    walls += [(x, y0, x + INNER_WALL, g0), (x, g0 + gap, x + INNER_WALL, y1)]
+                else:
+                    walls.append((x, y0, x + INNER_WALL, y1))
+                x += INNER_WALL
+        # the corridor wall of this side, broken by the doors
+        start = OUTER_WALL
+        for d0, d1 in door_spans:
+            walls.append((start, door_wall_y, d0, door_wall_y + INNER_WALL))
+            start = d1
+        walls.append((start, door_wall_y, width - OUTER_WALL, door_wall_y + INNER_WALL))
+    return OfficePlan(walls, width, height, (tuple(widths[0]), tuple(widths[1])))
+
+
+def _room_widths(rng: np.random.Generator, n: int, shape: OfficeShape) -> list[float]:
+    if rng.random() < shape.twin_rooms:
+        return [float(rng.uniform(*shape.room_width))] * n
+    return [float(v) for v in rng.uniform(*shape.room_width, size=n)]
+
+
+def _furniture(
+    rng: np.random.Generator, room: Rect, door: tuple[float, float], door_on_top: bool, shape: OfficeShape
+) -> list[Rect]:
+    """Desks and cabinets against a room's walls, none within 1.2 m of the door's opening."""
+    x0, y0, x1, y1 = room
+    out: list[Rect] = []
+    for _ in range(int(rng.integers(shape.furniture_per_room[0], shape.furniture_per_room[1] + 1))):
+        long_side, short_side = rng.uniform(1.0, 1.6), rng.uniform(0.5, 0.8)
+        along_x = rng.random() < 0.5
+        w, h = (long_side, short_side) if along_x else (short_side, long_side)
+        if w > (x1 - x0) - 0.2 or h > (y1 - y0) - 0.2:
+            continue
+        wall = int(rng.integers(3))  # 0: the back wall, 1: the west wall, 2: the east wall
+        if wall == 0:
+            fx, fy = rng.uniform(x0, x1 - w), (y0 if door_on_top else y1 - h)
+        elif wall == 1:
+            fx, fy = x0, rng.uniform(y0, y1 - h)
+        else:
+            fx, fy = x1 - w, rng.uniform(y0, y1 - h)
+        rect = (fx, fy, fx + w, fy + h)
+        if door_on_top:
+            approach = (door[0] - 0.3, y1 - 1.2, door[1] + 0.3, y1)
+        else:
+            approach = (door[0] - 0.3, y0, door[1] + 0.3, y0 + 1.2)
+        if not _overlap(rect, approach) and not any(_overlap(rect, other, 0.6) for other in out):
+            out.append(rect)
+    return out
+
+
+def _overlap(a: Rect, b: Rect, margin: float = 0.0) -> bool:
+    return a[0] < b[2] + margin and b[0] < a[2] + margin and a[1] < b[3] + margin and b[1] < a[3] + margin
+
+
+def generate_office(seed: int, shape: OfficeShape = OfficeShape()) -> OccupancyGrid:
+    """Office number ``seed`` (an integer >= 0): the same seed gives the same map, cell for cell."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"procedural office: seed must be an integer >= 0, got {seed!r}")
+    rng = np.random.default_rng([GENERATOR_VERSION, int(seed)])
+    for _ in range(50):
+        plan = office_plan(rng, shape)
+        grid = rasterise(plan.rects, plan.width, plan.height, RESOLUTION, f"procedural-office-{seed}")
+        if _connected(grid):
+            return grid
+    raise RuntimeError(f"procedural office {seed}: no connected layout in 50 draws (shape {shape})")
+
+
+def _connected(grid: OccupancyGrid) -> bool:
+    """Whether the floor a robot of ROBOT_CLEARANCE can stand on is one 8-connected piece."""
+    import cv2
+
+    drivable = (grid.distance >= ROBOT_CLEARANCE).astype(np.uint8)
+    n_labels, _ = cv2.connectedComponents(drivable, connectivity=8)
+    return n_labels == 2  # the background and one piece of floor
+
+
+def procedural_map_path(name: str, cache_dir: str | Path | None = None) -> Path:
+    """The map_server YAML of the office ``procedural-office-<seed>``, generated on first use.
+
+    Written into ``cache_dir`` (default: the user cache, ``…/coopmcl/procedural/v<version>``)
+    through a temporary folder renamed into place, so that two processes asking at once both get
+    a complete map.
+    """
+    match = NAME_PATTERN.match(name)
+    if match is None:
+        raise ValueError(f"map {name!r}: a procedural office is named 'procedural-office-<seed>'")
+    if cache_dir is None:
+        from coopmcl_env.calibration_runs import user_cache_dir
+
+        cache_dir = user_cache_dir() / "procedural" / f"v{GENERATOR_VERSION}"
+    folder = Path(cache_dir) / name
+    path = folder / f"{name}.yaml"
+    if path.is_file():
+        return path
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{name}-", dir=folder.parent))
+    try:
+        save_map(generate_office(int(match.group(1))), staging / f"{name}.yaml")
+        try:
+            os.rename(staging, folder)
+        except OSError:  # another process was first: its files are the same
+            if not path.is_file():
+                raise
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return path
