@@ -15,6 +15,8 @@ Training-time changes of the task, also as wrappers so that the registered envs 
   every k·dt s, which shortens its credit-assignment horizon k-fold and divides the cost of its
   network per simulated second by k. A policy trained so must act so when evaluated
   (:class:`agents.ppo.PPOPolicy` reads k from the model).
+* :class:`MapCurriculum` — each episode on a map drawn from a list (procedurally generated
+  offices, ``procedural-office-<seed>``, real maps), so that a policy learns more than one floor.
 
 Gymnasium's own wrappers cover the rest: ``FilterObservation`` (keep some keys),
 ``FlattenObservation`` (one vector), ``FrameStackObservation``.
@@ -167,3 +169,79 @@ class HoldAction(gym.Wrapper):
             if terminated or truncated:
                 break
         return observation, total, terminated, truncated, {**info, "reward_terms": terms}
+
+
+#: Maps :class:`MapCurriculum` draws from by default: the built-in office and twelve generated ones.
+DEFAULT_CURRICULUM_MAPS: tuple[str, ...] = ("office", *(f"procedural-office-{i}" for i in range(12)))
+
+
+class MapCurriculum(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Each episode on a map drawn uniformly from ``maps``: a training curriculum over floors.
+
+    Args:
+        env: a coopmcl env made by ``gym.make`` (its id and config are the template: every map's
+            env is that id with that config and another ``map``); it must be the innermost
+            wrapper, since the wrapper swaps it for the drawn map's env on each reset.
+        maps: map names or map_server YAML paths (``coopmcl_env.assets.map_path``), each once;
+            default :data:`DEFAULT_CURRICULUM_MAPS`. Cameras are placed on a map without a
+            scenario from its ``scenario_seed`` and self-calibrated on first use (about 10 s per
+            map, then cached on disk).
+
+    Every map's env is built once, on the first episode that draws it, and kept. ``reset(seed=s)``
+    seeds the wrapper's own generator, which draws the map and the map env's episode seed, so
+    that a seeded sequence of episodes is reproducible. ``info["map"]`` names the episode's map;
+    ``env.unwrapped`` is that map's env. Scripted agents plan on the map they were made for: make
+    them per map, not over the curriculum.
+    """
+
+    def __init__(self, env: gym.Env, maps: list[str] | tuple[str, ...] = DEFAULT_CURRICULUM_MAPS) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, maps=maps)
+        gym.Wrapper.__init__(self, env)
+        if env.spec is None:
+            raise ValueError("MapCurriculum: wrap an env made by gym.make (its id is the template)")
+        if isinstance(maps, str) or not maps or not all(isinstance(m, str) and m for m in maps):
+            raise ValueError(f"MapCurriculum: maps must be a non-empty list of map names or paths, got {maps!r}")
+        if len(set(maps)) != len(maps):
+            raise ValueError(f"MapCurriculum: each map once, got {list(maps)!r}")
+        config = dict(env.unwrapped.config)
+        if config.get("scenario") is not None:
+            raise ValueError("MapCurriculum: the template env has a scenario file, which belongs to one map")
+        if config.get("start", {}).get("pose") is not None:
+            raise ValueError("MapCurriculum: the template env has a fixed start pose, which belongs to one map")
+        from coopmcl_env.assets import map_path
+
+        for name in maps:
+            map_path(name)  # a missing map is named now, not in the middle of training
+        self.maps = tuple(maps)
+        self._template = (env.spec.id, config, env.unwrapped.render_mode)
+        self._envs: dict[str, gym.Env] = {str(config["map"]): env}
+        self._rng = np.random.default_rng()
+        self.map: str = str(config["map"])
+
+    def _env_for(self, name: str) -> gym.Env:
+        env = self._envs.get(name)
+        if env is None:
+            env_id, config, render_mode = self._template
+            env = gym.make(env_id, config={**config, "map": name}, render_mode=render_mode)
+            for key in ("observation_space", "action_space"):
+                have, want = getattr(env, key), getattr(self, key)
+                if have != want:
+                    raise ValueError(f"MapCurriculum: map {name!r} gives {key} {have}, the curriculum's is {want}")
+            self._envs[name] = env
+        return env
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        self.map = self.maps[int(self._rng.integers(len(self.maps)))]
+        self.env = self._env_for(self.map)
+        observation, info = self.env.reset(seed=int(self._rng.integers(2**31)), options=options)
+        return observation, {**info, "map": self.map}
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        return observation, reward, terminated, truncated, {**info, "map": self.map}
+
+    def close(self) -> None:
+        for env in self._envs.values():
+            env.close()
