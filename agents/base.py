@@ -48,7 +48,7 @@ if TYPE_CHECKING:
     from coopmcl_env.envs.base import RobotState
 
 #: Modules that register policies when imported (missing optional ones are skipped).
-PROVIDERS: tuple[str, ...] = ("agents.scripted", "agents.ppo")
+PROVIDERS: tuple[str, ...] = ("agents.scripted", "agents.ppo", "agents.skills")
 
 
 class Policy(ABC):

@@ -277,7 +277,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=int, default=0, help="first seed (episodes use seed … seed+N−1)")
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     parser.add_argument(
-        "--ppo-model", default=None, metavar="ZIP", help="the model --policy ppo loads (default: the shipped one)"
+        "--ppo-model",
+        default=None,
+        metavar="ZIP",
+        help="the model --policy ppo (or ppo-skills) loads (default: the shipped one)",
     )
     parser.add_argument("--plots", default=None, metavar="DIR", help="write the sample-error plots into DIR")
     add_json_option(parser)
@@ -341,11 +344,13 @@ def run(args: argparse.Namespace) -> int:
         log_path = target.with_name(target.name + ".episodes.jsonl")
     options = {}
     if args.ppo_model is not None:
-        if "ppo" not in policies:
-            raise SystemExit("--ppo-model is for --policy ppo, which is not among the policies asked for")
+        learned = [p for p in ("ppo", "ppo-skills") if p in policies]
+        if len(learned) != 1:
+            asked = "both" if learned else "neither"
+            raise SystemExit(f"--ppo-model is for one of --policy ppo or ppo-skills, asked for {asked}")
         if not Path(args.ppo_model).is_file():
             raise SystemExit(f"--ppo-model {args.ppo_model}: no such file")
-        options["ppo"] = {"path": args.ppo_model}
+        options[learned[0]] = {"path": args.ppo_model}
     report = evaluate(policies, envs, config, args.episodes, args.seed, args.jobs, log_path, options)
     if plots is not None and report["episodes"]:
         draw_curves(report, plots)
