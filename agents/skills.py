@@ -91,6 +91,8 @@ class SkillActions(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.utils.RecordConstructorArgs.__init__(self, skills=tuple(skills), hold_s=hold_s)
         gym.Wrapper.__init__(self, env)
         self.skills = _Skills(env, skills)
+        # Skills plan on the map they were made for: under a MapCurriculum, one set per map's env.
+        self._skill_sets: list[tuple[gym.Env, _Skills]] = [(env.unwrapped, self.skills)]
         self.steps = hold_steps_for(env, hold_s)
         self.action_space = gym.spaces.Discrete(len(self.skills.names))
         self._observation: Any = None
@@ -98,7 +100,15 @@ class SkillActions(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         observation, info = self.env.reset(seed=seed, options=options)
         # The skills' seeds: from the episode's seed, else the next draw of the last episode's generator.
-        self.skills.reset(seed if seed is not None else int(self.skills.rng.integers(2**31)))
+        seed = seed if seed is not None else int(self.skills.rng.integers(2**31))
+        base = self.env.unwrapped
+        found = [skills for env, skills in self._skill_sets if env is base]
+        if found:
+            self.skills = found[0]
+        else:
+            self.skills = _Skills(self.env, self.skills.names)
+            self._skill_sets.append((base, self.skills))
+        self.skills.reset(seed)
         self._observation = observation
         return observation, info
 

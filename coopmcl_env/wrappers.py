@@ -171,8 +171,13 @@ class HoldAction(gym.Wrapper):
         return observation, total, terminated, truncated, {**info, "reward_terms": terms}
 
 
-#: Maps :class:`MapCurriculum` draws from by default: the built-in office and twelve generated ones.
-DEFAULT_CURRICULUM_MAPS: tuple[str, ...] = ("office", *(f"procedural-office-{i}" for i in range(12)))
+#: Maps :class:`MapCurriculum` draws from by default: the built-in office and twelve generated ones
+#: — the first twelve of seeds 0–17 whose auto-placed cameras the robot self-calibrates (on 4, 5,
+#: 6, 8 and 10 the second camera's view lies off the calibration drive's approach path).
+DEFAULT_CURRICULUM_MAPS: tuple[str, ...] = (
+    "office",
+    *(f"procedural-office-{i}" for i in (0, 1, 2, 3, 7, 9, 11, 12, 13, 14, 15, 16)),
+)
 
 
 class MapCurriculum(gym.Wrapper, gym.utils.RecordConstructorArgs):

@@ -173,3 +173,26 @@ def test_the_schedule_hands_over_at_its_switch_time():
 def test_a_bad_schedule_is_named(switch_s):
     with pytest.raises(ValueError, match="switch_s: 1 increasing times > 0"):
         SkillSchedule(_env(), skills=("entropy-greedy", "lookahead"), switch_s=switch_s)
+
+
+def test_under_a_map_curriculum_each_map_has_its_own_skills():
+    from coopmcl_env.wrappers import MapCurriculum
+
+    curriculum = MapCurriculum(
+        gym.make("coopmcl_env:CoopMCL-Localize-LaserOnly-v0", config={"time_limit": 2.0}),
+        maps=["office", "procedural-office-0"],
+    )
+    env = SkillActions(curriculum, hold_s=1.0)
+    seen = {}
+    env.reset(seed=0)
+    for _ in range(8):
+        done = False
+        while not done:
+            _, _, terminated, truncated, info = env.step(1)
+            done = terminated or truncated
+        planner = env.skills.policies[1]
+        seen.setdefault(info["map"], planner)
+        assert seen[info["map"]] is planner, "a map keeps its skills"
+        assert env.unwrapped.scenario.grid.name == info["map"]
+        env.reset()
+    assert len(seen) == 2 and seen["office"] is not seen["procedural-office-0"]
