@@ -2,7 +2,8 @@
 
 ``coopmcl evaluate --policy ppo`` loads the policy shipped for the env's task
 (:data:`SHIPPED`, in ``agents/policies/``; how each was trained is in that folder's README), or
-the model given with ``--ppo-model PATH``. The model sees only the Gym observation
+the model given with ``--ppo-model PATH``; ``--policy ppo-curriculum`` the Localize policy trained
+over many floors (:data:`CURRICULUM_MODEL`). The model sees only the Gym observation
 (``uses_robot_state = False``), like a deployed policy. Loading checks that the model's
 observation and action spaces are the env's, so that a Calibrate model cannot silently drive
 Localize, nor a model of another raster size a resized env.
@@ -23,6 +24,10 @@ SHIPPED: dict[str, Path] = {
     "CoopMCL-Localize": POLICY_DIR / "ppo_localize.zip",
     "CoopMCL-Calibrate": POLICY_DIR / "ppo_calibrate.zip",
 }
+
+
+#: ``--policy ppo-curriculum``: the Localize policy trained on the map curriculum.
+CURRICULUM_MODEL = POLICY_DIR / "ppo_curriculum_localize.zip"
 
 
 def shipped_model(env: gym.Env) -> Path:
@@ -106,4 +111,15 @@ class PPOPolicy(Policy):
         return {"model": str(self.path)}
 
 
+class CurriculumPPOPolicy(PPOPolicy):
+    """The Localize policy trained over many floors (``train/hyperparams/ppo_curriculum.yml``:
+    the office and twelve procedural offices, :class:`coopmcl_env.wrappers.MapCurriculum`)."""
+
+    name: ClassVar[str] = "ppo-curriculum"
+
+    def __init__(self, env: gym.Env, path: str | Path | None = None, deterministic: bool | None = None) -> None:
+        super().__init__(env, path if path is not None else CURRICULUM_MODEL, deterministic)
+
+
 register_policy("ppo", PPOPolicy)
+register_policy(CurriculumPPOPolicy.name, CurriculumPPOPolicy)

@@ -131,6 +131,9 @@ def test_end_to_end_two_episodes(tmp_path, capsys):
         ({"policy": "lookahead", "jobs": 0}, r"--jobs must be >= 1"),
         ({"policy": "lookahead", "config": "{not json"}, r"--config: not valid JSON"),
         ({"policy": "lookahead", "config": '{"partcles": 10}'}, r"did you mean 'particles'"),
+        ({"policy": "lookahead", "ppo_model": "m.zip"}, r"--ppo-model is for one of --policy ppo, .*none of them"),
+        ({"policy": "ppo,ppo-skills", "ppo_model": "m.zip"}, r"asked for ppo, ppo-skills"),
+        ({"policy": "ppo-skills", "ppo_model": "nowhere.zip"}, r"--ppo-model nowhere\.zip: no such file"),
     ],
 )
 def test_bad_input_is_a_clear_error(kw, message):

@@ -236,6 +236,24 @@ def test_shipped_policy_loads_and_drives_an_episode(env_id):
     assert steps >= 1 and info["time_s"] <= 10.0 + 1e-6
 
 
+def test_the_curriculum_policy_is_shipped_and_drives_a_real_map():
+    from agents.ppo import CURRICULUM_MODEL
+
+    assert CURRICULUM_MODEL.is_file() and CURRICULUM_MODEL.stat().st_size < 5 * 2**20
+    env = gym.make(
+        "coopmcl_env:CoopMCL-Localize-LaserOnly-v0", config={"map": "willow-garage-office", "time_limit": 5.0}
+    )
+    policy = make_policy("ppo-curriculum", env)
+    assert policy.path == CURRICULUM_MODEL and not policy.deterministic
+    obs, _ = env.reset(seed=0)
+    policy.reset(0)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(policy.act(obs))
+        done = terminated or truncated
+    assert info["time_s"] <= 5.0 + 1e-6
+
+
 @pytest.mark.slow
 def test_rl_zoo3_trains_from_the_same_file(tmp_path):
     """The hyper-parameter file is rl-zoo3's format: its own trainer reads it and trains."""

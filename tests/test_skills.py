@@ -196,3 +196,18 @@ def test_under_a_map_curriculum_each_map_has_its_own_skills():
         assert env.unwrapped.scenario.grid.name == info["map"]
         env.reset()
     assert len(seen) == 2 and seen["office"] is not seen["procedural-office-0"]
+
+
+def test_the_shipped_skill_policy_loads_and_drives_an_episode():
+    assert SkillPPOPolicy.SHIPPED.is_file(), f"the shipped policy {SkillPPOPolicy.SHIPPED} is missing"
+    assert SkillPPOPolicy.SHIPPED.stat().st_size < 5 * 2**20, "shipped policies stay small"
+    env = _env(10.0)
+    policy = make_policy("ppo-skills", env)
+    assert not policy.deterministic, "shipped to choose by sampling (its mode is the look-ahead everywhere)"
+    obs, _ = env.reset(seed=0)
+    policy.reset(0)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(policy.act(obs, env.unwrapped.robot_state()))
+        done = terminated or truncated
+    assert info["time_s"] <= 10.0 + 1e-6

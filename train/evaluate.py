@@ -40,9 +40,12 @@ from train.reporting import add_json_option, emit, format_table, strict_json
 from train.statistics import empirical_quantile, mean_ci, median_ci, sign_test
 
 RECORD_EVERY_S = 1.0
+#: Policies that load a PPO model, which --ppo-model replaces.
+LEARNED_POLICIES = ("ppo", "ppo-curriculum", "ppo-skills")
 
 
 # ---------------------------------------------------------------------- one episode
+
 def run_episode(
     policy_name: str,
     env_id: str,
@@ -280,7 +283,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--ppo-model",
         default=None,
         metavar="ZIP",
-        help="the model --policy ppo (or ppo-skills) loads (default: the shipped one)",
+        help="the model --policy ppo (or ppo-curriculum, ppo-skills) loads (default: the shipped one)",
     )
     parser.add_argument("--plots", default=None, metavar="DIR", help="write the sample-error plots into DIR")
     add_json_option(parser)
@@ -344,10 +347,10 @@ def run(args: argparse.Namespace) -> int:
         log_path = target.with_name(target.name + ".episodes.jsonl")
     options = {}
     if args.ppo_model is not None:
-        learned = [p for p in ("ppo", "ppo-skills") if p in policies]
+        learned = [p for p in LEARNED_POLICIES if p in policies]
         if len(learned) != 1:
-            asked = "both" if learned else "neither"
-            raise SystemExit(f"--ppo-model is for one of --policy ppo or ppo-skills, asked for {asked}")
+            asked = ", ".join(learned) if learned else "none of them"
+            raise SystemExit(f"--ppo-model is for one of --policy {', '.join(LEARNED_POLICIES)}, asked for {asked}")
         if not Path(args.ppo_model).is_file():
             raise SystemExit(f"--ppo-model {args.ppo_model}: no such file")
         options[learned[0]] = {"path": args.ppo_model}
