@@ -2,7 +2,7 @@
 
 For training and evaluating beyond the built-in office: ``config={"map": "procedural-office-7"}``
 gives office number 7 (any non-negative integer), generated on first use into the user cache
-(``~/.cache/coopmcl/procedural``) as ``map_server`` files, so that everything that reads a map —
+(``~/.cache/coopmcl/procedural/v<generator version>``) as ``map_server`` files, so that everything that reads a map —
 the scenario generator, which places cameras, places and a walker on it, and the robot's
 self-calibration, cached by the map's content — treats it like any other map.
 
