@@ -40,13 +40,50 @@ def shipped_model(env: gym.Env) -> Path:
     raise ValueError(f"no shipped PPO policy for env {env_id!r}; pass a model file (--ppo-model PATH)")
 
 
-def hold_steps(model: Any) -> int:
-    """k of the ``coopmcl_env.wrappers.HoldAction`` the model was trained in (1 if none)."""
+def trained_wrapper_options(model: Any, class_name: str) -> dict[str, Any] | None:
+    """The arguments of the training wrapper ``class_name`` (e.g. ``"HoldAction"``) a model was
+    trained in, from the ``env_wrapper`` list ``coopmcl train`` stores in it (None if absent)."""
     for item in getattr(model, "coopmcl_wrappers", None) or []:
         path, kwargs = next(iter(item.items())) if isinstance(item, dict) else (item, {})
-        if str(path).endswith("HoldAction"):
-            return int((kwargs or {}).get("steps", 2))
-    return 1
+        if str(path).rsplit(".", 1)[-1] == class_name:
+            return dict(kwargs or {})
+    return None
+
+
+def hold_steps(model: Any) -> int:
+    """k of the ``coopmcl_env.wrappers.HoldAction`` the model was trained in (1 if none)."""
+    options = trained_wrapper_options(model, "HoldAction")
+    return 1 if options is None else int(options.get("steps", 2))
+
+
+def load_model(path: Path) -> Any:
+    """The SB3 PPO model in ``path``, on the CPU and one torch thread; a missing file or one that
+    is not an SB3 PPO model is an error naming it."""
+    import torch as th
+    from stable_baselines3 import PPO
+
+    # One decision is one tiny forward pass: a second OpenMP thread only spins against the
+    # env (10x slower on a loaded 2-core machine, see train/train_ppo.py).
+    th.set_num_threads(1)
+    if not path.is_file():
+        raise FileNotFoundError(f"PPO policy file {path} does not exist")
+    try:
+        return PPO.load(path, device="cpu")
+    except Exception as exc:  # a zip that is not an SB3 model, or of an incompatible version
+        raise ValueError(f"PPO policy file {path} cannot be loaded as an SB3 PPO model ({exc})") from exc
+
+
+def acts_deterministically(model: Any, deterministic: bool | None) -> bool:
+    """``deterministic`` if given, else as the model was trained to act (``coopmcl train --stochastic``)."""
+    return bool(getattr(model, "coopmcl_deterministic", True) if deterministic is None else deterministic)
+
+
+def seed_sampling(deterministic: bool, seed: int | None) -> None:
+    """Seed torch's generator for a policy that samples its actions, so an episode repeats."""
+    if not deterministic and seed is not None:
+        import torch as th
+
+        th.manual_seed(seed)
 
 
 class PPOPolicy(Policy):
@@ -65,27 +102,13 @@ class PPOPolicy(Policy):
 
     def __init__(self, env: gym.Env, path: str | Path | None = None, deterministic: bool | None = None) -> None:
         super().__init__()
-        import torch as th
-        from stable_baselines3 import PPO
-
-        # One decision is one tiny forward pass: a second OpenMP thread only spins against the
-        # env (10x slower on a loaded 2-core machine, see train/train_ppo.py).
-        th.set_num_threads(1)
-
         self.path = Path(path) if path is not None else shipped_model(env)
-        if not self.path.is_file():
-            raise FileNotFoundError(f"PPO policy file {self.path} does not exist")
-        try:
-            self.model = PPO.load(self.path, device="cpu")
-        except Exception as exc:  # a zip that is not an SB3 model, or of an incompatible version
-            raise ValueError(f"PPO policy file {self.path} cannot be loaded as an SB3 PPO model ({exc})") from exc
+        self.model = load_model(self.path)
         for key, want in (("observation", env.observation_space), ("action", env.action_space)):
             have = getattr(self.model, f"{key}_space")
             if have != want:
                 raise ValueError(f"PPO policy {self.path}: its {key} space {have} is not the env's {want}")
-        if deterministic is None:
-            deterministic = bool(getattr(self.model, "coopmcl_deterministic", True))
-        self.deterministic = bool(deterministic)
+        self.deterministic = acts_deterministically(self.model, deterministic)
         self.hold_steps = hold_steps(self.model)
         self._held: Any = None
         self._age = 0
@@ -93,10 +116,7 @@ class PPOPolicy(Policy):
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
         self._held, self._age = None, 0
-        if not self.deterministic and seed is not None:
-            import torch as th
-
-            th.manual_seed(seed)
+        seed_sampling(self.deterministic, seed)
 
     def act(self, observation: Any, robot_state: Any = None) -> Any:
         # A model trained inside HoldAction(k) decides on every k-th step and holds in between.

@@ -30,6 +30,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.base import Policy, available_policies, make_policy, register_policy
+from agents.ppo import acts_deterministically, load_model, seed_sampling, trained_wrapper_options
 
 #: The skills a learner chooses among by default.
 DEFAULT_SKILLS: tuple[str, ...] = ("lookahead", "entropy-greedy", "wall-follower")
@@ -171,15 +172,6 @@ class SkillSchedule(Policy):
         return {"skill": None if active is None else self.skills.names[active]}
 
 
-def skill_wrapper_options(model: Any) -> dict[str, Any] | None:
-    """The ``SkillActions`` arguments a model was trained with (None if it was not)."""
-    for item in getattr(model, "coopmcl_wrappers", None) or []:
-        path, kwargs = next(iter(item.items())) if isinstance(item, dict) else (item, {})
-        if str(path).endswith("SkillActions"):
-            return dict(kwargs or {})
-    return None
-
-
 class SkillPPOPolicy(Policy):
     """A PPO model trained inside :class:`SkillActions`: every ``hold_s`` it picks the skill to drive.
 
@@ -196,18 +188,9 @@ class SkillPPOPolicy(Policy):
 
     def __init__(self, env: gym.Env, path: str | Path | None = None, deterministic: bool | None = None) -> None:
         super().__init__()
-        import torch as th
-        from stable_baselines3 import PPO
-
-        th.set_num_threads(1)
         self.path = Path(path) if path is not None else self.SHIPPED
-        if not self.path.is_file():
-            raise FileNotFoundError(f"PPO skill policy file {self.path} does not exist")
-        try:
-            self.model = PPO.load(self.path, device="cpu")
-        except Exception as exc:
-            raise ValueError(f"PPO skill policy file {self.path} cannot be loaded as an SB3 PPO model ({exc})") from exc
-        options = skill_wrapper_options(self.model)
+        self.model = load_model(self.path)
+        options = trained_wrapper_options(self.model, "SkillActions")
         if options is None:
             raise ValueError(
                 f"PPO policy {self.path} was not trained with agents.skills.SkillActions: use --policy ppo"
@@ -221,19 +204,14 @@ class SkillPPOPolicy(Policy):
             have = getattr(self.model, f"{key}_space")
             if have != want:
                 raise ValueError(f"PPO skill policy {self.path}: its {key} space {have} is not {want}")
-        if deterministic is None:
-            deterministic = bool(getattr(self.model, "coopmcl_deterministic", True))
-        self.deterministic = bool(deterministic)
+        self.deterministic = acts_deterministically(self.model, deterministic)
         self._age = 0
 
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
         self.skills.reset(seed)
         self._age = 0
-        if not self.deterministic and seed is not None:
-            import torch as th
-
-            th.manual_seed(seed)
+        seed_sampling(self.deterministic, seed)
 
     def act(self, observation: Any, robot_state: Any = None) -> Any:
         if robot_state is None:
