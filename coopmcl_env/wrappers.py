@@ -32,6 +32,8 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
+from coopmcl_env.assets import PROCEDURAL_PREFIX
+
 
 class EgocentricRaster(gym.ObservationWrapper):
     """A ``size`` × ``size`` crop of ``obs["raster"]`` centred on the estimated position.
@@ -176,7 +178,7 @@ class HoldAction(gym.Wrapper):
 #: 6, 8 and 10 the second camera's view lies off the calibration drive's approach path).
 DEFAULT_CURRICULUM_MAPS: tuple[str, ...] = (
     "office",
-    *(f"procedural-office-{i}" for i in (0, 1, 2, 3, 7, 9, 11, 12, 13, 14, 15, 16)),
+    *(f"{PROCEDURAL_PREFIX}{i}" for i in (0, 1, 2, 3, 7, 9, 11, 12, 13, 14, 15, 16)),
 )
 
 

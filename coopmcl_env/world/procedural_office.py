@@ -33,12 +33,13 @@ from pathlib import Path
 
 import numpy as np
 
+from coopmcl_env.assets import PROCEDURAL_PREFIX
 from filters.maps import OccupancyGrid, save_map
 
 from .office import Rect, rasterise
 
 #: Map names that :func:`coopmcl_env.assets.map_path` resolves to a generated office.
-NAME_PATTERN = re.compile(r"^procedural-office-(\d+)$")
+NAME_PATTERN = re.compile(rf"^{re.escape(PROCEDURAL_PREFIX)}(\d+)$")
 RESOLUTION = 0.05
 OUTER_WALL = 0.15
 INNER_WALL = 0.10
@@ -168,7 +169,7 @@ def generate_office(seed: int, shape: OfficeShape = OfficeShape()) -> OccupancyG
     rng = np.random.default_rng([GENERATOR_VERSION, int(seed)])
     for _ in range(50):
         plan = office_plan(rng, shape)
-        grid = rasterise(plan.rects, plan.width, plan.height, RESOLUTION, f"procedural-office-{seed}")
+        grid = rasterise(plan.rects, plan.width, plan.height, RESOLUTION, f"{PROCEDURAL_PREFIX}{seed}")
         if _connected(grid):
             return grid
     raise RuntimeError(f"procedural office {seed}: no connected layout in 50 draws (shape {shape})")
@@ -192,7 +193,7 @@ def procedural_map_path(name: str, cache_dir: str | Path | None = None) -> Path:
     """
     match = NAME_PATTERN.match(name)
     if match is None:
-        raise ValueError(f"map {name!r}: a procedural office is named 'procedural-office-<seed>'")
+        raise ValueError(f"map {name!r}: a procedural office is named '{PROCEDURAL_PREFIX}<seed>'")
     if cache_dir is None:
         from coopmcl_env.calibration_runs import user_cache_dir
 
