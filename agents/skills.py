@@ -30,7 +30,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.base import Policy, available_policies, make_policy, register_policy
-from agents.ppo import acts_deterministically, load_model, seed_sampling, trained_wrapper_options
+from agents.ppo import POLICY_DIR, acts_deterministically, load_model, seed_sampling, trained_wrapper_options
 
 #: The skills a learner chooses among by default.
 DEFAULT_SKILLS: tuple[str, ...] = ("lookahead", "entropy-greedy", "wall-follower")
@@ -184,7 +184,7 @@ class SkillPPOPolicy(Policy):
     name: ClassVar[str] = "ppo-skills"
     uses_robot_state: ClassVar[bool] = True  # the skills plan on it; the network sees the observation only
 
-    SHIPPED: ClassVar[Path] = Path(__file__).with_name("policies") / "ppo_skills_localize.zip"
+    SHIPPED: ClassVar[Path] = POLICY_DIR / "ppo_skills_localize.zip"
 
     def __init__(self, env: gym.Env, path: str | Path | None = None, deterministic: bool | None = None) -> None:
         super().__init__()
