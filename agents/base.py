@@ -63,6 +63,9 @@ class Policy(ABC):
     name: ClassVar[str] = "policy"
     #: Whether :meth:`act` needs ``robot_state`` (see the module docstring); learned policies: False.
     uses_robot_state: ClassVar[bool] = False
+    #: Whether the policy reads the simulator's truth (the bounds of ``train.oracle``): a reference
+    #: for what knowing the true pose is worth, never an agent, a skill or a baseline to beat.
+    privileged: ClassVar[bool] = False
 
     def __init__(self) -> None:
         self.rng = np.random.default_rng(0)

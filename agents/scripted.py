@@ -797,6 +797,12 @@ class LookAheadPlanner(BeliefNavigator):
         d = tree.dist[reach]
         return int(reach[np.argmin(np.abs(d - (d.min() + 1.0)))])
 
+    def outcome_weights(self, mass: NDArray[np.float64]) -> NDArray[np.float64]:
+        """How likely each hypothesis is to be the truth when a target's outcome is averaged
+        (step 4's π_t): the belief's own masses. A privileged bound (``train.oracle``) that
+        knows which hypothesis is true overrides it."""
+        return mass
+
     def score_targets(
         self, state: RobotState, hyp: Any, tree: ShortestPaths
     ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
@@ -842,9 +848,10 @@ class LookAheadPlanner(BeliefNavigator):
         post /= post.sum(axis=1, keepdims=True)
         with np.errstate(divide="ignore", invalid="ignore"):
             h = -np.sum(np.where(post > 0, post * np.log(post), 0.0), axis=1)  # (t, C)
-        expected = pi @ h
+        truth = self.outcome_weights(pi)
+        expected = truth @ h
         travel = tree.dist[goals] / max(self.speed, 1e-6)
-        risk = pi @ wall_any
+        risk = truth @ wall_any
         score = expected + self.time_cost * travel + self.risk_cost * risk
         # What the laser shows where the robot stands it is showing already: go somewhere.
         score = np.where(tree.dist[goals] < self.min_travel_m, score + 1.0, score)

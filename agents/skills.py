@@ -29,7 +29,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
-from agents.base import Policy, available_policies, make_policy, register_policy
+from agents.base import POLICIES, Policy, available_policies, make_policy, register_policy
 from agents.ppo import POLICY_DIR, acts_deterministically, load_model, seed_sampling, trained_wrapper_options
 
 #: The skills a learner chooses among by default.
@@ -43,6 +43,8 @@ def _check_skills(skills: Sequence[str]) -> tuple[str, ...]:
     for name in skills:
         if name not in names:
             raise ValueError(f"skills: unknown policy {name!r}; choose from {', '.join(names)}")
+        if getattr(POLICIES[name], "privileged", False):
+            raise ValueError(f"skills: {name!r} reads the simulator's true pose; a skill must be one the robot can run")
     if len(set(skills)) != len(skills):
         raise ValueError(f"skills: each skill once, got {list(skills)!r}")
     return tuple(skills)

@@ -62,6 +62,7 @@ def run_episode(
     """
     import gymnasium as gym
 
+    import train.oracle  # noqa: F401  (registers the privileged bounds)
     from agents.base import make_policy
 
     started = time.perf_counter()
@@ -292,6 +293,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def parse_request(args: argparse.Namespace) -> tuple[list[str], list[str], dict[str, Any] | None]:
     """Validated policy names, env ids and config; a SystemExit with a message otherwise."""
+    import train.oracle  # noqa: F401  (registers the privileged bounds)
     from agents.base import available_policies
     from coopmcl_env.registration import ENV_SPECS, check_config
 
@@ -323,6 +325,13 @@ def parse_request(args: argparse.Namespace) -> tuple[list[str], list[str], dict[
         except ValueError as exc:
             raise SystemExit(f"--config for {env_id}: {exc}") from exc
     return policies, envs, config
+
+
+def privileged_policy(name: str) -> bool:
+    """Whether the registered policy ``name`` reads the simulator's truth (``train.oracle``)."""
+    from agents.base import POLICIES
+
+    return bool(getattr(POLICIES.get(name), "privileged", False))
 
 
 def _writable_dir(path: str, option: str) -> Path:
@@ -367,6 +376,9 @@ def run(args: argparse.Namespace) -> int:
     if report["paired"]:
         lines = paired_lines(report["paired"])
         table += "\npaired, seed by seed, time to localize:\n" + "\n".join("  " + line for line in lines)
+    if report["privileged"]:
+        names = ", ".join(report["privileged"])
+        table += f"\nprivileged (read the simulator's true pose; bounds, not agents): {names}"
     table += f"\n{report['episodes_finished']} episodes in {report['wall_s']:.0f} s wall time ({args.jobs} jobs)"
     if report["interrupted"]:
         table += f"\nINTERRUPTED: {report['episodes_finished']} of {report['episodes_planned']} episodes finished"
@@ -439,6 +451,7 @@ def evaluate(
         "episodes_finished": len(records),
         "interrupted": interrupted,
         "wall_s": round(time.perf_counter() - started, 1),
+        "privileged": [p for p in policies if privileged_policy(p)],
         "summary": summarise(records) if records else {},
         "paired": paired_comparisons(records),
         "episodes": records,

@@ -1,0 +1,125 @@
+"""Issue 7: the privileged bounds of train/oracle.py — what knowing the true pose is worth."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import coopmcl_env  # noqa: F401  (registers the ids)
+import train.oracle  # registers the bounds
+from agents.base import POLICIES, make_policy
+from agents.scripted import LookAheadPlanner, _Predictor
+from agents.skills import SkillActions
+from train.cli import main
+from train.evaluate import evaluate, privileged_policy
+from train.oracle import OracleLookAhead, OracleNearestView
+
+BOUNDS = ("oracle-nearest-view", "oracle-lookahead")
+
+
+def _env(time_limit: float = 30.0) -> gym.Env:
+    return gym.make("coopmcl_env:CoopMCL-Localize-v0", config={"time_limit": time_limit})
+
+
+def test_the_bounds_are_registered_and_marked_privileged_and_the_agents_are_not():
+    for name in BOUNDS:
+        assert privileged_policy(name)
+    for name in ("lookahead", "entropy-greedy", "path-follower", "ppo", "ppo-skills"):
+        assert name in POLICIES and not privileged_policy(name)
+
+
+def test_the_oracles_drive_in_the_true_frame_not_the_belief():
+    env = _env()
+    env.reset(seed=13)
+    state = env.unwrapped.robot_state()
+    truth = np.array(env.unwrapped.world.true_pose)
+    honest = LookAheadPlanner(env).believed_pose(state)
+    assert math.hypot(*(honest[:2] - truth[:2])) > 1.0, "a global start: the belief is not yet at the truth"
+    for cls in (OracleNearestView, OracleLookAhead):
+        assert np.allclose(cls(env).believed_pose(state), truth)
+
+
+def test_the_clairvoyant_planner_puts_the_truth_first_and_scores_for_it_alone():
+    env = _env()
+    env.reset(seed=13)
+    state = env.unwrapped.robot_state()
+    oracle = OracleLookAhead(env)
+    oracle._predictor = _Predictor(state, oracle.beams)  # built on the first plan
+    hyp = oracle.hypotheses(state)
+    truth = np.array(env.unwrapped.world.true_pose)
+    assert np.allclose(hyp.poses[0], truth)
+    assert hyp.mass.sum() == pytest.approx(1.0) and np.all(hyp.mass > 0)
+    rest = hyp.poses[1:]
+    near = (np.hypot(*(rest[:, :2] - truth[:2]).T) <= 1.0) & (
+        np.abs(np.angle(np.exp(1j * (rest[:, 2] - truth[2])))) <= math.radians(45.0)
+    )
+    assert len(rest) >= 1 and not near.any(), "the other hypotheses are the ones the filter must still rule out"
+    assert np.array_equal(oracle.outcome_weights(hyp.mass), np.r_[1.0, np.zeros(len(rest))])
+    assert np.array_equal(LookAheadPlanner(env).outcome_weights(hyp.mass), hyp.mass)
+
+
+def test_the_nearest_view_oracle_drives_the_shortest_way_into_a_camera_view():
+    """Seed 33 starts 4.1 m of driving from the nearest view: the oracle closes that distance at
+    about the robot's speed (0.3 m/s) and is in a view well within twice the straight-line time."""
+    env = _env()
+    env.reset(seed=33)
+    oracle = make_policy("oracle-nearest-view", env)
+    oracle.reset(33)
+    views = oracle._view_cells
+
+    def to_view() -> float:
+        pose = np.array(env.unwrapped.world.true_pose)
+        return float(np.min(oracle.costs.dijkstra(pose[:2], max_cost=30.0).dist[views]))
+
+    start = to_view()
+    assert start > 3.0
+    obs, distances = None, []
+    for _ in range(int(2 * start / 0.3 / 0.1)):
+        obs, _, terminated, truncated, _ = env.step(oracle.act(obs, env.unwrapped.robot_state()))
+        distances.append(to_view())
+        if distances[-1] == 0.0 or terminated or truncated:
+            break
+    assert distances[-1] == 0.0 or terminated, f"never reached a view: {distances[-1]:.2f} m left"
+    assert distances[9] < start - 0.15, "the first second closes the distance"
+
+
+def test_a_skill_may_not_read_the_truth():
+    with pytest.raises(ValueError, match=r"oracle-lookahead.*true pose"):
+        SkillActions(_env(), skills=("lookahead", "oracle-lookahead"))
+
+
+def test_an_oracle_needs_a_simulated_world():
+    env = gym.make("CartPole-v1")
+    with pytest.raises(TypeError, match=r"oracle policy needs a coopmcl env.*CartPoleEnv"):
+        train.oracle._TruePose(env)
+
+
+def test_evaluate_marks_the_privileged_rows(capsys, tmp_path):
+    out = tmp_path / "report.json"
+    code = main(["evaluate", "--policy", "lookahead,oracle-nearest-view", "--episodes", "1", "--seed", "1",
+                 "--json", str(out)])
+    assert code == 0
+    text = capsys.readouterr().out
+    assert "privileged (read the simulator's true pose; bounds, not agents): oracle-nearest-view" in text
+    assert json.loads(out.read_text())["privileged"] == ["oracle-nearest-view"]
+
+
+@pytest.mark.slow
+def test_knowing_the_truth_localizes_at_least_as_often_and_not_slower_seed_by_seed():
+    """Seeds 0–29: the clairvoyant planner succeeds at least as often as the look-ahead, and is
+    faster on at least as many seeds as it is slower (the bound is a bound)."""
+    report = evaluate(["lookahead", "oracle-lookahead"], ["CoopMCL-Localize-v0"], None, 30, 0, 2)
+    summary = report["summary"]
+    honest = summary["lookahead @ CoopMCL-Localize-v0"]
+    oracle = summary["oracle-lookahead @ CoopMCL-Localize-v0"]
+    assert oracle["success_rate"]["estimate"] >= honest["success_rate"]["estimate"]
+    (pair,) = report["paired"]
+    if pair["policy"] == "lookahead":
+        faster, slower = pair["slower"], pair["faster"]
+    else:
+        faster, slower = pair["faster"], pair["slower"]
+    assert faster >= slower, pair

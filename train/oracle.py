@@ -1,0 +1,114 @@
+"""Privileged bounds: what knowing the true pose is worth to active localization.
+
+These two policies read the simulator's true pose, which no agent may (``agents.base``'s rule),
+so they are not agents, skills or baselines. They answer one question an evaluation table cannot:
+how much faster *could* a policy localize, if it always knew where to go? Their times are the
+room a learned policy has to beat the look-ahead planner (issue 7's bar), measured on the same
+seeds with the same filter — the robot still has to convince its particle filter; only the
+driving is clairvoyant.
+
+* ``oracle-nearest-view`` — drive the shortest way from the true pose into the nearest camera
+  view (a camera's detection is the strongest evidence the office offers): the look-ahead planner
+  with a single hypothesis, the truth.
+* ``oracle-lookahead`` — the look-ahead planner's own plan (its hypotheses: the belief's modes and
+  the laser's aliases), with the true pose added as a hypothesis, driven in the true frame, and
+  each target scored by the entropy it leaves *when the truth is the true pose* instead of
+  averaged over the hypotheses (:meth:`agents.scripted.LookAheadPlanner.outcome_weights`).
+
+``coopmcl evaluate --policy lookahead,oracle-nearest-view,oracle-lookahead`` compares them; the
+table marks privileged rows.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.base import register_policy, wrap
+from agents.navigation import Hypotheses
+from agents.scripted import LookAheadPlanner
+
+if TYPE_CHECKING:
+    import gymnasium as gym
+
+    from coopmcl_env.envs.base import RobotState
+
+#: A hypothesis of the planner this close to the true pose (m, rad) is the truth itself.
+_SAME_XY_M = 1.0
+_SAME_HEADING = math.radians(45.0)
+#: The least mass the truth gets among the planner's hypotheses when none of them is near it.
+_MIN_TRUTH_MASS = 0.1
+
+
+class _TruePose:
+    """Reads the true pose from the simulator under ``env`` (the one privileged read)."""
+
+    def __init__(self, env: gym.Env) -> None:
+        world = getattr(env.unwrapped, "world", None)
+        if world is None or not hasattr(world, "true_pose"):
+            raise TypeError(
+                f"an oracle policy needs a coopmcl env (one with a simulated world), got {type(env.unwrapped).__name__}"
+            )
+        self._world = world
+
+    def __call__(self) -> NDArray[np.float64]:
+        return np.array(self._world.true_pose, dtype=np.float64)
+
+
+class OracleNearestView(LookAheadPlanner):
+    """Knows its true pose; drives the shortest way into the nearest camera view."""
+
+    name = "oracle-nearest-view"
+    privileged = True
+
+    def __init__(self, env: gym.Env, **options: Any) -> None:
+        super().__init__(env, **options)
+        self.true_pose = _TruePose(env)
+
+    def believed_pose(self, state: RobotState) -> NDArray[np.float64]:
+        return self.true_pose()
+
+    def hypotheses(self, state: RobotState) -> Hypotheses:
+        return Hypotheses(self.true_pose()[None, :], np.ones(1), np.full(len(state.weights), -1, dtype=np.int64))
+
+
+class OracleLookAhead(LookAheadPlanner):
+    """The look-ahead planner that knows which of its hypotheses is true."""
+
+    name = "oracle-lookahead"
+    privileged = True
+
+    def __init__(self, env: gym.Env, **options: Any) -> None:
+        super().__init__(env, **options)
+        self.true_pose = _TruePose(env)
+
+    def believed_pose(self, state: RobotState) -> NDArray[np.float64]:
+        return self.true_pose()
+
+    def hypotheses(self, state: RobotState) -> Hypotheses:
+        """The truth first, with the mass of the planner's hypotheses it covers (at least
+        ``_MIN_TRUTH_MASS``), then the planner's other hypotheses: the ones the filter must
+        still rule out."""
+        hyp = super().hypotheses(state)
+        truth = self.true_pose()
+        same = np.hypot(*(hyp.poses[:, :2] - truth[:2]).T) <= _SAME_XY_M
+        same &= np.abs(wrap(hyp.poses[:, 2] - truth[2])) <= _SAME_HEADING
+        others = np.flatnonzero(~same)[: self.modes - 1]
+        total = float(hyp.mass.sum()) if hyp.mass.size else 1.0
+        truth_mass = max(float(hyp.mass[same].sum()) / total if total > 0 else 0.0, _MIN_TRUTH_MASS)
+        rest = hyp.mass[others] / total if total > 0 else np.zeros(others.size)
+        if rest.sum() > 0:
+            rest = rest * (1.0 - truth_mass) / rest.sum()
+        return Hypotheses(np.vstack([truth[None, :], hyp.poses[others]]), np.r_[truth_mass, rest], hyp.labels)
+
+    def outcome_weights(self, mass: NDArray[np.float64]) -> NDArray[np.float64]:
+        truth = np.zeros_like(mass)
+        truth[0] = 1.0
+        return truth
+
+
+register_policy(OracleNearestView.name, OracleNearestView)
+register_policy(OracleLookAhead.name, OracleLookAhead)
