@@ -173,9 +173,9 @@ class HoldAction(gym.Wrapper):
         return observation, total, terminated, truncated, {**info, "reward_terms": terms}
 
 
-#: Maps :class:`MapCurriculum` draws from by default: the built-in office and twelve generated ones
-#: — the first twelve of seeds 0–17 whose auto-placed cameras the robot self-calibrates (on 4, 5,
-#: 6, 8 and 10 the second camera's view lies off the calibration drive's approach path).
+#: Maps :class:`MapCurriculum` draws from by default: the built-in office and twelve generated ones,
+#: the floors the shipped ``ppo-curriculum`` model was trained on (seeds 4, 5, 6, 8 and 10 were left
+#: out then: camera 2 did not self-calibrate on them before the scenario path learned to turn corners).
 DEFAULT_CURRICULUM_MAPS: tuple[str, ...] = (
     "office",
     *(f"{PROCEDURAL_PREFIX}{i}" for i in (0, 1, 2, 3, 7, 9, 11, 12, 13, 14, 15, 16)),

@@ -24,6 +24,7 @@ from coopmcl_env.world.scenario import (
     load_scenario,
     marker_view_core,
     place_cameras,
+    route_into,
     save_scenario,
     scenario_for_map,
     scenario_path_for_map,
@@ -41,6 +42,12 @@ REAL_MAPS = {
 BIG_MAPS = {
     "nav2-depot": MAPS / "nav2-depot" / "depot.yaml",
     "nav2-warehouse": MAPS / "nav2-warehouse" / "warehouse.yaml",
+}
+#: Maps of rooms and doors where no straight leg joins the two cameras' views: the path turns
+#: corners into camera 2's (its view was off the path, and camera 2 never self-calibrated).
+ROOM_MAPS = {
+    "intel-lab": MAPS / "intel-lab" / "intel-lab.yaml",
+    "procedural-office-4": "procedural-office-4",
 }
 
 
@@ -121,13 +128,16 @@ def test_auto_scenarios_are_deterministic_per_seed_and_differ_between_seeds(auto
     assert auto_scenarios[(name, 0)].cameras != auto_scenarios[(name, 1)].cameras
 
 
-@pytest.mark.parametrize("name", sorted(BIG_MAPS))
+@pytest.mark.parametrize("name", sorted(BIG_MAPS) + sorted(ROOM_MAPS))
 def test_auto_path_meets_each_camera_where_it_sees_the_marker(name):
     """The robot finds a camera it calibrates only by driving the path A → B → C: on a big map,
     B lies in camera 1's and C in camera 2's view *of the marker*, well inside (the depot's
-    camera 2 was 20 m from the path, the warehouse's B beyond camera 1's view of the marker)."""
+    camera 2 was 20 m from the path, the warehouse's B beyond camera 1's view of the marker);
+    among rooms, B → C turns the corners on the way (the intel lab's camera 2 was off the path)."""
+    from coopmcl_env.assets import map_path
+
     for seed in (0, 1):
-        scenario = scenario_for_map(BIG_MAPS[name], seed)
+        scenario = scenario_for_map(map_path(BIG_MAPS.get(name) or ROOM_MAPS[name]), seed)
         grid = scenario.grid
         assert [c.id for c in scenario.cameras] == ["cam1", "cam2"]
         for place, camera_id in (("B", "cam1"), ("C", "cam2")):
@@ -182,6 +192,36 @@ def test_straight_reach_needs_one_drivable_leg_of_the_right_length():
     walled = _room(16.0, 4.0, walls=((4.0, 0.0, 4.2, 4.0),))
     assert not _straight_reach(walled, here, np.array([[6.0, 2.0]]))  # a wall between
     assert not _straight_reach(open_floor, np.zeros((0, 2)), np.array([[6.0, 2.0]]))
+
+
+def test_route_into_turns_the_corners_no_straight_leg_can():
+    """Two rooms joined by a 1 m door at the top of the wall between them: the way from the
+    left room into the right one's far half is drivable, ends there and bends at the door."""
+    grid = _room(12.0, 6.0, walls=((5.9, 0.0, 6.1, 4.5),))
+    target = np.zeros(grid.shape, dtype=bool)
+    target[:, round(9.0 / grid.resolution) :] = True
+    start = np.array([2.0, 1.0])
+    route = route_into(grid, start, target)
+    assert route is not None
+    assert np.allclose(route[0], start)
+    end = grid.world_to_cell(route[-1])
+    assert target[end[0], end[1]]
+    assert is_drivable(grid, route)
+    assert not is_drivable(grid, route[[0, -1]]), "the wall blocks the straight line"
+    assert 3 <= len(route) <= 6, "pulled taut: a corner or two at the door, not a cell staircase"
+    assert np.any(route[1:-1, 1] > 4.5), "through the door"
+    length = float(np.sum(np.hypot(*np.diff(route, axis=0).T)))
+    assert length < 1.2 * (np.hypot(6.0 - 2.0, 5.2 - 1.0) + np.hypot(9.0 - 6.0, 5.2 - 1.0)), "near the shortest way"
+
+
+def test_route_into_says_none_when_there_is_no_way():
+    closed = _room(12.0, 6.0, walls=((5.9, 0.0, 6.1, 6.0),))
+    target = np.zeros(closed.shape, dtype=bool)
+    target[:, round(9.0 / closed.resolution) :] = True
+    assert route_into(closed, np.array([2.0, 1.0]), target) is None
+    assert route_into(closed, np.array([6.0, 3.0]), target) is None, "a start in the wall"
+    door_too_narrow = _room(12.0, 6.0, walls=((5.9, 0.0, 6.1, 5.6),))
+    assert route_into(door_too_narrow, np.array([2.0, 1.0]), target) is None, "0.4 m door, 0.5 m robot"
 
 
 def test_placed_cameras_are_within_a_straight_drive_of_each_other():
@@ -325,3 +365,18 @@ def test_unreadable_scenario_files(tmp_path, text, needle):
 def test_missing_scenario_file(tmp_path):
     with pytest.raises(ScenarioError, match="not found"):
         load_scenario(tmp_path / "absent.scenario.yaml")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(ROOM_MAPS))
+def test_the_robot_self_calibrates_camera_2_along_a_path_that_turns_corners(name):
+    """Camera 2 of these maps is met only on the routed way from B: the robot's own zig-zag
+    now collects its 200 pairs and calibrates it to within a few centimetres on the floor."""
+    from coopmcl_env.assets import map_path
+    from coopmcl_env.calibration_runs import self_calibrate
+
+    scenario = scenario_for_map(map_path(ROOM_MAPS[name]), 0)
+    assert len(scenario.paths["paper"]) > 3, "the path has waypoints between B and C"
+    _, report = self_calibrate(scenario, "cam2", 0, "geometric")
+    assert report["pairs"] >= 200
+    assert report["floor_rms_m"] < 0.05, report

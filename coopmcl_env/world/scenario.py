@@ -754,6 +754,67 @@ def _pick_cell(
 #: meets it (the zig-zag starts after three detections in ten frames: 0.3 m at 0.3 m/s).
 _MEETS_VIEW_M = 0.5
 
+_NEIGHBOURS = tuple((dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if dr or dc)
+
+
+def route_into(
+    grid: OccupancyGrid, start: NDArray[np.float64], target: NDArray[np.bool_], radius: float = ROBOT_RADIUS
+) -> NDArray[np.float64] | None:
+    """The shortest way (8-connected cells, a breadth-first wavefront) for a disc of ``radius``
+    from ``start`` (x, y) into ``target`` (a cell mask), pulled taut into straight legs that
+    :func:`is_drivable` accepts: (K, 2) world points from ``start`` to a cell of ``target``, or
+    None when no cell of ``target`` is reachable. Why: on a floor of rooms and doors no straight
+    leg may join two cameras' views, and the robot meets a camera only on the scenario's path."""
+    margin = math.sqrt(2.0) * grid.resolution  # as is_drivable: centre-to-centre distances
+    passable = (grid.distance - margin >= radius).astype(np.uint8)
+    rows, cols = grid.shape
+    r0, c0 = (int(v) for v in grid.world_to_cell(np.asarray(start, dtype=np.float64)))
+    if not (0 <= r0 < rows and 0 <= c0 < cols) or not passable[r0, c0]:
+        return None
+    steps = np.full(grid.shape, -1, dtype=np.int32)
+    steps[r0, c0] = 0
+    frontier = np.zeros(grid.shape, dtype=np.uint8)
+    frontier[r0, c0] = 1
+    kernel = np.ones((3, 3), dtype=np.uint8)
+    k, reached = 0, target[r0, c0]
+    while not reached:
+        grown = (cv2.dilate(frontier, kernel) & passable).astype(bool) & (steps < 0)
+        if not grown.any():
+            return None
+        k += 1
+        steps[grown] = k
+        reached = bool((grown & target).any())
+        frontier = grown.astype(np.uint8)
+    # walk back down the wavefront from the reached target cell with the most clearance
+    ends = np.argwhere((steps == k) & target)
+    r, c = ends[int(np.argmax(grid.distance[ends[:, 0], ends[:, 1]]))]
+    cells = [(int(r), int(c))]
+    while k > 0:
+        k -= 1
+        back = [
+            (r + dr, c + dc)
+            for dr, dc in _NEIGHBOURS
+            if 0 <= r + dr < rows and 0 <= c + dc < cols and steps[r + dr, c + dc] == k
+        ]
+        r, c = max(back, key=lambda rc: float(grid.distance[rc]))
+        cells.append((int(r), int(c)))
+    points = grid.cell_to_world(np.array(cells[::-1]))
+    points[0] = np.asarray(start, dtype=np.float64)[:2]
+    return _pull_taut(grid, points, radius)
+
+
+def _pull_taut(grid: OccupancyGrid, points: NDArray[np.float64], radius: float) -> NDArray[np.float64]:
+    """The fewest corners of a drivable polyline: from each corner, the farthest point along it
+    that one straight drivable leg reaches (a neighbouring cell always is)."""
+    corners, i, last = [0], 0, len(points) - 1
+    while i < last:
+        j = i + 1
+        while j < last and is_drivable(grid, points[[i, j + 1]], radius):
+            j += 1
+        corners.append(j)
+        i = j
+    return points[corners]
+
 
 def _auto_places(
     grid: OccupancyGrid,
@@ -761,9 +822,10 @@ def _auto_places(
     masks: Sequence[NDArray[np.bool_]],
     marker_views: Sequence[NDArray[np.bool_]],
     clearance: float = 0.6,
-) -> dict[str, tuple[float, float, float]]:
+) -> tuple[dict[str, tuple[float, float, float]], list[tuple[float, float]]]:
     """A, B, C with B in camera 1's view, C preferably in camera 2's, A outside camera 1's view,
-    and A→B→C drivable in straight segments wherever the map allows it.
+    and A→B→C drivable in straight segments wherever the map allows it; and the waypoints
+    between B and C (none unless B → C must turn corners).
 
     ``masks`` are the cameras' floor views, ``marker_views`` where they see the robot's marker.
     B and C are drawn from the cores of the views of the marker (:func:`marker_view_core`),
@@ -785,13 +847,33 @@ def _auto_places(
     if best[1] is None:
         raise ValueError(f"map {grid.name!r}: not enough free space for places A, B, C")
     a, b, c = best[1]
+    via = np.zeros((0, 2))
+    if best[0] < _MEETS_VIEW_M and len(cores) > 1:
+        # No straight B → C meets camera 2 (rooms and doors: the intel lab, generated offices):
+        # C is then the end of the shortest way from B to well inside camera 2's view of the marker.
+        route = route_into(grid, b, _inner(cores[1] & free, grid, _MEETS_VIEW_M))
+        if route is None:
+            route = route_into(grid, b, cores[1] & free)
+        if route is not None and len(route) >= 2:
+            via, c = route[1:-1], route[-1]
+    after_b = via[0] if len(via) else c
+    before_c = via[-1] if len(via) else b
     heading_ab = math.atan2(b[1] - a[1], b[0] - a[0])
-    heading_bc = math.atan2(c[1] - b[1], c[0] - b[0])
-    return {
+    heading_b = math.atan2(after_b[1] - b[1], after_b[0] - b[0])
+    heading_c = math.atan2(c[1] - before_c[1], c[0] - before_c[0])
+    places = {
         "A": (float(a[0]), float(a[1]), _radians(math.degrees(heading_ab))),
-        "B": (float(b[0]), float(b[1]), _radians(math.degrees(heading_bc))),
-        "C": (float(c[0]), float(c[1]), _radians(math.degrees(heading_bc))),
+        "B": (float(b[0]), float(b[1]), _radians(math.degrees(heading_b))),
+        "C": (float(c[0]), float(c[1]), _radians(math.degrees(heading_c))),
     }
+    return places, [(round(float(x), 3), round(float(y), 3)) for x, y in via]
+
+
+def _inner(mask: NDArray[np.bool_], grid: OccupancyGrid, depth_m: float) -> NDArray[np.bool_]:
+    """The cells of ``mask`` at least ``depth_m`` inside it (the whole mask when none are)."""
+    inside = cv2.distanceTransform(np.pad(mask, 1).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
+    deep = inside * grid.resolution >= depth_m
+    return deep if deep.any() else mask
 
 
 def _search_places(
@@ -863,8 +945,8 @@ def generate_scenario(grid: OccupancyGrid, map_path: Path, seed: int, n_cameras:
     cameras = place_cameras(grid, rng, n_cameras=n_cameras)
     masks = [visible_floor_mask(m.camera(), grid) for m in cameras]
     marker_views = [visible_floor_mask(m.camera(), grid, float(DEFAULT_ROBOT.marker_height)) for m in cameras]
-    places = _auto_places(grid, rng, masks, marker_views)
-    path = np.array([places[k][:2] for k in ("A", "B", "C")])
+    places, via = _auto_places(grid, rng, masks, marker_views)
+    path = np.array([places["A"][:2], places["B"][:2], *via, places["C"][:2]])
     people: list[PersonSpec] = []
     walker_radius = 0.2
     ends = _pick_cell(grid, rng, grid.free, 0.5, 400)
@@ -904,7 +986,7 @@ def generate_scenario(grid: OccupancyGrid, map_path: Path, seed: int, n_cameras:
         name=f"{grid.name} (auto, seed {seed})",
         description="Generated by coopmcl_env.world.scenario.generate_scenario.",
         places=places,
-        paths={"paper": ("A", "B", "C")},
+        paths={"paper": ("A", "B", *via, "C")},
         cameras=cameras,
         people=tuple(people),
         occluders=tuple(occluders),
