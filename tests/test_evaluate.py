@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 
+import numpy as np
 import pytest
 
 from train import evaluate
@@ -22,6 +23,7 @@ def _record(policy: str, seed: int, t: float | None, collisions: int = 0, error:
         "terminated": t is not None,
         "time_s": end,
         "time_to_success_s": math.inf if t is None else t,
+        "time_limit_s": 60.0,
         "final_pose_error_m": error,
         "final_heading_error_deg": 1.0,
         "final_sample_error_m": error,
@@ -52,6 +54,20 @@ def test_summary_statistics_on_known_records():
     q25, q75 = entry["time_to_success_quartiles_s"]
     assert q25 == 3.0 and math.isinf(q75)
     assert entry["final_pose_error_m"]["estimate"] == pytest.approx(0.1)
+    # restricted mean: the failures count at the 60 s limit, (1 + … + 7 + 3·60) / 10, t interval
+    capped = np.array([1, 2, 3, 4, 5, 6, 7, 60, 60, 60], dtype=float)
+    rm = entry["time_to_success_restricted_mean_s"]
+    assert rm["estimate"] == pytest.approx(20.8)
+    half = 2.2621571627 * capped.std(ddof=1) / math.sqrt(10)  # t(0.975, 9 d.f.)
+    assert (rm["low"], rm["high"]) == (pytest.approx(20.8 - half, rel=1e-6), pytest.approx(20.8 + half, rel=1e-6))
+
+
+def test_the_restricted_mean_counts_a_failure_at_the_time_limit_not_where_it_ended():
+    lost_early = {**_record("d", 0, None), "time_s": 12.0, "time_limit_s": 450.0}  # e.g. lost, terminated
+    entry = evaluate.summarise([lost_early, _record("d", 1, 50.0)])["d @ CoopMCL-Localize-v0"]
+    assert entry["time_to_success_restricted_mean_s"]["estimate"] == pytest.approx((450.0 + 50.0) / 2)
+    legacy = {k: v for k, v in _record("d", 2, None).items() if k != "time_limit_s"}  # older JSONL
+    assert evaluate.capped_time(legacy) == 60.0
 
 
 def test_paired_comparison_counts_seed_by_seed():
@@ -63,6 +79,13 @@ def test_paired_comparison_counts_seed_by_seed():
     assert (c["policy"], c["versus"], c["seeds"]) == ("a", "b", 10)
     assert (c["faster"], c["slower"], c["ties"]) == (7, 1, 2)
     assert c["sign_test_p"] == pytest.approx(2 * (1 + 8) / 256)  # 2·P(Bin(8, ½) ≤ 1)
+    # paired restricted times a − b: −1 on seeds 0-6, 0 on 7, +8 on 8, 60 − 60 on 9
+    d = np.array([-1.0] * 7 + [0.0, 8.0, 0.0])
+    diff = c["restricted_mean_difference_s"]
+    assert diff["estimate"] == pytest.approx(0.1)
+    assert diff["high"] - diff["estimate"] == pytest.approx(2.2621571627 * d.std(ddof=1) / math.sqrt(10), rel=1e-6)
+    line = evaluate.paired_lines([c])[0]
+    assert line.endswith(f"restricted mean +0.1 s [{diff['low']:+.1f}, {diff['high']:+.1f}]")
 
 
 def test_censored_majority_gives_an_infinite_median():

@@ -10,7 +10,13 @@ in ``--jobs`` spawned processes, with a progress bar. Per (policy, env) it repor
   never succeeds counts as ∞ (censored, not dropped), so a policy that fails often cannot look
   fast. The quartiles say what the median cannot when the times are bimodal, as on the office:
   a share of the starts is localized by the first scans whatever the policy does;
-* each pair of policies compared seed by seed (faster, slower, tied, and the sign test's p);
+* the restricted mean time to localize: the mean of the time to localize with a failed episode
+  counted at the env's time limit (``time_limit_s``), with its t interval. It is the area under
+  the curve of the share not yet localized, so it moves smoothly with every episode. The median
+  can jump by seconds when a few starts cross the office's cliff between "localized by the first
+  scans" and "must drive to a camera";
+* each pair of policies compared seed by seed (faster, slower, tied, and the sign test's p) and
+  the paired difference of their restricted times with its t interval;
 * the final pose error (mean and t interval), collisions (total and per episode), and, for
   ``CoopMCL-Calibrate-v0``, the floor RMS of the calibration, the pairs and the time;
 * the paper's sample error over time (the weighted mean distance of the particles from the true
@@ -99,6 +105,7 @@ def run_episode(
             "terminated": bool(terminated),
             "time_s": float(info["time_s"]),
             "time_to_success_s": float(info["time_s"]) if success else math.inf,
+            "time_limit_s": float(base.config["time_limit"]),
             "final_pose_error_m": float(info["pose_error_m"]),
             "final_heading_error_deg": float(info["heading_error_deg"]),
             "final_sample_error_m": float(info["sample_error_m"]),
@@ -165,6 +172,14 @@ def mean_curve(records: list[dict[str, Any]], horizon_s: float) -> dict[str, lis
     return {"t": grid.tolist(), "mean": mean, "low": low, "high": high}
 
 
+def capped_time(record: dict[str, Any]) -> float:
+    """The episode's time to localize, a failure counted at the time limit (records written
+    before ``time_limit_s`` was kept: their own end time, which is the limit for a truncation)."""
+    if record["success"]:
+        return float(record["time_to_success_s"])
+    return float(record.get("time_limit_s", record["time_s"]))
+
+
 def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
     """Per (policy, env) figures of a list of episode records (see the module docstring)."""
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
@@ -185,6 +200,7 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
             "success_rate": {"estimate": wins / n, "low": low, "high": high, "n": n},
             "time_to_success_s": median_ci(times).as_dict(),
             "time_to_success_quartiles_s": [empirical_quantile(times, 0.25), empirical_quantile(times, 0.75)],
+            "time_to_success_restricted_mean_s": mean_ci([capped_time(r) for r in mine]).as_dict(),
             "final_pose_error_m": mean_ci([r["final_pose_error_m"] for r in mine]).as_dict(),
             "collisions_total": int(sum(r["collisions"] for r in mine)),
             "collisions_per_episode": float(np.mean([r["collisions"] for r in mine])),
@@ -210,8 +226,10 @@ def paired_comparisons(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
     tied, and the sign test's p-value. The medians alone can hide what the pairing shows: where
     a share of the starts is decided by chance within a second, the median falls among those."""
     times: dict[tuple[str, str], dict[int, float]] = {}
+    capped: dict[tuple[str, str], dict[int, float]] = {}
     for r in records:
         times.setdefault((r["env"], r["policy"]), {})[r["seed"]] = float(r["time_to_success_s"])
+        capped.setdefault((r["env"], r["policy"]), {})[r["seed"]] = capped_time(r)
     out = []
     for env_id in sorted({env for env, _ in times}):
         names = sorted(policy for env, policy in times if env == env_id)
@@ -221,6 +239,8 @@ def paired_comparisons(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 seeds = sorted(set(ta) & set(tb))
                 faster = sum(ta[s] < tb[s] for s in seeds)
                 slower = sum(ta[s] > tb[s] for s in seeds)
+                ca, cb = capped[(env_id, a)], capped[(env_id, b)]
+                difference = mean_ci([ca[s] - cb[s] for s in seeds]).as_dict() if seeds else None
                 out.append(
                     {
                         "env": env_id,
@@ -231,15 +251,22 @@ def paired_comparisons(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
                         "slower": slower,
                         "ties": len(seeds) - faster - slower,
                         "sign_test_p": sign_test(faster, slower),
+                        "restricted_mean_difference_s": difference,
                     }
                 )
     return out
 
 
 def paired_lines(paired: list[dict[str, Any]]) -> list[str]:
+    def difference(c: dict[str, Any]) -> str:
+        d = c.get("restricted_mean_difference_s")
+        if d is None:
+            return ""
+        return f"; restricted mean {d['estimate']:+.1f} s [{d['low']:+.1f}, {d['high']:+.1f}]"
+
     return [
         f"{c['policy']} vs {c['versus']} ({c['env']}, {c['seeds']} seeds): faster on {c['faster']}, "
-        f"slower on {c['slower']}, tied on {c['ties']}; sign test p = {c['sign_test_p']:.2g}"
+        f"slower on {c['slower']}, tied on {c['ties']}; sign test p = {c['sign_test_p']:.2g}{difference(c)}"
         for c in paired
     ]
 
@@ -251,6 +278,7 @@ def table_rows(summary: dict[str, Any]) -> list[dict[str, Any]]:
     rows = []
     for entry in summary.values():
         sr, tl, fe = entry["success_rate"], entry["time_to_success_s"], entry["final_pose_error_m"]
+        rm = entry["time_to_success_restricted_mean_s"]
         row = {
             "policy": entry["policy"],
             "env": entry["env"],
@@ -258,6 +286,7 @@ def table_rows(summary: dict[str, Any]) -> list[dict[str, Any]]:
             "success": f"{sr['estimate']:.0%} [{sr['low']:.0%}, {sr['high']:.0%}]",
             "median time (s) [95% CI]": f"{fmt(tl['estimate'])} [{fmt(tl['low'])}, {fmt(tl['high'])}]",
             "quartiles (s)": " / ".join(fmt(q) for q in entry["time_to_success_quartiles_s"]),
+            "restricted mean (s) [95% CI]": f"{rm['estimate']:.1f} [{rm['low']:.1f}, {rm['high']:.1f}]",
             "final error (m)": f"{fe['estimate']:.2f} ± {max(fe['high'] - fe['estimate'], 0):.2f}",
             "collisions wall/person": f"{entry['wall_collisions_total']}/{entry['person_collisions_total']} "
             f"({entry['episodes_with_collisions']} ep)",
@@ -368,8 +397,8 @@ def run(args: argparse.Namespace) -> int:
         draw_curves(report, plots)
         report["plots"] = str(plots)
     rows = table_rows(report["summary"])
-    columns = ["policy", "env", "n", "success", "median time (s) [95% CI]", "quartiles (s)", "final error (m)",
-               "collisions wall/person"]
+    columns = ["policy", "env", "n", "success", "median time (s) [95% CI]", "quartiles (s)",
+               "restricted mean (s) [95% CI]", "final error (m)", "collisions wall/person"]
     if any("floor RMS (cm)" in r for r in rows):
         columns += ["floor RMS (cm)", "pairs"]
     table = format_table(rows, columns)
