@@ -42,6 +42,6 @@ def map_path(name_or_path: str | Path) -> Path:
         known = ", ".join(BUILTIN_MAPS)
         raise FileNotFoundError(
             f"map {str(name_or_path)!r}: no such file, and not a built-in map ({known}) "
-            f"nor a procedural office ({PROCEDURAL_PREFIX}<seed>)"
+            f"nor a procedural office ({PROCEDURAL_PREFIX}<seed>, {PROCEDURAL_PREFIX}twins-<seed>)"
         )
     return path

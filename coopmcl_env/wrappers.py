@@ -180,6 +180,9 @@ DEFAULT_CURRICULUM_MAPS: tuple[str, ...] = (
     "office",
     *(f"{PROCEDURAL_PREFIX}{i}" for i in (0, 1, 2, 3, 7, 9, 11, 12, 13, 14, 15, 16)),
 )
+#: A harder curriculum: the office and twelve twins offices (``procedural-office-twins-<seed>``,
+#: one furnished room repeated along each side: the laser cannot tell the rooms apart).
+TWINS_CURRICULUM_MAPS: tuple[str, ...] = ("office", *(f"{PROCEDURAL_PREFIX}twins-{i}" for i in range(12)))
 
 
 class MapCurriculum(gym.Wrapper, gym.utils.RecordConstructorArgs):

@@ -10,16 +10,21 @@ import pytest
 
 import coopmcl_env  # noqa: F401  (registers the ids)
 from coopmcl_env.assets import map_path
-from coopmcl_env.world.office import build_office_grid
+from coopmcl_env.world.office import build_office_grid, rasterise
 from coopmcl_env.world.procedural_office import (
     GENERATOR_VERSION,
+    INNER_WALL,
+    OUTER_WALL,
+    RESOLUTION,
     ROBOT_CLEARANCE,
+    TWIN_SHAPE,
     generate_office,
     office_plan,
     procedural_map_path,
 )
-from coopmcl_env.wrappers import MapCurriculum
+from coopmcl_env.wrappers import TWINS_CURRICULUM_MAPS, MapCurriculum
 from filters.maps import load_map
+from filters.raycast import cast_rays
 
 LASER_ONLY = "coopmcl_env:CoopMCL-Localize-LaserOnly-v0"
 
@@ -58,6 +63,46 @@ def test_half_of_the_sides_repeat_one_room_width():
     assert 0.3 <= twins / sides <= 0.7
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_a_twins_office_is_one_room_repeated_that_the_laser_cannot_tell_apart(seed):
+    """procedural-office-twins-<seed>: each side's rooms (but its last) share one width, door and
+    furniture, so a scan taken 1 m inside the south side's first room is the scan at the same
+    place in its second."""
+
+    def first_two_rooms_scans(shape):
+        plan = office_plan(np.random.default_rng([GENERATOR_VERSION, seed]), shape)
+        grid = rasterise(plan.rects, plan.width, plan.height, RESOLUTION, "t")
+        w = plan.room_widths[0][0]
+        angles = np.linspace(-np.pi, np.pi, 180, endpoint=False)
+        scans = []
+        for room in (0, 1):
+            x = OUTER_WALL + room * (w + INNER_WALL) + 0.5 * w
+            scans.append(cast_rays(grid.blocked, grid.resolution, grid.origin[:2], x, OUTER_WALL + 1.0, angles, 8.0))
+        return plan, scans
+
+    plan, (a, b) = first_two_rooms_scans(TWIN_SHAPE)
+    for widths in plan.room_widths:
+        assert np.ptp(widths[:-1]) == 0.0, "every side repeats one room"
+    assert np.mean(np.abs(a - b) < 0.1) >= 0.9
+    assert generate_office(seed, TWIN_SHAPE).data.tobytes() != generate_office(seed).data.tobytes()
+
+
+def test_twins_offices_are_named_and_cached_like_the_others(tmp_path):
+    path = procedural_map_path("procedural-office-twins-3", cache_dir=tmp_path)
+    grid = load_map(path)
+    assert np.array_equal(grid.data, generate_office(3, TWIN_SHAPE).data)
+    assert path.stem == "procedural-office-twins-3"
+    with pytest.raises(ValueError, match="procedural-office-twins-<seed>"):
+        procedural_map_path("procedural-office-twin-3", cache_dir=tmp_path)
+
+
+def test_the_twins_curriculum_names_the_office_and_twelve_twins_offices():
+    assert TWINS_CURRICULUM_MAPS[0] == "office" and len(set(TWINS_CURRICULUM_MAPS)) == 13
+    for name in TWINS_CURRICULUM_MAPS[1:]:
+        seed = int(name.rsplit("-", 1)[1])
+        assert np.array_equal(load_map(map_path(name)).data, generate_office(seed, TWIN_SHAPE).data)
+
+
 def test_the_built_in_office_is_unchanged_by_the_shared_rasteriser():
     from coopmcl_env.assets import BUILTIN_MAPS
 
@@ -83,11 +128,12 @@ def test_map_names_generate_map_server_files_once(tmp_path):
         map_path("procedural-ofice-3")
 
 
-def test_an_env_runs_on_a_procedural_office():
-    env = gym.make(LASER_ONLY, config={"map": "procedural-office-2", "time_limit": 3.0})
+@pytest.mark.parametrize("name", ["procedural-office-2", "procedural-office-twins-2"])
+def test_an_env_runs_on_a_procedural_office(name):
+    env = gym.make(LASER_ONLY, config={"map": name, "time_limit": 3.0})
     obs, info = env.reset(seed=0)
     assert env.observation_space.contains(obs)
-    assert env.unwrapped.scenario.grid.name == "procedural-office-2"
+    assert env.unwrapped.scenario.grid.name == name
     assert info["sample_error_m"] > 0
 
 

@@ -20,6 +20,10 @@ Rooms hold desks and cabinets against their back and side walls, clear of the do
 half of the sides repeat one room width (all but the last room, which fills the side), so that
 rooms look alike to the laser (the built-in office's twin-room problem, in new places). A layout
 whose free floor is not one piece for the robot (0.25 m radius) is drawn again.
+
+Those rooms' furniture still tells them apart, so these floors are easy. The hard ones are
+``procedural-office-twins-<seed>`` (:data:`TWIN_SHAPE`): on each side one furnished room is
+repeated, door and furniture alike.
 """
 
 from __future__ import annotations
@@ -39,7 +43,7 @@ from filters.maps import OccupancyGrid, save_map
 from .office import Rect, rasterise
 
 #: Map names that :func:`coopmcl_env.assets.map_path` resolves to a generated office.
-NAME_PATTERN = re.compile(rf"^{re.escape(PROCEDURAL_PREFIX)}(\d+)$")
+NAME_PATTERN = re.compile(rf"^{re.escape(PROCEDURAL_PREFIX)}(twins-)?(\d+)$")
 RESOLUTION = 0.05
 OUTER_WALL = 0.15
 INNER_WALL = 0.10
@@ -60,6 +64,17 @@ class OfficeShape:
     furniture_per_room: tuple[int, int] = (0, 3)
     twin_rooms: float = 0.5  # probability that a side repeats one room width
     connecting_door: float = 0.3  # probability of a door between neighbouring rooms
+    #: Rooms of one width on a side are one room repeated: the same door and furniture.
+    identical_rooms: bool = False
+
+
+#: The hard floors, ``procedural-office-twins-<seed>``: every side is one furnished room repeated
+#: (its last room fills the side's remaining length, and so differs), with no doors between rooms.
+#: The laser cannot tell the rooms of a side apart: the built-in office's twin-room problem, a
+#: corridor long. Leaving a room, the corridor's ends, the odd room and the cameras tell them apart.
+TWIN_SHAPE = OfficeShape(twin_rooms=1.0, connecting_door=0.0, identical_rooms=True, furniture_per_room=(1, 3))
+#: The shape each name form stands for: ``procedural-office-<seed>`` and ``procedural-office-twins-<seed>``.
+SHAPES: dict[str, OfficeShape] = {"": OfficeShape(), "twins-": TWIN_SHAPE}
 
 
 @dataclass(frozen=True)
@@ -100,11 +115,19 @@ def office_plan(rng: np.random.Generator, shape: OfficeShape = OfficeShape()) ->
     for room_widths, y0, y1, door_wall_y, door_on_top in sides:
         x = OUTER_WALL
         door_spans = []
+        template: tuple[float, float, list[Rect]] | None = None  # door offset, width, furniture (room frame)
         for i, w in enumerate(room_widths):
-            door = rng.uniform(*shape.door_width)
-            door_x = x + rng.uniform(0.3, max(0.3, w - door - 0.3))
+            if template is not None and w == room_widths[0]:
+                offset, door, furniture = template[0], template[1], [_shift(r, x) for r in template[2]]
+                door_x = x + offset
+            else:
+                door = rng.uniform(*shape.door_width)
+                door_x = x + rng.uniform(0.3, max(0.3, w - door - 0.3))
+                furniture = _furniture(rng, (x, y0, x + w, y1), (door_x, door_x + door), door_on_top, shape)
+                if shape.identical_rooms and i == 0:
+                    template = (door_x - x, door, [_shift(r, -x) for r in furniture])
             door_spans.append((door_x, door_x + door))
-            walls += _furniture(rng, (x, y0, x + w, y1), (door_x, door_x + door), door_on_top, shape)
+            walls += furniture
             x += w
             if i < len(room_widths) - 1:  # the partition to the next room, perhaps with a door
                 if rng.random() < shape.connecting_door:
@@ -121,6 +144,10 @@ def office_plan(rng: np.random.Generator, shape: OfficeShape = OfficeShape()) ->
             start = d1
         walls.append((start, door_wall_y, width - OUTER_WALL, door_wall_y + INNER_WALL))
     return OfficePlan(walls, width, height, (tuple(widths[0]), tuple(widths[1])))
+
+
+def _shift(rect: Rect, dx: float) -> Rect:
+    return (rect[0] + dx, rect[1], rect[2] + dx, rect[3])
 
 
 def _room_widths(rng: np.random.Generator, n: int, shape: OfficeShape) -> list[float]:
@@ -162,14 +189,15 @@ def _overlap(a: Rect, b: Rect, margin: float = 0.0) -> bool:
     return a[0] < b[2] + margin and b[0] < a[2] + margin and a[1] < b[3] + margin and b[1] < a[3] + margin
 
 
-def generate_office(seed: int, shape: OfficeShape = OfficeShape()) -> OccupancyGrid:
-    """Office number ``seed`` (an integer >= 0): the same seed gives the same map, cell for cell."""
+def generate_office(seed: int, shape: OfficeShape = OfficeShape(), name: str | None = None) -> OccupancyGrid:
+    """Office number ``seed`` (an integer >= 0) of ``shape``: the same seed gives the same map, cell
+    for cell. ``name`` names the grid (default ``procedural-office-<seed>``)."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"procedural office: seed must be an integer >= 0, got {seed!r}")
     rng = np.random.default_rng([GENERATOR_VERSION, int(seed)])
     for _ in range(50):
         plan = office_plan(rng, shape)
-        grid = rasterise(plan.rects, plan.width, plan.height, RESOLUTION, f"{PROCEDURAL_PREFIX}{seed}")
+        grid = rasterise(plan.rects, plan.width, plan.height, RESOLUTION, name or f"{PROCEDURAL_PREFIX}{seed}")
         if _connected(grid):
             return grid
     raise RuntimeError(f"procedural office {seed}: no connected layout in 50 draws (shape {shape})")
@@ -185,7 +213,8 @@ def _connected(grid: OccupancyGrid) -> bool:
 
 
 def procedural_map_path(name: str, cache_dir: str | Path | None = None) -> Path:
-    """The map_server YAML of the office ``procedural-office-<seed>``, generated on first use.
+    """The map_server YAML of the office ``procedural-office-<seed>`` (or
+    ``procedural-office-twins-<seed>``, :data:`TWIN_SHAPE`), generated on first use.
 
     Written into ``cache_dir`` (default: the user cache, ``…/coopmcl/procedural/v<version>``)
     through a temporary folder renamed into place, so that two processes asking at once both get
@@ -193,7 +222,10 @@ def procedural_map_path(name: str, cache_dir: str | Path | None = None) -> Path:
     """
     match = NAME_PATTERN.match(name)
     if match is None:
-        raise ValueError(f"map {name!r}: a procedural office is named '{PROCEDURAL_PREFIX}<seed>'")
+        raise ValueError(
+            f"map {name!r}: a procedural office is named '{PROCEDURAL_PREFIX}<seed>' "
+            f"or '{PROCEDURAL_PREFIX}twins-<seed>'"
+        )
     if cache_dir is None:
         from coopmcl_env.calibration_runs import user_cache_dir
 
@@ -205,7 +237,8 @@ def procedural_map_path(name: str, cache_dir: str | Path | None = None) -> Path:
     folder.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{name}-", dir=folder.parent))
     try:
-        save_map(generate_office(int(match.group(1))), staging / f"{name}.yaml")
+        shape = SHAPES[match.group(1) or ""]
+        save_map(generate_office(int(match.group(2)), shape, name), staging / f"{name}.yaml")
         try:
             os.rename(staging, folder)
         except OSError:  # another process was first: its files are the same

@@ -3,7 +3,10 @@
 # ppo.yml's CoopMCL-Localize-v0. Same format (rl-zoo3's); train with
 #   coopmcl train --env CoopMCL-Localize-v0 --hyperparams train/hyperparams/ppo_curriculum.yml
 # The first use of a generated office places its cameras and self-calibrates them (about 10 s per
-# map, cached on disk).
+# map, cached on disk). Harder floors, whose rooms the laser cannot tell apart: list them, e.g.
+#   - coopmcl_env.wrappers.MapCurriculum:
+#       maps: [office, procedural-office-twins-0, procedural-office-twins-1, procedural-office-twins-2]
+# (coopmcl_env.wrappers.TWINS_CURRICULUM_MAPS has the office and twins offices 0-11).
 
 CoopMCL-Localize-v0:
   n_envs: 2
