@@ -633,8 +633,10 @@ class EntropyGreedy(BeliefNavigator):
 # ====================================================================== the target-point planner
 class LookAheadPlanner(BeliefNavigator):
     """Target-point planning on the belief's hypotheses (Fox, Burgard and Thrun 1998's
-    target points, with the paper's cameras as the strongest evidence) — the strongest scripted
-    baseline.
+    target points, with the paper's cameras as the strongest evidence) — the baseline the learned
+    policies are measured against. (On the office the path follower, which drives the paper's
+    A → B → C through both camera views, is level with it seed by seed and ahead in the restricted
+    mean time to localize: README, "Learned policies".)
 
     Every ``replan_s`` (or when the believed pose jumps, the robot stalls or the target is
     reached):
