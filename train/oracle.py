@@ -58,10 +58,9 @@ class _TruePose:
         return np.array(self._world.true_pose, dtype=np.float64)
 
 
-class OracleNearestView(LookAheadPlanner):
-    """Knows its true pose; drives the shortest way into the nearest camera view."""
+class _Clairvoyant(LookAheadPlanner):
+    """The look-ahead planner driving in the true frame: its plan's paths start at the true pose."""
 
-    name = "oracle-nearest-view"
     privileged = True
 
     def __init__(self, env: gym.Env, **options: Any) -> None:
@@ -70,23 +69,21 @@ class OracleNearestView(LookAheadPlanner):
 
     def believed_pose(self, state: RobotState) -> NDArray[np.float64]:
         return self.true_pose()
+
+
+class OracleNearestView(_Clairvoyant):
+    """Knows its true pose; drives the shortest way into the nearest camera view."""
+
+    name = "oracle-nearest-view"
 
     def hypotheses(self, state: RobotState) -> Hypotheses:
         return Hypotheses(self.true_pose()[None, :], np.ones(1), np.full(len(state.weights), -1, dtype=np.int64))
 
 
-class OracleLookAhead(LookAheadPlanner):
+class OracleLookAhead(_Clairvoyant):
     """The look-ahead planner that knows which of its hypotheses is true."""
 
     name = "oracle-lookahead"
-    privileged = True
-
-    def __init__(self, env: gym.Env, **options: Any) -> None:
-        super().__init__(env, **options)
-        self.true_pose = _TruePose(env)
-
-    def believed_pose(self, state: RobotState) -> NDArray[np.float64]:
-        return self.true_pose()
 
     def hypotheses(self, state: RobotState) -> Hypotheses:
         """The truth first, with the mass of the planner's hypotheses it covers (at least
