@@ -64,7 +64,7 @@ class Policy(ABC):
     #: Whether :meth:`act` needs ``robot_state`` (see the module docstring); learned policies: False.
     uses_robot_state: ClassVar[bool] = False
     #: Whether the policy reads the simulator's truth (the bounds of ``train.oracle``): a reference
-    #: for what knowing the true pose is worth, never an agent, a skill or a baseline to beat.
+    #: for what knowing the truth is worth, never an agent, a skill or a baseline to beat.
     privileged: ClassVar[bool] = False
 
     def __init__(self) -> None:

@@ -891,6 +891,12 @@ class ZigZagPolicy(ScriptedPolicy):
         self.driver = None
         self._collector = None
 
+    def known_view(self, state: RobotState) -> NDArray[np.bool_] | None:
+        """Where the camera being calibrated sees the marker, if known in advance (a floor mask
+        of the map; :class:`~agents.zigzag.ZigZagCalibrator`'s ``known_view``): None, the robot
+        has to find out. The privileged bound ``oracle-zigzag`` (``train.oracle``) knows it."""
+        return None
+
     def command(self, observation: Any, state: RobotState) -> tuple[float, float]:
         camera = state.task.get("camera")
         collector = state.task.get("collector")
@@ -904,6 +910,7 @@ class ZigZagPolicy(ScriptedPolicy):
                 collector=collector,
                 config=self.config,
                 robot_radius=self.radius,
+                known_view=self.known_view(state),
             )
         w = state.weights / state.weights.sum()
         mean = np.array(

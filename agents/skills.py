@@ -44,7 +44,7 @@ def _check_skills(skills: Sequence[str]) -> tuple[str, ...]:
         if name not in names:
             raise ValueError(f"skills: unknown policy {name!r}; choose from {', '.join(names)}")
         if getattr(POLICIES[name], "privileged", False):
-            raise ValueError(f"skills: {name!r} reads the simulator's true pose; a skill must be one the robot can run")
+            raise ValueError(f"skills: {name!r} reads the simulator's truth; a skill must be one the robot can run")
     if len(set(skills)) != len(skills):
         raise ValueError(f"skills: each skill once, got {list(skills)!r}")
     return tuple(skills)

@@ -157,6 +157,10 @@ class ZigZagCalibrator:
             pairs say which floor holds pairs already and give the homography of the view.
         config: :class:`ZigZagConfig`.
         robot_radius: for the straight-line check of transitions (the robot is a disc).
+        known_view: where the camera sees the marker, when that is known in advance (a floor
+            mask of ``grid``'s shape: e.g. the view of an earlier calibration of the camera).
+            The sweep then begins at once, and legs are planned on that view instead of on the
+            evidence and the homography.
     """
 
     def __init__(
@@ -166,6 +170,7 @@ class ZigZagCalibrator:
         collector: PairCollector | None = None,
         config: ZigZagConfig | None = None,
         robot_radius: float = 0.25,
+        known_view: NDArray[np.bool_] | None = None,
     ) -> None:
         self.grid = grid
         self.config = config if config is not None else ZigZagConfig()
@@ -182,7 +187,27 @@ class ZigZagCalibrator:
         self._origin = np.asarray(grid.origin[:2], dtype=np.float64)
         self._fine = 0.1
         self._fine_shape = (max(1, math.ceil(grid.height_m / self._fine)), max(1, math.ceil(grid.width_m / self._fine)))
+        known = None if known_view is None else self._evidence_cells(known_view)
+        # (a view too small for one evidence cell is no help: the driver searches as usual)
+        self._known_view = known if known is not None and known.any() else None
         self.reset()
+
+    def _evidence_cells(self, floor_mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """A floor mask of the map → the evidence-grid cells whose centre lies in it."""
+        mask = np.asarray(floor_mask, dtype=bool)
+        if mask.shape != self.grid.shape or not mask.any():
+            raise ValueError(
+                f"zig-zag: known_view must be a non-empty mask of the map's shape {self.grid.shape}, "
+                f"got shape {mask.shape} with {int(mask.sum())} cells in view"
+            )
+        rows, cols = self._ev_shape
+        yy, xx = np.mgrid[0:rows, 0:cols]
+        centres = self._origin + (np.c_[xx.ravel(), yy.ravel()] + 0.5) * self.config.cell
+        rc = self.grid.world_to_cell(centres)
+        on_map = np.all((rc >= 0) & (rc < np.array(self.grid.shape)), axis=1)
+        cells = np.zeros(rows * cols, dtype=bool)
+        cells[on_map] = mask[rc[on_map, 0], rc[on_map, 1]]
+        return cells.reshape(rows, cols)
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
@@ -214,6 +239,13 @@ class ZigZagCalibrator:
         self._view_fit_n = -1
         self._view_mask: NDArray[np.bool_] | None = None
         self.legs_driven = 0
+        if self._known_view is not None:
+            self._view_mask = self._known_view
+            self._set_axis(self._known_view)
+            rows, cols = np.nonzero(self._known_view)
+            self._anchor = self._origin + (np.array([cols.mean(), rows.mean()]) + 0.5) * self.config.cell
+            self.phase = "sweep"
+            self._sweeps = 1
 
     @property
     def done(self) -> bool:
@@ -333,6 +365,8 @@ class ZigZagCalibrator:
     def _prior(self) -> NDArray[np.float64]:
         """(rows, cols) on the evidence grid: how likely the camera sees the robot in each cell."""
         c = self.config
+        if self._known_view is not None:
+            return np.where(self._known_view | (self._hits > 0), 1.0, 0.0)
         seen = self._hits > 0
         base = np.zeros(self._ev_shape)
         if seen.any():
@@ -354,6 +388,8 @@ class ZigZagCalibrator:
     def _predicted_view(self) -> NDArray[np.bool_] | None:
         """Evidence-grid cells inside the image's outline mapped to the floor by a homography
         fitted to the pairs (None while the pairs do not span the floor in two directions)."""
+        if self._known_view is not None:
+            return self._known_view
         col = self.collector
         if col is None or col.n < _HOMOGRAPHY_PAIRS:
             return None

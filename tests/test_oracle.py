@@ -88,7 +88,7 @@ def test_the_nearest_view_oracle_drives_the_shortest_way_into_a_camera_view():
 
 
 def test_a_skill_may_not_read_the_truth():
-    with pytest.raises(ValueError, match=r"oracle-lookahead.*true pose"):
+    with pytest.raises(ValueError, match=r"oracle-lookahead.*simulator.s truth"):
         SkillActions(_env(), skills=("lookahead", "oracle-lookahead"))
 
 
@@ -104,7 +104,7 @@ def test_evaluate_marks_the_privileged_rows(capsys, tmp_path):
                  "--json", str(out)])
     assert code == 0
     text = capsys.readouterr().out
-    assert "privileged (read the simulator's true pose; bounds, not agents): oracle-nearest-view" in text
+    assert "privileged (read the simulator's truth; bounds, not agents): oracle-nearest-view" in text
     assert json.loads(out.read_text())["privileged"] == ["oracle-nearest-view"]
 
 
@@ -123,3 +123,43 @@ def test_knowing_the_truth_localizes_at_least_as_often_and_not_slower_seed_by_se
     else:
         faster, slower = pair["faster"], pair["slower"]
     assert faster >= slower, pair
+
+
+def test_a_known_view_starts_the_sweep_at_once_and_plans_legs_on_it():
+    """ZigZagCalibrator(known_view=...): no approach, and the first leg lies in the view given."""
+    from agents.zigzag import ZigZagCalibrator
+    from filters.calibration.self_calibration import PairCollector
+    from tests.mcl_fixtures import box_grid
+
+    grid = box_grid(8.0, 6.0)
+    xy = grid.cell_to_world(np.indices(grid.shape).reshape(2, -1).T)
+    view = ((xy[:, 0] > 4.5) & (xy[:, 0] < 7.0) & (xy[:, 1] > 1.5) & (xy[:, 1] < 4.5)).reshape(grid.shape)
+    agent = ZigZagCalibrator(grid, approach_path=[[1.0, 3.0], [2.0, 3.0]],
+                             collector=PairCollector((200, 200), target=100), known_view=view)
+    assert agent.phase == "sweep"
+    agent.command(np.array([1.0, 3.0, 0.0]), False)
+    start = agent._leg.start
+    assert 4.2 <= start[0] <= 7.3 and 1.2 <= start[1] <= 4.8, f"the first leg starts in the view, at {start}"
+    with pytest.raises(ValueError, match=r"known_view must be a non-empty mask of the map's shape"):
+        ZigZagCalibrator(grid, known_view=np.ones((3, 3), dtype=bool))
+
+
+def test_the_view_oracle_calibrates_sooner_than_the_zigzag_on_its_seed():
+    """Seed 1 (camera 1, the 2 m corridor): the zig-zag first searches along the scenario's path
+    (its first pair at 21.5 s); told the view, the drive sweeps at once, calibrates as well, and
+    is done sooner."""
+    def run(policy: str) -> dict:
+        env = gym.make("coopmcl_env:CoopMCL-Calibrate-v0")
+        obs, info = env.reset(seed=1)
+        agent = make_policy(policy, env)
+        agent.reset(1)
+        done = False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(agent.act(obs, env.unwrapped.robot_state()))
+            done = terminated or truncated
+        return info
+
+    honest, oracle = run("zigzag"), run("oracle-zigzag")
+    assert honest["camera"] == oracle["camera"] == "cam1"
+    assert oracle["is_success"] and oracle["floor_rms_m"] < 0.05
+    assert oracle["time_s"] < honest["time_s"]

@@ -407,7 +407,7 @@ def run(args: argparse.Namespace) -> int:
         table += "\npaired, seed by seed, time to localize:\n" + "\n".join("  " + line for line in lines)
     if report["privileged"]:
         names = ", ".join(report["privileged"])
-        table += f"\nprivileged (read the simulator's true pose; bounds, not agents): {names}"
+        table += f"\nprivileged (read the simulator's truth; bounds, not agents): {names}"
     table += f"\n{report['episodes_finished']} episodes in {report['wall_s']:.0f} s wall time ({args.jobs} jobs)"
     if report["interrupted"]:
         table += f"\nINTERRUPTED: {report['episodes_finished']} of {report['episodes_planned']} episodes finished"

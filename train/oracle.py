@@ -1,11 +1,11 @@
-"""Privileged bounds: what knowing the true pose is worth to active localization.
+"""Privileged bounds: what knowing the truth is worth to active localization and calibration.
 
-These two policies read the simulator's true pose, which no agent may (``agents.base``'s rule),
-so they are not agents, skills or baselines. They answer one question an evaluation table cannot:
-how much faster *could* a policy localize, if it always knew where to go? Their times are the
-room a learned policy has to beat the look-ahead planner (issue 7's bar), measured on the same
-seeds with the same filter — the robot still has to convince its particle filter; only the
-driving is clairvoyant.
+These policies read the simulator's truth (the true pose; the camera's true view), which no
+agent may (``agents.base``'s rule), so they are not agents, skills or baselines. They answer one
+question an evaluation table cannot: how much faster *could* a policy be if it always knew where
+to go? Their times are the room a learned policy has to beat the scripted ones (issue 7's bars),
+measured on the same seeds with the same filter and pair collector. The robot still has to
+convince its particle filter, or collect its 200 pairs; only the driving is clairvoyant.
 
 * ``oracle-nearest-view`` — drive the shortest way from the true pose into the nearest camera
   view (a camera's detection is the strongest evidence the office offers): the look-ahead planner
@@ -15,8 +15,12 @@ driving is clairvoyant.
   each target scored by the entropy it leaves *when the truth is the true pose* instead of
   averaged over the hypotheses (:meth:`agents.scripted.LookAheadPlanner.outcome_weights`).
 
-``coopmcl evaluate --policy lookahead,oracle-nearest-view,oracle-lookahead`` compares them; the
-table marks privileged rows.
+* ``oracle-zigzag`` (``CoopMCL-Calibrate-v0``) — the zig-zag calibration drive that knows where
+  the camera sees the marker from the start: no approach, no search for the view's extent; its
+  legs are planned on the true view (:meth:`agents.scripted.ZigZagPolicy.known_view`).
+
+``coopmcl evaluate --policy lookahead,oracle-nearest-view,oracle-lookahead`` (or ``--policy
+zigzag,oracle-zigzag --env CoopMCL-Calibrate-v0``) compares them; the table marks privileged rows.
 """
 
 from __future__ import annotations
@@ -29,7 +33,9 @@ from numpy.typing import NDArray
 
 from agents.base import register_policy, wrap
 from agents.navigation import Hypotheses
-from agents.scripted import LookAheadPlanner
+from agents.scripted import LookAheadPlanner, ZigZagPolicy
+from coopmcl_env.world.appearance import DEFAULT_ROBOT
+from filters.visibility import visible_floor_mask
 
 if TYPE_CHECKING:
     import gymnasium as gym
@@ -107,5 +113,22 @@ class OracleLookAhead(_Clairvoyant):
         return truth
 
 
+class OracleZigZag(ZigZagPolicy):
+    """The zig-zag calibration drive, told where the camera being calibrated sees the marker."""
+
+    name = "oracle-zigzag"
+    privileged = True
+
+    def __init__(self, env: gym.Env, **options: Any) -> None:
+        super().__init__(env, **options)
+        _TruePose(env)  # the same check: a coopmcl env with a simulated world
+        self._scenario = env.unwrapped.scenario
+
+    def known_view(self, state: RobotState) -> NDArray[np.bool_] | None:
+        camera = self._scenario.camera(state.task["camera"])
+        return visible_floor_mask(camera, state.grid, float(DEFAULT_ROBOT.marker_height))
+
+
 register_policy(OracleNearestView.name, OracleNearestView)
 register_policy(OracleLookAhead.name, OracleLookAhead)
+register_policy(OracleZigZag.name, OracleZigZag)
