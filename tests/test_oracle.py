@@ -95,7 +95,7 @@ def test_a_skill_may_not_read_the_truth():
 def test_an_oracle_needs_a_simulated_world():
     env = gym.make("CartPole-v1")
     with pytest.raises(TypeError, match=r"oracle policy needs a coopmcl env.*CartPoleEnv"):
-        train.oracle._TruePose(env)
+        train.oracle.simulator_of(env)
 
 
 def test_evaluate_marks_the_privileged_rows(capsys, tmp_path):

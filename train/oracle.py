@@ -49,16 +49,20 @@ _SAME_HEADING = math.radians(45.0)
 _MIN_TRUTH_MASS = 0.1
 
 
+def simulator_of(env: gym.Env) -> Any:
+    """The coopmcl env under ``env``, whose ``world`` and ``scenario`` hold the truth the bounds
+    read; a TypeError for any other env."""
+    base = env.unwrapped
+    if not hasattr(getattr(base, "world", None), "true_pose") or not hasattr(base, "scenario"):
+        raise TypeError(f"an oracle policy needs a coopmcl env (one with a simulated world), got {type(base).__name__}")
+    return base
+
+
 class _TruePose:
     """Reads the true pose from the simulator under ``env`` (the one privileged read)."""
 
     def __init__(self, env: gym.Env) -> None:
-        world = getattr(env.unwrapped, "world", None)
-        if world is None or not hasattr(world, "true_pose"):
-            raise TypeError(
-                f"an oracle policy needs a coopmcl env (one with a simulated world), got {type(env.unwrapped).__name__}"
-            )
-        self._world = world
+        self._world = simulator_of(env).world
 
     def __call__(self) -> NDArray[np.float64]:
         return np.array(self._world.true_pose, dtype=np.float64)
@@ -121,8 +125,7 @@ class OracleZigZag(ZigZagPolicy):
 
     def __init__(self, env: gym.Env, **options: Any) -> None:
         super().__init__(env, **options)
-        _TruePose(env)  # the same check: a coopmcl env with a simulated world
-        self._scenario = env.unwrapped.scenario
+        self._scenario = simulator_of(env).scenario
 
     def known_view(self, state: RobotState) -> NDArray[np.bool_] | None:
         camera = self._scenario.camera(state.task["camera"])
