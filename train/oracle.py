@@ -14,7 +14,6 @@ convince its particle filter, or collect its 200 pairs; only the driving is clai
   the laser's aliases), with the true pose added as a hypothesis, driven in the true frame, and
   each target scored by the entropy it leaves *when the truth is the true pose* instead of
   averaged over the hypotheses (:meth:`agents.scripted.LookAheadPlanner.outcome_weights`).
-
 * ``oracle-zigzag`` (``CoopMCL-Calibrate-v0``) — the zig-zag calibration drive that knows where
   the camera sees the marker from the start: no approach, no search for the view's extent; its
   legs are planned on the true view (:meth:`agents.scripted.ZigZagPolicy.known_view`).
@@ -58,16 +57,6 @@ def simulator_of(env: gym.Env) -> Any:
     return base
 
 
-class _TruePose:
-    """Reads the true pose from the simulator under ``env`` (the one privileged read)."""
-
-    def __init__(self, env: gym.Env) -> None:
-        self._world = simulator_of(env).world
-
-    def __call__(self) -> NDArray[np.float64]:
-        return np.array(self._world.true_pose, dtype=np.float64)
-
-
 class _Clairvoyant(LookAheadPlanner):
     """The look-ahead planner driving in the true frame: its plan's paths start at the true pose."""
 
@@ -75,7 +64,11 @@ class _Clairvoyant(LookAheadPlanner):
 
     def __init__(self, env: gym.Env, **options: Any) -> None:
         super().__init__(env, **options)
-        self.true_pose = _TruePose(env)
+        self._world = simulator_of(env).world
+
+    def true_pose(self) -> NDArray[np.float64]:
+        """The simulator's true pose (the one privileged read)."""
+        return np.array(self._world.true_pose, dtype=np.float64)
 
     def believed_pose(self, state: RobotState) -> NDArray[np.float64]:
         return self.true_pose()
