@@ -12,7 +12,7 @@ the calibrated model over the camera's true view, and the MCL error of the pairs
 :func:`robot_camera_models` gives the envs and the experiments the robot's calibrated cameras of a
 scenario: from the files shipped beside the scenario (the built-in office:
 ``coopmcl_env/data/maps/office/calibration/<camera>.json``), else from a user cache
-(``$XDG_CACHE_HOME/coopmcl`` or ``~/.cache/coopmcl``, keyed by the scenario's content hash), else
+(:func:`filters.cache.user_cache_dir`, keyed by the scenario's content hash), else
 by running :func:`self_calibrate` once and caching the result.
 
 Regenerate the shipped office calibration (about a minute per camera on one core)::
@@ -29,7 +29,6 @@ import hashlib
 import json
 import logging
 import math
-import os
 import sys
 import time
 import zlib
@@ -43,11 +42,12 @@ from numpy.typing import NDArray
 
 from agents.navigation import LaserShield
 from agents.zigzag import ZigZagCalibrator, ZigZagConfig
-from coopmcl_env.assets import MAPS_DIR
 from coopmcl_env.world.appearance import DEFAULT_ROBOT
+from coopmcl_env.world.office import OFFICE_SCENARIO_PATH
 from coopmcl_env.world.scenario import Scenario, load_scenario, scenario_to_dict
 from coopmcl_env.world.simulator import World, WorldConfig
 from coopmcl_env.world.visibility import visible_floor_mask
+from filters.cache import user_cache_dir
 from filters.calibration.self_calibration import (
     DetectionProbabilityEstimator,
     PairCollector,
@@ -57,8 +57,10 @@ from filters.calibration.self_calibration import (
 from filters.calibration.tsai import CameraConstants
 from filters.cameras import CalibratedCamera
 from filters.mcl import CoopMCL, MCLConfig
-from filters.messages import CameraDetection, CameraFrame, LaserScan, OdometryIncrement
-from filters.perception.marker import MarkerDetector
+from filters.mcl.filter import UpdateResult
+from filters.messages import CameraDetection, LaserScan, OdometryIncrement
+from filters.perception import CameraPerception
+from filters.runtime import RobotRuntime, RuntimeListener
 
 log = logging.getLogger(__name__)
 
@@ -67,7 +69,6 @@ log = logging.getLogger(__name__)
 #: 3: a calibrated camera's view ignores the wall cells (or off-map cells) at its estimated
 #: centre (filters.visibility.CAMERA_MOUNT_DEPTH), which P_D is measured over.
 PROTOCOL_VERSION = 3
-OFFICE_SCENARIO = MAPS_DIR / "office" / "office.scenario.yaml"
 #: Initial belief of the position tracking: the start pose is known to a few centimetres.
 START_STD = (0.05, 0.05, math.radians(2.0))
 #: σ and P_D the robot assumes before it has fitted its own (the paper's 15 cm): only used to
@@ -132,9 +133,13 @@ def self_calibrate(
     # (on the turtlebot3 world's pillars that failed the calibration). As CoopMCL-Calibrate-v0.
     mcl = CoopMCL(grid, mcl_config or MCLConfig(recovery=False), expected_ranges=expected_ranges)
     mcl.reset_tracking(start_pose, np.square(START_STD), rng)
-    sync = PoseSynchroniser(duration=max(2.0, 5.0 * spec.latency_s))
-    detector = MarkerDetector(image_shape=(spec.intrinsics.height, spec.intrinsics.width))
     width, height = spec.intrinsics.width, spec.intrinsics.height
+    # The robot's perception of the camera, before it has learned the camera's empty scene: the
+    # robot calibrates in a quiet office, so it needs the marker only, not occlusion masks.
+    tick = _CalibrationTick(PoseSynchroniser(duration=max(2.0, 5.0 * spec.latency_s)))
+    robot = RobotRuntime(
+        mcl, (camera_id,), {camera_id: CameraPerception(camera_id, (height, width))}, listener=tick
+    )
     collector = PairCollector((width, height), target=target_pairs, min_spacing=min_spacing)
     agent = ZigZagCalibrator(grid, approach_path=approach_path, collector=collector, config=zigzag)
     truth_log: dict[float, NDArray[np.float64]] = {0.0: world.true_pose}
@@ -143,42 +148,22 @@ def self_calibrate(
     events: dict[str, float | None] = {"first_detection_s": None, "collector_full_s": None}
 
     shield = LaserShield(radius=world.config.robot.radius)
-    recent_scans: deque[LaserScan] = deque(maxlen=3)
 
     def run_tick(v: float, w: float) -> list[tuple[CameraDetection, NDArray[np.float64]]]:
         """One world tick through the robot's pipeline; returns this tick's detections (all
         frames, detected or not) with the robot's estimated pose at each frame's stamp. The
         zig-zag's command passes the laser shield first: a command the last scans show would
         touch a wall is replaced by a turn toward the open side."""
-        if recent_scans and not bool(shield.safe([[v, w]], list(recent_scans))[0]):
-            v, w = 0.0, math.copysign(0.6, shield.open_side(recent_scans[-1]))
+        scans = tick.recent_scans
+        if scans and not bool(shield.safe([[v, w]], list(scans))[0]):
+            v, w = 0.0, math.copysign(0.6, shield.open_side(scans[-1]))
         step = world.step(v, w)
         counters["collisions"] += int(step.collided)
         truth_log[round(step.time, 6)] = world.true_pose
-        frames: list[CameraDetection] = []
-        for message in step.messages:
-            if isinstance(message, OdometryIncrement):
-                mcl.predict(message)
-                sync.add_odometry(message)
-            elif isinstance(message, LaserScan):
-                mcl.update_laser(message)
-                recent_scans.append(message)
-            elif isinstance(message, CameraFrame):
-                found = detector.detect(message.image)
-                pixel = None if found is None else np.asarray(found.pixel, dtype=np.float64)
-                frames.append(
-                    CameraDetection(
-                        message.camera_id,
-                        message.stamp,
-                        message.arrival_stamp,
-                        pixel,
-                        0.0 if found is None else float(found.confidence),
-                    )
-                )
-            elif isinstance(message, CameraDetection):
-                frames.append(message)
+        tick.reports.clear()
+        robot.receive(step.messages)
         estimate = mcl.estimate().mean
-        return [(d, sync.pose_at(d.stamp, estimate)) for d in frames]
+        return [(d, tick.sync.pose_at(d.stamp, estimate)) for d in tick.reports]
 
     # -- phase 1: approach and zig-zag until the collector is full -------------------------
     detected = False
@@ -341,6 +326,26 @@ def self_calibrate(
     return model, report
 
 
+class _CalibrationTick(RuntimeListener):
+    """What a calibration run keeps of the robot's messages: the odometry (to carry a frame's
+    estimate back to its stamp), the last three scans (the laser shield's) and the camera
+    reports of the current tick."""
+
+    def __init__(self, sync: PoseSynchroniser) -> None:
+        self.sync = sync
+        self.recent_scans: deque[LaserScan] = deque(maxlen=3)
+        self.reports: list[CameraDetection] = []
+
+    def on_odometry(self, increment: OdometryIncrement) -> None:
+        self.sync.add_odometry(increment)
+
+    def on_scan(self, scan: LaserScan, result: UpdateResult) -> None:
+        self.recent_scans.append(scan)
+
+    def on_detection(self, detection: CameraDetection, result: UpdateResult | None) -> None:
+        self.reports.append(detection)
+
+
 def score_camera(
     model: CalibratedCamera, true_camera: Any, grid: Any, marker_height: float, step_m: float = 0.1
 ) -> dict[str, Any]:
@@ -381,7 +386,7 @@ def robot_camera_models(
 
     Looked up in order: the files shipped beside the scenario (``<map dir>/calibration/<id>.json``,
     used when their recorded scenario hash matches — the built-in office ships them), the cache
-    (``cache_dir``, default ``$XDG_CACHE_HOME/coopmcl`` or ``~/.cache/coopmcl``;
+    (``cache_dir``, default :func:`filters.cache.user_cache_dir`;
     ``<hash>/seed<seed>-<mode>/<id>.json``), else :func:`self_calibrate` runs and its result is
     stored in the cache.
     """
@@ -427,11 +432,6 @@ def shipped_calibration_dir(scenario: Scenario) -> Path:
     return scenario.map_path.parent / "calibration"
 
 
-def user_cache_dir() -> Path:
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "coopmcl"
-
-
 # ======================================================================================
 # helpers
 # ======================================================================================
@@ -439,7 +439,7 @@ def _as_scenario(scenario: Scenario | str | Path) -> Scenario:
     if isinstance(scenario, Scenario):
         return scenario
     if isinstance(scenario, str) and scenario == "office":
-        return load_scenario(OFFICE_SCENARIO)
+        return load_scenario(OFFICE_SCENARIO_PATH)
     return load_scenario(scenario)
 
 

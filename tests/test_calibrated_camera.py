@@ -8,8 +8,8 @@ import json
 import numpy as np
 import pytest
 
-from coopmcl_env.calibration_runs import OFFICE_SCENARIO
 from coopmcl_env.world.appearance import DEFAULT_ROBOT
+from coopmcl_env.world.office import OFFICE_SCENARIO_PATH
 from coopmcl_env.world.scenario import load_scenario
 from filters.calibration.self_calibration import calibrate_marker_plane
 from filters.calibration.tsai import CameraConstants
@@ -23,7 +23,7 @@ H = DEFAULT_ROBOT.marker_height
 
 @pytest.fixture(scope="module")
 def office():
-    return load_scenario(OFFICE_SCENARIO)
+    return load_scenario(OFFICE_SCENARIO_PATH)
 
 
 def _synthetic_model(scenario, camera_id="cam1", n=200, noise_px=0.5, seed=0, true_centre=False):

@@ -289,7 +289,7 @@ def test_caches_are_read_only():
     from coopmcl_env.envs.observations import static_channels
 
     env = LocalizeEnv(config=LASER_ONLY)
-    layers = static_channels(env, 64)
+    layers = static_channels(env.observation_type.context, 64)
     assert not layers.flags.writeable
     with pytest.raises(ValueError):
         layers[0, 0, 0] = 1

@@ -263,7 +263,7 @@ def test_egocentric_raster_wrapper(calibration_dir):
     raw = env.unwrapped
     raw.filter.reset_tracking(raw.world.true_pose, [1e-4, 1e-4, 1e-4], raw.np_random)
     raw._refresh_belief()
-    crop = env.observation(raw.observation_type.observe())["raster"]
+    crop = env.observation(raw.observation_type.observe(raw.belief_snapshot()))["raster"]
     belief = crop[:4].max(axis=0)
     r, c = np.unravel_index(np.argmax(belief), belief.shape)
     assert abs(r - 19.5) <= 2 and abs(c - 19.5) <= 2

@@ -37,9 +37,9 @@ def test_frames_become_detections_with_occlusion(world_with_occluder):
         assert det.detected
         assert np.linalg.norm(det.marker_pixel - camera.marker_pixel(world.true_pose)) < 1.0
         # the standing person is found (grown by the margin), the robot is not
-        assert det.foreground[truth].mean() > 0.95
+        assert det.foreground_mask()[truth].mean() > 0.95
         robot = camera.labels(world.true_pose) > 0
-        assert det.foreground[robot & ~truth].mean() < 0.2
+        assert det.foreground_mask()[robot & ~truth].mean() < 0.2
         assert det.arrival_stamp - det.stamp == pytest.approx(0.1)
 
 

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from agents.zigzag import ZigZagCalibrator, plan_route
-from coopmcl_env.calibration_runs import OFFICE_SCENARIO, self_calibrate
+from coopmcl_env.calibration_runs import self_calibrate
 from coopmcl_env.world.appearance import DEFAULT_ROBOT
+from coopmcl_env.world.office import OFFICE_SCENARIO_PATH
 from coopmcl_env.world.scenario import load_scenario
 from filters.calibration.self_calibration import (
     DetectionProbabilityEstimator,
@@ -33,7 +34,7 @@ H = DEFAULT_ROBOT.marker_height
 
 @pytest.fixture(scope="module")
 def office():
-    return load_scenario(OFFICE_SCENARIO)
+    return load_scenario(OFFICE_SCENARIO_PATH)
 
 
 def _constants(camera):

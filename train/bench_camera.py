@@ -24,12 +24,9 @@ from numpy.typing import NDArray
 
 from coopmcl_env.world.appearance import PERSON_HEIGHT
 from coopmcl_env.world.camera import CameraSpec, SimCamera
+from coopmcl_env.world.office import OFFICE_MAP_PATH, OFFICE_SCENARIO_PATH
 from filters.maps import OccupancyGrid
 from train.timing import median_seconds, row
-
-MAPS_DIR = Path(__file__).resolve().parents[1] / "coopmcl_env" / "data" / "maps"
-OFFICE_YAML = MAPS_DIR / "office" / "office.yaml"
-OFFICE_SCENARIO = MAPS_DIR / "office" / "office.scenario.yaml"
 
 FRAME_TARGET_PER_S = 500.0
 EXAMPLE_PATH = Path("/tmp/coopmcl_camera_example.png")
@@ -38,10 +35,10 @@ EXAMPLE_PATH = Path("/tmp/coopmcl_camera_example.png")
 def bench_scene() -> tuple[OccupancyGrid, CameraSpec]:
     """The built-in office and its camera 1 when they are there, else a synthetic 10 m × 8 m
     room with a camera in a corner (so the benchmark never depends on another module's data)."""
-    if OFFICE_YAML.is_file() and OFFICE_SCENARIO.is_file():
+    if OFFICE_MAP_PATH.is_file() and OFFICE_SCENARIO_PATH.is_file():
         from coopmcl_env.world.scenario import load_scenario
 
-        scenario = load_scenario(OFFICE_SCENARIO)
+        scenario = load_scenario(OFFICE_SCENARIO_PATH)
         if scenario.cameras:
             return scenario.grid, scenario.cameras[0]
     data = np.zeros((160, 200), dtype=np.int8)

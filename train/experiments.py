@@ -13,9 +13,11 @@ The robot's filter folds in what each configuration allows:
 =====================  ===========================================================
 
 Cameras are the robot's own calibrated models (self-calibrated beforehand; see
-:func:`coopmcl_env.calibration_runs.robot_camera_models`). In ``image`` mode each frame goes
-through the robot's image pipeline (marker detector, background subtraction learned from the
-empty scene); in ``geometric`` mode the detector's behaviour is reproduced analytically.
+:func:`coopmcl_env.calibration_runs.robot_camera_models`). The robot is the environments' robot,
+a :class:`filters.runtime.RobotRuntime`: in ``image`` mode each frame goes through the same
+perception pipeline as in the envs (marker detector, background subtraction learned from the
+empty scene, :func:`coopmcl_env.envs.shared.shared_perception`); in ``geometric`` mode the
+detector's behaviour is reproduced analytically.
 
 Every second the run records the paper's error metric — the average distance of all samples
 from the true position — and the error of the heaviest cluster's estimate, the entropy, and at
@@ -32,13 +34,14 @@ from typing import Any
 import numpy as np
 
 from agents.control import PurePursuit
-from coopmcl_env.assets import map_path
 from coopmcl_env.calibration_runs import robot_camera_models
-from coopmcl_env.world.scenario import Scenario, scenario_for_map
+from coopmcl_env.envs.shared import shared_perception, shared_scenario
+from coopmcl_env.world.scenario import Scenario
 from coopmcl_env.world.simulator import World, WorldConfig
 from filters.mcl import CoopMCL, MCLConfig
-from filters.messages import CameraDetection, CameraFrame
-from filters.perception import CameraPerception
+from filters.mcl.filter import UpdateResult
+from filters.messages import CameraDetection
+from filters.runtime import EvidenceSwitches, RobotRuntime, RuntimeListener
 
 SNAPSHOT_PARTICLES = 400
 
@@ -86,10 +89,9 @@ class RunResult:
         return dict(self.__dict__)
 
 
-@cache
 def scenario_named(map_name: str) -> Scenario:
     """The scenario of a built-in map (or a map YAML path), loaded once per process."""
-    return scenario_for_map(map_path(map_name))
+    return shared_scenario(map_name, None, 0, 2)[0]
 
 
 @cache
@@ -134,68 +136,34 @@ def run_once(
     mcl.reset_global(filter_rng)
     perception = {}
     if config.cameras and camera_mode == "image":
-        for cid, camera in world.cameras.items():
-            perception[cid] = CameraPerception(cid, (camera.height, camera.width))
-            if config.negative:
-                for image in world.empty_scene_frames(cid, 30):
-                    perception[cid].learn_background(image)
-
+        key = shared_scenario(map_name, None, 0, 2)[1]
+        perception = {cid: shared_perception(world, key, cid) for cid in world.cameras}
     result = RunResult(configuration, seed)
+    recorder = _RunRecorder(result, world, mcl, snapshots)
+    robot = RobotRuntime(
+        mcl, tuple(world.cameras), perception, EvidenceSwitches(config.positive, config.negative), recorder
+    )
     steer = PurePursuit(waypoints, speed=world.config.robot.default_speed)
     next_record = 0.0
     snapshot_times = {5.0: "t5", 10.0: "t10", 20.0: "t20"} if snapshots else {}
 
-    def record() -> None:
-        truth = world.true_pose
-        estimate = mcl.estimate("cluster").mean
-        result.times.append(round(world.time, 6))
-        result.sample_error.append(mcl.sample_error(truth[:2]))
-        result.estimate_error.append(float(np.hypot(*(estimate[:2] - truth[:2]))))
-        result.entropy.append(mcl.entropy())
-
-    def snapshot(name: str) -> None:
-        if snapshots and name not in result.snapshots:
-            keep = np.linspace(0, mcl.n_particles - 1, min(SNAPSHOT_PARTICLES, mcl.n_particles)).astype(int)
-            result.snapshots[name] = {
-                "t": round(world.time, 3),
-                "poses": mcl.poses[keep].round(3).tolist(),
-                "weights": mcl.weights[keep].round(8).tolist(),
-                "truth": world.true_pose.round(3).tolist(),
-            }
-
     while True:
-        for message in messages:
-            if isinstance(message, CameraFrame):
-                message = perception[message.camera_id].process(message)
-            if isinstance(message, CameraDetection):
-                if message.detected and config.positive:
-                    if result.first_detection_s is None:
-                        result.first_detection_s = round(world.time, 3)
-                        snapshot("before_detection")
-                    mcl.update_detection(message)
-                    result.positive_updates += 1
-                    result.detection_times.append(round(message.stamp, 3))
-                    snapshot("after_detection")
-                elif not message.detected and config.negative:
-                    mcl.update_detection(message)
-                    result.negative_updates += 1
-                    snapshot("after_negative")
-            else:
-                mcl.process(message)
+        robot.receive(messages)
         if world.time == 0.0:
-            snapshot("start")
+            recorder.snapshot("start")
         if world.time + 1e-9 >= next_record:
-            record()
+            recorder.record()
             next_record += 1.0
         name = snapshot_times.get(round(world.time, 6))
         if name:
-            snapshot(name)
+            recorder.snapshot(name)
         if world.time + 1e-9 >= duration_s:
             break
         v, w = steer.command(world.true_pose)
         step = world.step(v, w)
         result.collisions += int(step.collided)
         messages = list(step.messages)
+    result.positive_updates, result.negative_updates = robot.positive_updates, robot.negative_updates
     result.wall_s = time.perf_counter() - started
     return result
 
@@ -204,3 +172,43 @@ def run_task(task: tuple[str, int, dict[str, Any]]) -> dict[str, Any]:
     """Picklable wrapper for process pools: ``(configuration, seed, options)`` → result dict."""
     configuration, seed, options = task
     return run_once(configuration, seed, **options).as_dict()
+
+
+class _RunRecorder(RuntimeListener):
+    """A run's record of what the robot did: per-second errors, detections, belief snapshots."""
+
+    def __init__(self, result: RunResult, world: World, mcl: CoopMCL, snapshots: bool) -> None:
+        self.result, self.world, self.mcl, self.snapshots = result, world, mcl, snapshots
+
+    def record(self) -> None:
+        truth = self.world.true_pose
+        estimate = self.mcl.estimate("cluster").mean
+        self.result.times.append(round(self.world.time, 6))
+        self.result.sample_error.append(self.mcl.sample_error(truth[:2]))
+        self.result.estimate_error.append(float(np.hypot(*(estimate[:2] - truth[:2]))))
+        self.result.entropy.append(self.mcl.entropy())
+
+    def snapshot(self, name: str) -> None:
+        if self.snapshots and name not in self.result.snapshots:
+            mcl = self.mcl
+            keep = np.linspace(0, mcl.n_particles - 1, min(SNAPSHOT_PARTICLES, mcl.n_particles)).astype(int)
+            self.result.snapshots[name] = {
+                "t": round(self.world.time, 3),
+                "poses": mcl.poses[keep].round(3).tolist(),
+                "weights": mcl.weights[keep].round(8).tolist(),
+                "truth": self.world.true_pose.round(3).tolist(),
+            }
+
+    def before_detection(self, detection: CameraDetection, folded: bool) -> None:
+        if folded and detection.detected and self.result.first_detection_s is None:
+            self.result.first_detection_s = round(self.world.time, 3)
+            self.snapshot("before_detection")
+
+    def on_detection(self, detection: CameraDetection, result: UpdateResult | None) -> None:
+        if result is None:
+            return
+        if detection.detected:
+            self.result.detection_times.append(round(detection.stamp, 3))
+            self.snapshot("after_detection")
+        else:
+            self.snapshot("after_negative")

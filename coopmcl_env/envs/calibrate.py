@@ -3,17 +3,21 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from coopmcl_env.envs.base import CoopMCLEnv, base_default_config
+from coopmcl_env.envs.base import CoopMCLEnv
+from coopmcl_env.envs.config import base_default_config
 from coopmcl_env.envs.observations import raster_window
 from coopmcl_env.world.appearance import DEFAULT_ROBOT
 from coopmcl_env.world.visibility import visible_floor_mask
 from filters.calibration.self_calibration import COVERAGE_GRID, PairCollector, PoseSynchroniser
 from filters.calibration.tsai import CalibrationInputError, CameraConstants
+from filters.mcl.camera_interface import CameraModel
+from filters.mcl.filter import UpdateResult
 from filters.messages import CameraDetection, OdometryIncrement
 
 #: σ and P_D of the freshly calibrated model before the detection model is fitted (as
@@ -180,7 +184,8 @@ class CalibrateEnv(CoopMCLEnv):
         self.sync = PoseSynchroniser(duration=2.0)
         self._pair_view = np.zeros((self.config["observation"]["raster_size"],) * 2, dtype=np.uint8)
 
-    def _perception_cameras(self) -> tuple[str, ...]:
+    def _perception_cameras(self, models: Mapping[str, CameraModel]) -> tuple[str, ...]:
+        """Every camera: the robot detects its marker in the frames of the one it calibrates."""
         return self.camera_ids
 
     def _robot_task_state(self) -> dict[str, Any]:
@@ -260,11 +265,10 @@ class CalibrateEnv(CoopMCLEnv):
         return super().step(action)
 
     # ------------------------------------------------------------------ messages
-    def _on_odometry(self, increment: OdometryIncrement) -> None:
+    def on_odometry(self, increment: OdometryIncrement) -> None:
         self.sync.add_odometry(increment)
 
-    def _on_detection(self, detection: CameraDetection) -> None:
-        self._note_detection(detection)
+    def on_detection(self, detection: CameraDetection, result: UpdateResult | None) -> None:
         if detection.camera_id != self.target or not detection.detected or self.collector.full:
             return
         pixel = np.asarray(detection.marker_pixel, dtype=np.float64)

@@ -33,23 +33,30 @@ task       (T,)                         float32 only for tasks that have one (Ca
 Every value is clipped into its declared bounds, which are finite (Gymnasium's checker warns on
 infinite ones). Alternative views — e.g. a robot-centred crop — are wrappers
 (:mod:`coopmcl_env.wrappers`).
+
+A type is a subclass of :class:`ObservationType` with a ``name`` (the ``observation.type`` that
+selects it) and its own ``default_config()``; defining the class registers it. It is built once
+from the env's fixed facts (:class:`ObservationContext`) and, each step, encodes one
+:class:`BeliefSnapshot` — it reads nothing else of the env.
 """
 
 from __future__ import annotations
 
 import math
 import threading
+from abc import ABC, abstractmethod
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
+from filters.maps import OccupancyGrid
+from filters.mcl.camera_interface import CameraModel
 from filters.mcl.estimates import belief_raster, belief_raster_uint8
-
-if TYPE_CHECKING:
-    from coopmcl_env.envs.base import CoopMCLEnv
+from filters.messages import LaserScan
 
 #: The summary vector, index by index: (name, low, high).
 SUMMARY_FIELDS: tuple[tuple[str, float, float], ...] = (
@@ -83,15 +90,67 @@ def raster_window(grid: Any) -> tuple[tuple[float, float], float]:
     return (float(ox), float(oy)), float(side)
 
 
-def static_channels(env: CoopMCLEnv, size: int) -> NDArray[np.uint8]:
+@dataclass(frozen=True)
+class ObservationContext:
+    """What an observation type is built from: the env's facts that do not change in an episode.
+
+    ``scenario_key`` identifies the map and scenario (for process-wide caches); ``cameras`` are
+    the robot's calibrated models of ``camera_ids`` (all the world's cameras, in slot order);
+    ``task_size`` the length of the task's own vector (0: none); ``entropy_min`` /
+    ``entropy_max`` the entropy of one histogram bin and of the uniform belief.
+    """
+
+    grid: OccupancyGrid
+    scenario_key: tuple
+    cameras: Mapping[str, CameraModel]
+    camera_ids: tuple[str, ...]
+    max_cameras: int
+    task_size: int
+    time_limit: float
+    linear_speed: float
+    angular_speed: float
+    entropy_min: float
+    entropy_max: float
+
+
+@dataclass(slots=True)
+class BeliefSnapshot:
+    """The robot's belief and reports at one step: everything an observation encodes.
+
+    The env refreshes its one snapshot once per step. ``poses`` (N, 3) and ``weights`` (N,) are
+    the filter's particles; ``mean`` / ``cov`` / ``entropy`` / ``ess`` their estimates;
+    ``command`` the last (v, ω); ``frame_now`` / ``detected`` / ``last_positive`` per camera
+    slot (:class:`filters.runtime.RobotRuntime`); ``task`` the task's vector; ``view`` a task's
+    replacement for the raster's camera-view channel (None: keep the static one).
+    """
+
+    poses: NDArray[np.float64]
+    weights: NDArray[np.float64]
+    mean: NDArray[np.float64]
+    cov: NDArray[np.float64]
+    entropy: float
+    ess: float
+    n_particles: int
+    time: float
+    collided: bool
+    command: tuple[float, float]
+    scan: LaserScan | None
+    frame_now: NDArray[np.bool_]
+    detected: NDArray[np.bool_]
+    last_positive: NDArray[np.float64]
+    task: NDArray[np.float32]
+    view: NDArray[np.uint8] | None
+
+
+def static_channels(context: ObservationContext, size: int) -> NDArray[np.uint8]:
     """(2, S, S) uint8: the map and the robot-known camera views, cached per process (read-only)."""
-    models = env.robot_cameras
-    key = (env._scenario_key, int(size), tuple(models), tuple(id(m) for m in models.values()))
+    models = context.cameras
+    key = (context.scenario_key, int(size), tuple(models), tuple(id(m) for m in models.values()))
     with _LOCK:
         hit = _STATIC.get(key)
     if hit is not None:
         return hit[0]
-    grid = env.scenario.grid
+    grid = context.grid
     (ox, oy), side = raster_window(grid)
     rows, cols = np.indices(grid.shape)
     centres = grid.cell_to_world(np.stack([rows.ravel(), cols.ravel()], axis=1))
@@ -117,12 +176,13 @@ def static_channels(env: CoopMCLEnv, size: int) -> NDArray[np.uint8]:
 class _Features:
     """The vector parts every observation type shares: summary, laser, cameras, task."""
 
-    def __init__(self, env: CoopMCLEnv, config: Mapping[str, Any]) -> None:
-        self.env = env
+    def __init__(self, context: ObservationContext, config: Mapping[str, Any]) -> None:
+        self.context = context
         self.n_beams = int(config["laser_beams"])
-        self.max_cameras = int(env.config["cameras"]["max_cameras"])
-        self.origin, self.side = raster_window(env.scenario.grid)
-        self.n_task = env.task_vector_size()
+        self.max_cameras = int(context.max_cameras)
+        self.origin, self.side = raster_window(context.grid)
+        self.n_task = context.task_size
+        self.calibrated = np.array([cid in context.cameras for cid in context.camera_ids], dtype=np.float32)
         lows = np.array([f[1] for f in SUMMARY_FIELDS], dtype=np.float32)
         highs = np.array([f[2] for f in SUMMARY_FIELDS], dtype=np.float32)
         self.summary_low, self.summary_high = lows, highs
@@ -139,15 +199,14 @@ class _Features:
             out["task"] = spaces.Box(0.0, 1.0, shape=(self.n_task,), dtype=np.float32)
         return out
 
-    def summary(self) -> NDArray[np.float32]:
-        env = self.env
-        m, cov = env.estimate_mean, env.estimate_cov
+    def summary(self, b: BeliefSnapshot) -> NDArray[np.float32]:
+        c = self.context
+        m, cov = b.mean, b.cov
         sx = math.sqrt(max(cov[0, 0], 0.0))
         sy = math.sqrt(max(cov[1, 1], 0.0))
         rho = cov[0, 1] / (sx * sy) if sx > 0 and sy > 0 else 0.0
-        c = env.config
-        h = (env.entropy - env.entropy_min) / (env.entropy_max - env.entropy_min)
-        v, w = env.last_command
+        h = (b.entropy - c.entropy_min) / (c.entropy_max - c.entropy_min)
+        v, w = b.command
         values = np.array(
             [
                 (m[0] - self.origin[0]) / self.side,
@@ -159,19 +218,19 @@ class _Features:
                 rho,
                 math.sqrt(max(cov[2, 2], 0.0)) / math.pi,
                 h,
-                env.ess / max(env.filter.n_particles, 1),
-                env.time / c["time_limit"],
-                float(env.collided),
-                v / c["action"]["linear_speed"],
-                w / c["action"]["angular_speed"],
+                b.ess / max(b.n_particles, 1),
+                b.time / c.time_limit,
+                float(b.collided),
+                v / c.linear_speed,
+                w / c.angular_speed,
             ],
             dtype=np.float32,
         )
         # np.clip's bounds, as two ufuncs in place (np.clip's dispatch costs more than the work)
         return np.minimum(np.maximum(values, self.summary_low, out=values), self.summary_high, out=values)
 
-    def laser(self) -> NDArray[np.float32]:
-        scan = self.env.last_scan
+    def laser(self, b: BeliefSnapshot) -> NDArray[np.float32]:
+        scan = b.scan
         if scan is None:
             return np.ones(self.n_beams, dtype=np.float32)
         ranges = scan.ranges
@@ -181,29 +240,72 @@ class _Features:
         z = ranges[self._beam_index] * (1.0 / scan.range_max)
         return np.minimum(np.maximum(z, 0.0, out=z), 1.0, out=z).astype(np.float32)
 
-    def cameras(self) -> NDArray[np.float32]:
-        env = self.env
-        n = len(env.camera_ids)
+    def cameras(self, b: BeliefSnapshot) -> NDArray[np.float32]:
+        n = len(self.context.camera_ids)
         out = np.zeros((self.max_cameras, CAMERA_FIELDS), dtype=np.float32)
-        out[:n, 0] = [cid in env.robot_cameras for cid in env.camera_ids]
-        out[:n, 1] = env.cam_frame_now
-        out[:n, 2] = env.cam_detected
-        out[:n, 3] = np.exp(-(env.time - env.cam_last_positive) / RECENCY_S)  # stamps <= now: no overflow
+        out[:n, 0] = self.calibrated
+        out[:n, 1] = b.frame_now
+        out[:n, 2] = b.detected
+        out[:n, 3] = np.exp(-(b.time - b.last_positive) / RECENCY_S)  # stamps <= now: no overflow
         return out.reshape(-1)
 
-    def task(self) -> NDArray[np.float32]:
-        return np.clip(self.env.task_vector(), 0.0, 1.0).astype(np.float32)
+    def task(self, b: BeliefSnapshot) -> NDArray[np.float32]:
+        return np.clip(b.task, 0.0, 1.0).astype(np.float32)
 
 
-class BeliefObservation:
+class ObservationType(ABC):
+    """An observation encoding, chosen by ``config["observation"]["type"] == name``.
+
+    A subclass sets :attr:`name`, declares its config keys in :meth:`default_config` (merged into
+    the env's ``observation`` section; a key two types share must have one default), and
+    implements :meth:`space` and :meth:`observe`. Defining it registers it.
+    """
+
+    name: ClassVar[str] = ""
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if cls.name:
+            if cls.name in OBSERVATION_TYPES:
+                raise ValueError(f"observation type {cls.name!r} is already registered ({OBSERVATION_TYPES[cls.name]})")
+            OBSERVATION_TYPES[cls.name] = cls
+
+    @classmethod
+    def default_config(cls) -> dict[str, Any]:
+        """The type's own keys of the ``observation`` section, with their defaults."""
+        return {}
+
+    def __init__(self, context: ObservationContext, config: Mapping[str, Any]) -> None:
+        self.context = context
+
+    @abstractmethod
+    def space(self) -> spaces.Space:
+        """The observation space."""
+
+    @abstractmethod
+    def observe(self, belief: BeliefSnapshot) -> Any:
+        """The observation of ``belief``, an element of :meth:`space`."""
+
+
+#: name → class of every defined :class:`ObservationType` (filled as the classes are defined).
+OBSERVATION_TYPES: dict[str, type[ObservationType]] = {}
+
+
+class BeliefObservation(ObservationType):
     """The default: raster image + summary + laser + cameras (+ task); see the module docstring."""
 
-    def __init__(self, env: CoopMCLEnv, config: Mapping[str, Any]) -> None:
-        self.env = env
+    name = "belief"
+
+    @classmethod
+    def default_config(cls) -> dict[str, Any]:
+        return {"raster_size": 64, "headings": 4, "laser_beams": 32}
+
+    def __init__(self, context: ObservationContext, config: Mapping[str, Any]) -> None:
+        super().__init__(context, config)
         self.size = int(config["raster_size"])
         self.headings = int(config["headings"])
-        self.features = _Features(env, config)
-        self.static = static_channels(env, self.size)
+        self.features = _Features(context, config)
+        self.static = static_channels(context, self.size)
         self._raster = np.empty((self.headings + 2, self.size, self.size), dtype=np.uint8)
         self._raster[self.headings :] = self.static
 
@@ -211,38 +313,48 @@ class BeliefObservation:
         shape = (self.headings + 2, self.size, self.size)
         return spaces.Dict({"raster": spaces.Box(0, 255, shape=shape, dtype=np.uint8), **self.features.spaces()})
 
-    def belief_channels(self) -> NDArray[np.float32]:
+    def belief_channels(self, belief: BeliefSnapshot) -> NDArray[np.float32]:
         """(K, S, S) particle mass over the window (float, sums to <= 1)."""
-        f = self.env.filter
         return belief_raster(
-            f.poses,
-            self.env.weights,
+            belief.poses,
+            belief.weights,
             self.features.origin,
             (self.features.side, self.features.side),
             (self.size, self.size),
             self.headings,
         )
 
-    def observe(self) -> dict[str, NDArray]:
+    def observe(self, belief: BeliefSnapshot) -> dict[str, NDArray]:
         # belief_channels() scaled to 255·sqrt(m / max m), in one compiled pass
         side = self.features.side
-        belief_raster_uint8(self.env.filter.poses, self.env.weights, self.features.origin, (side, side),
+        belief_raster_uint8(belief.poses, belief.weights, self.features.origin, (side, side),
                             self._raster[: self.headings])
-        view = self.env.view_channel(self.size)
-        if view is not None:
-            self._raster[self.headings + 1] = view
+        if belief.view is not None:
+            self._raster[self.headings + 1] = belief.view
         f = self.features
-        obs = {"raster": self._raster.copy(), "summary": f.summary(), "laser": f.laser(), "cameras": f.cameras()}
+        obs = {
+            "raster": self._raster.copy(),
+            "summary": f.summary(belief),
+            "laser": f.laser(belief),
+            "cameras": f.cameras(belief),
+        }
         if f.n_task:
-            obs["task"] = f.task()
+            obs["task"] = f.task(belief)
         return obs
 
 
-class VectorObservation:
+class VectorObservation(ObservationType):
     """One flat ``Box``: summary, laser, cameras and task concatenated."""
 
-    def __init__(self, env: CoopMCLEnv, config: Mapping[str, Any]) -> None:
-        self.features = _Features(env, config)
+    name = "vector"
+
+    @classmethod
+    def default_config(cls) -> dict[str, Any]:
+        return {"laser_beams": 32}
+
+    def __init__(self, context: ObservationContext, config: Mapping[str, Any]) -> None:
+        super().__init__(context, config)
+        self.features = _Features(context, config)
         parts = self.features.spaces()
         self.low = np.concatenate([s.low for s in parts.values()]).astype(np.float32)
         self.high = np.concatenate([s.high for s in parts.values()]).astype(np.float32)
@@ -250,18 +362,28 @@ class VectorObservation:
     def space(self) -> spaces.Box:
         return spaces.Box(self.low, self.high, dtype=np.float32)
 
-    def observe(self) -> NDArray[np.float32]:
+    def observe(self, belief: BeliefSnapshot) -> NDArray[np.float32]:
         f = self.features
-        parts = [f.summary(), f.laser(), f.cameras()]
+        parts = [f.summary(belief), f.laser(belief), f.cameras(belief)]
         if f.n_task:
-            parts.append(f.task())
+            parts.append(f.task(belief))
         return np.concatenate(parts)
 
 
-OBSERVATION_TYPES: dict[str, type] = {"belief": BeliefObservation, "vector": VectorObservation}
+def observation_defaults() -> dict[str, Any]:
+    """The ``observation`` section's defaults: the default type and every type's own keys."""
+    out: dict[str, Any] = {"type": BeliefObservation.name}
+    for cls in OBSERVATION_TYPES.values():
+        for key, value in cls.default_config().items():
+            if key in out and out[key] != value:
+                raise ValueError(
+                    f"observation key {key!r}: {cls.__name__} declares the default {value!r}, another type {out[key]!r}"
+                )
+            out[key] = value
+    return out
 
 
-def make_observation(env: CoopMCLEnv, config: Mapping[str, Any]) -> BeliefObservation | VectorObservation:
+def make_observation(context: ObservationContext, config: Mapping[str, Any]) -> ObservationType:
     """The observation type named by ``config["type"]``."""
     try:
         cls = OBSERVATION_TYPES[config["type"]]
@@ -269,4 +391,4 @@ def make_observation(env: CoopMCLEnv, config: Mapping[str, Any]) -> BeliefObserv
         raise ValueError(
             f"config key 'observation.type' must be one of {sorted(OBSERVATION_TYPES)}, got {config['type']!r}"
         ) from None
-    return cls(env, config)
+    return cls(context, config)

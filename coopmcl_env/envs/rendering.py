@@ -141,11 +141,11 @@ class Renderer:
             if centre is None:  # a camera the robot has not calibrated: where it hangs
                 centre = env.world.cameras[cid].spec.position
             c, r = self.to_px(np.asarray(centre[:2]))
-            filled = -1 if env.cam_detected[k] else 2
+            filled = -1 if env.robot.detected[k] else 2
             cv2.rectangle(img, (int(c) - 5, int(r) - 5), (int(c) + 5, int(r) + 5), colour, filled)
             cv2.putText(img, cid, (int(c) + 7, int(r) + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, colour, 1, cv2.LINE_AA)
-            pixel = env.cam_last_pixel.get(cid)
-            if env.cam_detected[k] and model is not None and pixel is not None:
+            pixel = env.robot.last_pixel.get(cid)
+            if env.robot.detected[k] and model is not None and pixel is not None:
                 where = np.asarray(model.pixel_to_world(pixel), dtype=np.float64).reshape(-1)
                 if np.all(np.isfinite(where)):
                     q = self.to_px(where)
@@ -187,7 +187,7 @@ class Renderer:
         env = self.env
         top = _STATUS_H + self.map_h + 2
         for k, cid in enumerate(env.camera_ids):
-            image = env.last_frames.get(cid)
+            image = env.robot.last_frames.get(cid)
             if image is None or env.config["cameras"]["mode"] != "image":
                 xy, radii, heights, colours = env.world.people_state()
                 image = env.world.cameras[cid].render(

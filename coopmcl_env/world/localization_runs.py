@@ -2,7 +2,8 @@
 route (steered on its *true* pose), feed the robot's filter the world's messages, and score the
 filter's estimate against the truth.
 
-The filter never sees the truth: it only gets the messages of :meth:`World.step`. The truth
+The filter never sees the truth: it only gets the messages of :meth:`World.step`, through the
+robot's runtime (:class:`filters.runtime.RobotRuntime`), as in the envs. The truth
 steers the robot (so the route does not depend on how well the filter is doing) and scores the
 estimate. Used by the behaviour tests (``tests/test_mcl_behaviour.py``) and benchmarks.
 
@@ -31,7 +32,9 @@ from numpy.typing import ArrayLike, NDArray
 from coopmcl_env.world.simulator import World, WorldConfig
 from filters.geometry import wrap_angle
 from filters.maps import OccupancyGrid
+from filters.mcl.filter import UpdateResult
 from filters.messages import LaserScan
+from filters.runtime import RobotRuntime, RuntimeListener
 
 __all__ = [
     "OFFICE_CORRIDOR",
@@ -249,26 +252,28 @@ def drive_and_localize(
     ``agents.control.PurePursuit`` on :func:`office_route`; the world does not import agents),
     passing every message (stamps shifted by ``time_offset``) to ``mcl.process``; record each scan.
 
-    ``mcl`` is a :class:`filters.mcl.CoopMCL`, already reset; ``initial_messages`` are those of
-    the world's reset (its first scan). A robot blocked for three ticks backs off for 1.5 s
+    ``mcl`` is a :class:`filters.mcl.CoopMCL`, already reset, fed through a
+    :class:`filters.runtime.RobotRuntime`; ``initial_messages`` are those of the world's reset
+    (its first scan). A robot blocked for three ticks backs off for 1.5 s
     and waits 2 s (people yield to the robot, so pushing into one would deadlock), then steers
     again.
     """
     times, truth, cluster, mean = [], [], [], []
     collisions = 0
 
+    class Trace(RuntimeListener):
+        def on_scan(self, scan: LaserScan, result: UpdateResult) -> None:
+            times.append(float(scan.stamp))
+            truth.append(world.true_pose)
+            cluster.append(mcl.estimate("cluster").mean)
+            mean.append(mcl.estimate().mean)
+            if on_scan is not None:
+                on_scan(world, mcl)
+
+    robot = RobotRuntime(mcl, tuple(world.cameras), listener=Trace())
+
     def feed(messages: Sequence) -> None:
-        for message in messages:
-            if time_offset:
-                message = _shift(message, time_offset)
-            mcl.process(message)
-            if isinstance(message, LaserScan):
-                times.append(float(message.stamp))
-                truth.append(world.true_pose)
-                cluster.append(mcl.estimate("cluster").mean)
-                mean.append(mcl.estimate().mean)
-                if on_scan is not None:
-                    on_scan(world, mcl)
+        robot.receive([_shift(m, time_offset) for m in messages] if time_offset else messages)
 
     feed(initial_messages)
     start = world.time

@@ -227,7 +227,7 @@ def procedural_map_path(name: str, cache_dir: str | Path | None = None) -> Path:
             f"or '{PROCEDURAL_PREFIX}twins-<seed>'"
         )
     if cache_dir is None:
-        from coopmcl_env.calibration_runs import user_cache_dir
+        from filters.cache import user_cache_dir
 
         cache_dir = user_cache_dir() / "procedural" / f"v{GENERATOR_VERSION}"
     folder = Path(cache_dir) / name

@@ -249,17 +249,22 @@ class World:
         xy, radii, heights, _ = self.people_state()
         return self.cameras[camera_id].marker_in_view(self._pose, xy, radii, heights)
 
-    def empty_scene_frames(self, camera_id: str, n: int) -> list[NDArray[np.uint8]]:
+    def empty_scene_frames(
+        self, camera_id: str, n: int, rng: np.random.Generator | None = None
+    ) -> list[NDArray[np.uint8]]:
         """``n`` frames of a camera's empty scene (no robot, no people) under lighting drawn from
         the world's lighting model: what a camera system records while the building is empty,
-        for the robot's background model to learn from. Draws from the episode's generator."""
-        if self._rng is None:
-            raise RuntimeError("World.empty_scene_frames() called before reset()")
+        for the robot's background model to learn from. Draws from ``rng``, by default the
+        episode's generator."""
+        if rng is None:
+            if self._rng is None:
+                raise RuntimeError("World.empty_scene_frames() called before reset() without an rng")
+            rng = self._rng
         if camera_id not in self.cameras:
             raise ValueError(f"unknown camera {camera_id!r}; the world has {sorted(self.cameras)}")
         camera = self.cameras[camera_id]
-        gains = 1.0 + self.config.lighting_sigma * self._rng.standard_normal(n)
-        return [camera.render(None, None, stamp=self._time, rng=self._rng, lighting=float(g)) for g in gains]
+        gains = 1.0 + self.config.lighting_sigma * rng.standard_normal(n)
+        return [camera.render(None, None, stamp=self._time, rng=rng, lighting=float(g)) for g in gains]
 
     # ------------------------------------------------------------------ internals
     def _people_obstacles(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -10,7 +10,10 @@ a marker whose centre is just outside a person's silhouette is still half hidden
 
 Before the background model is ready (it learns the camera's empty scene first), frames give
 detections without occlusion information (``foreground=None``): the filter then treats the whole
-view as unoccluded, which is what a robot that knows nothing of occluders must assume.
+view as unoccluded, which is what a robot that knows nothing of occluders must assume. Once it is
+ready, the mask is deferred (a function the detection calls on first use): the background model
+is frozen after learning, so the mask is a function of the frame alone, and it is computed only
+when a negative update folds the frame in (the filter's update gate holds most of them back).
 
 A marker cut by the image border is still reported (its centroid is biased by a few pixels, a
 few centimetres on the floor — far better than calling it "not seen", which would remove belief
@@ -19,13 +22,14 @@ exactly where the robot is); its confidence is lower, and calibration skips such
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from filters.messages import CameraDetection, CameraFrame
 from filters.perception.background import BackgroundConfig, BackgroundModel
-from filters.perception.marker import MarkerDetector, MarkerDetectorConfig, check_image
+from filters.perception.marker import MarkerDetection, MarkerDetector, MarkerDetectorConfig, check_image
 from filters.perception.occlusion import occlusion_mask
 
 
@@ -63,9 +67,13 @@ class CameraPerception:
         marker = self.detector.detect(frame.image)
         foreground = None
         if self.background.ready:
-            mask = self.background.foreground(frame.image, marker)
-            foreground = occlusion_mask(mask, self.config.occlusion_margin_px)
-            foreground.flags.writeable = False
+            foreground = functools.partial(self._occupied, frame.image, marker)
         pixel = None if marker is None else np.asarray(marker.pixel, dtype=np.float64)
         confidence = 0.0 if marker is None else float(marker.confidence)
         return CameraDetection(self.camera_id, frame.stamp, frame.arrival_stamp, pixel, confidence, foreground)
+
+    def _occupied(self, image: np.ndarray, marker: MarkerDetection | None) -> np.ndarray:
+        """The frame's occupied pixels, the robot's own blob removed, grown by the margin."""
+        mask = occlusion_mask(self.background.foreground(image, marker), self.config.occlusion_margin_px)
+        mask.flags.writeable = False
+        return mask

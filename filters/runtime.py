@@ -1,0 +1,168 @@
+"""The robot's runtime: its one message loop, from sensor messages to the belief.
+
+    receive(messages):
+        for each message, in order:
+            odometry increment  →  filter.predict                         (motion model)
+            laser scan          →  filter.update_laser                    (laser model)
+            camera frame        →  the camera's perception  →  a detection
+            camera detection    →  filter.update_detection, if the evidence switches let it:
+                                   marker seen → positive; not seen → negative, with the
+                                   occluded pixels left out unless occlusion is switched off
+
+Every job that runs a robot — the environments, the paper's experiments, the localization runs,
+the self-calibration runs, log replay — feeds it through :meth:`RobotRuntime.receive`, so the
+robot is the same robot everywhere. The runtime holds only what a real robot has: its filter
+(with the calibrated camera models it was built with), each camera's perception pipeline and the
+latest reports. What a job does with a report beyond the belief (count it, collect calibration
+pairs, record a trace) it does in a :class:`RuntimeListener`.
+
+Camera reports are kept by camera index (:attr:`RobotRuntime.camera_ids`, cameras the robot has
+no calibrated model of included): whether a frame came in since :meth:`RobotRuntime.new_step`,
+whether the latest saw the marker, and the stamp and pixel of the latest that did.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from filters.mcl.camera_interface import CameraModel
+from filters.mcl.filter import CoopMCL, UpdateResult
+from filters.messages import CameraDetection, CameraFrame, LaserScan, OdometryIncrement
+from filters.perception.pipeline import CameraPerception
+
+
+@dataclass(frozen=True)
+class EvidenceSwitches:
+    """Which camera evidence the robot folds in: positive detections, negative ones ("not
+    seen"), and — for the negative ones — the occlusion masks of background subtraction."""
+
+    positive: bool = True
+    negative: bool = True
+    occlusion: bool = True
+
+
+class RuntimeListener:
+    """Hooks around the runtime's message loop; each does nothing unless overridden.
+
+    They are called in message order, so the filter a hook reads is the filter as it is at that
+    message: ``before_detection`` sees the belief a camera report is about to change,
+    ``on_detection`` the belief after it (``result`` is None where the report was not folded in:
+    no calibrated model of that camera, or its kind of evidence switched off).
+    """
+
+    def on_odometry(self, increment: OdometryIncrement) -> None:
+        """After the filter's prediction with ``increment``."""
+
+    def on_scan(self, scan: LaserScan, result: UpdateResult) -> None:
+        """After the filter weighed ``scan``."""
+
+    def before_detection(self, detection: CameraDetection, folded: bool) -> None:
+        """Before a camera report is used; ``folded``: whether the filter will fold it in."""
+
+    def on_detection(self, detection: CameraDetection, result: UpdateResult | None) -> None:
+        """After a camera report was used (or not, ``result`` None)."""
+
+
+_NO_LISTENER = RuntimeListener()
+
+
+class RobotRuntime:
+    """The robot's side of a run: its filter, its cameras' perception and its latest reports.
+
+    Args:
+        mcl: the robot's filter, built with the robot's calibrated camera models (its
+            ``cameras``); the runtime folds in the reports of those cameras only.
+        camera_ids: every camera that may report (calibrated or not), in slot order.
+        perception: image mode: each camera's pipeline from a frame to a detection; a frame of a
+            camera without one is kept as the camera's latest image and not used.
+        evidence: the evidence switches.
+        listener: the job's hooks (:class:`RuntimeListener`).
+    """
+
+    def __init__(
+        self,
+        mcl: CoopMCL,
+        camera_ids: Sequence[str] = (),
+        perception: Mapping[str, CameraPerception] | None = None,
+        evidence: EvidenceSwitches = EvidenceSwitches(),
+        listener: RuntimeListener | None = None,
+    ) -> None:
+        self.filter = mcl
+        #: The robot's calibrated camera models, by id: those the filter was built with.
+        self.cameras: Mapping[str, CameraModel] = mcl.cameras
+        self.camera_ids: tuple[str, ...] = tuple(camera_ids)
+        unknown = sorted(set(self.cameras) - set(self.camera_ids))
+        if unknown:
+            raise ValueError(f"RobotRuntime: calibrated camera(s) {unknown} are not among camera_ids {self.camera_ids}")
+        self.perception: dict[str, CameraPerception] = dict(perception or {})
+        self.evidence = evidence
+        self.listener = _NO_LISTENER if listener is None else listener
+        self._slot = {cid: k for k, cid in enumerate(self.camera_ids)}
+        self.clear()
+
+    def clear(self) -> None:
+        """Forget every report (a new run; the filter is reset by its own ``reset_*``)."""
+        n = len(self.camera_ids)
+        self.last_scan: LaserScan | None = None
+        self.last_frames: dict[str, NDArray[np.uint8]] = {}
+        self.frame_now = np.zeros(n, dtype=bool)
+        self.detected = np.zeros(n, dtype=bool)
+        self.last_positive = np.full(n, -math.inf)
+        self.last_pixel: dict[str, NDArray[np.float64]] = {}
+        self.positive_updates = 0
+        self.negative_updates = 0
+
+    def new_step(self) -> None:
+        """Start a decision step: no camera has reported in it yet (:attr:`frame_now`)."""
+        self.frame_now[:] = False
+
+    def receive(self, messages: Iterable[object]) -> None:
+        """Feed the robot its messages, in the order it receives them."""
+        f, listener = self.filter, self.listener
+        for message in messages:
+            if isinstance(message, OdometryIncrement):
+                f.predict(message)
+                listener.on_odometry(message)
+            elif isinstance(message, LaserScan):
+                self.last_scan = message
+                listener.on_scan(message, f.update_laser(message))
+            elif isinstance(message, CameraFrame):
+                self.last_frames[message.camera_id] = message.image
+                perception = self.perception.get(message.camera_id)
+                if perception is not None:
+                    self._use(perception.process(message))
+            elif isinstance(message, CameraDetection):
+                self._use(message)
+            else:
+                raise ValueError(f"RobotRuntime.receive: unsupported message type {type(message).__name__}")
+
+    def _use(self, detection: CameraDetection) -> None:
+        """Note a camera's report and fold it in as far as the evidence switches allow."""
+        slot = self._slot.get(detection.camera_id)
+        if slot is None:
+            raise ValueError(f"RobotRuntime: a report of camera {detection.camera_id!r}, not one of {self.camera_ids}")
+        self.frame_now[slot] = True
+        self.detected[slot] = detection.detected
+        if detection.detected:
+            self.last_positive[slot] = float(detection.stamp)
+            self.last_pixel[detection.camera_id] = np.asarray(detection.marker_pixel, dtype=np.float64)
+        wanted = self.evidence.positive if detection.detected else self.evidence.negative
+        folded = wanted and detection.camera_id in self.cameras
+        self.listener.before_detection(detection, folded)
+        result = None
+        if folded:
+            if not detection.detected:
+                self.negative_updates += 1
+                if not self.evidence.occlusion and detection.foreground is not None:
+                    detection = CameraDetection(
+                        detection.camera_id, detection.stamp, detection.arrival_stamp, None, detection.confidence, None
+                    )
+            else:
+                self.positive_updates += 1
+            result = self.filter.update_detection(detection)
+        self.listener.on_detection(detection, result)
