@@ -6,7 +6,7 @@ What a policy sees — the design decision of issue 6:
   is the honest interface: it is all a learned policy (PPO, issue 7) gets, and all it needs to be
   deployed.
 * **Scripted agents may also read the robot's own state** through one explicit accessor of the
-  env, :meth:`coopmcl_env.envs.base.CoopMCLEnv.robot_state` → :class:`~coopmcl_env.envs.base.RobotState`:
+  env, :meth:`coopmcl_env.envs.base.CoopMCLEnv.robot_state` → :class:`~filters.robot_state.RobotState`:
   the filter's particles and weights, the map, the *calibrated* camera models, the filter's
   settings, the latest laser scan and camera reports, the action table, the map's named places.
   It carries nothing of the world's truth (no true pose, no true camera, no simulator object;
@@ -45,7 +45,7 @@ from gymnasium import spaces
 if TYPE_CHECKING:
     import gymnasium as gym
 
-    from coopmcl_env.envs.base import RobotState
+    from filters.robot_state import RobotState
 
 #: Modules that register policies when imported (missing optional ones are skipped).
 PROVIDERS: tuple[str, ...] = ("agents.scripted", "agents.ppo", "agents.skills")

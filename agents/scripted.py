@@ -1,6 +1,6 @@
 """The scripted agents: baselines a learned policy must beat, all behind :class:`agents.base.Policy`.
 
-Each one computes a (v, ω) command from the robot's own state (:class:`~coopmcl_env.envs.base.RobotState`:
+Each one computes a (v, ω) command from the robot's own state (:class:`~filters.robot_state.RobotState`:
 its belief, map, calibrated cameras and latest scan — never the truth), passes it through the
 laser shield (:class:`agents.navigation.LaserShield`: commands that the current scan shows would
 hit something are replaced by the nearest safe one) and encodes it for the env's action space
@@ -55,7 +55,7 @@ from filters.raycast import RangeTable
 if TYPE_CHECKING:
     import gymnasium as gym
 
-    from coopmcl_env.envs.base import RobotState
+    from filters.robot_state import RobotState
 
 
 class ScriptedPolicy(Policy):

@@ -34,6 +34,7 @@ import time
 import zlib
 from collections import deque
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -114,216 +115,273 @@ def self_calibrate(
     shared :class:`filters.raycast.RangeTable` for the map to save building it per run.
     """
     wall_start = time.perf_counter()
-    scenario = _as_scenario(scenario)
-    spec = scenario.camera_mount(camera_id)
-    grid = scenario.grid
-    h = float(DEFAULT_ROBOT.marker_height)
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), zlib.crc32(camera_id.encode())]))
-    if approach_path is None or start_pose is None:
-        default_start, default_path = _default_approach(scenario)
-        start_pose = default_start if start_pose is None else start_pose
-        approach_path = default_path if approach_path is None else approach_path
-    start_pose = np.asarray(start_pose, dtype=np.float64).reshape(3)
-
-    world = World(scenario, WorldConfig(camera_mode=camera_mode, people=people, cameras=(camera_id,)))
-    world.reset(rng, start_pose)
-    # Position tracking from a known start, without augmented-MCL recovery: the random particles
-    # it injects can only hurt a robot that knows where it started — one that explains a spoiled
-    # scan better than the true pose makes the estimate jump, and every pair after it is wrong
-    # (on the turtlebot3 world's pillars that failed the calibration). As CoopMCL-Calibrate-v0.
-    mcl = CoopMCL(grid, mcl_config or MCLConfig(recovery=False), expected_ranges=expected_ranges)
-    mcl.reset_tracking(start_pose, np.square(START_STD), rng)
-    width, height = spec.intrinsics.width, spec.intrinsics.height
-    # The robot's perception of the camera, before it has learned the camera's empty scene: the
-    # robot calibrates in a quiet office, so it needs the marker only, not occlusion masks.
-    tick = _CalibrationTick(PoseSynchroniser(duration=max(2.0, 5.0 * spec.latency_s)))
-    robot = RobotRuntime(
-        mcl, (camera_id,), {camera_id: CameraPerception(camera_id, (height, width))}, listener=tick
+    run = _CalibrationRun(
+        _as_scenario(scenario), camera_id, seed, camera_mode, people, start_pose, approach_path,
+        mcl_config, expected_ranges,
     )
-    collector = PairCollector((width, height), target=target_pairs, min_spacing=min_spacing)
-    agent = ZigZagCalibrator(grid, approach_path=approach_path, collector=collector, config=zigzag)
-    truth_log: dict[float, NDArray[np.float64]] = {0.0: world.true_pose}
-    pair_truth: list[NDArray[np.float64]] = []
-    counters = {"frames": 0, "detections": 0, "collisions": 0}
-    events: dict[str, float | None] = {"first_detection_s": None, "collector_full_s": None}
-
-    shield = LaserShield(radius=world.config.robot.radius)
-
-    def run_tick(v: float, w: float) -> list[tuple[CameraDetection, NDArray[np.float64]]]:
-        """One world tick through the robot's pipeline; returns this tick's detections (all
-        frames, detected or not) with the robot's estimated pose at each frame's stamp. The
-        zig-zag's command passes the laser shield first: a command the last scans show would
-        touch a wall is replaced by a turn toward the open side."""
-        scans = tick.recent_scans
-        if scans and not bool(shield.safe([[v, w]], list(scans))[0]):
-            v, w = 0.0, math.copysign(0.6, shield.open_side(scans[-1]))
-        step = world.step(v, w)
-        counters["collisions"] += int(step.collided)
-        truth_log[round(step.time, 6)] = world.true_pose
-        tick.reports.clear()
-        robot.receive(step.messages)
-        estimate = mcl.estimate().mean
-        return [(d, tick.sync.pose_at(d.stamp, estimate)) for d in tick.reports]
-
-    # -- phase 1: approach and zig-zag until the collector is full -------------------------
-    detected = False
-    estimate = mcl.estimate().mean
-    while not collector.full:
-        if world.time > max_calibration_time_s:
-            # No leg driven: the camera never reported the robot a few frames in a row, and the
-            # pairs there are are lone (false) detections — the path never met the view.
-            why = (
-                f"the sweep drove {agent.legs_driven} legs through the view"
-                if agent.legs_driven
-                else "the sweep never started (no run of detections: any pairs are lone, likely false "
-                "detections); does the approach path pass through the camera's view?"
-            )
-            raise RuntimeError(
-                f"self-calibration of {camera_id!r}: only {collector.n} of {target_pairs} pairs after "
-                f"{world.time:.0f} s of simulated time (coverage {collector.coverage:.2f}); {why}"
-            )
-        v, w = agent.command(estimate, detected)
-        detected = False
-        for det, pose_then in run_tick(v, w):
-            counters["frames"] += 1
-            if not det.detected:
-                continue
-            counters["detections"] += 1
-            detected = True
-            if events["first_detection_s"] is None:
-                events["first_detection_s"] = world.time
-            if collector.offer(pose_then[:2], det.marker_pixel, det.stamp):
-                pair_truth.append(truth_log.get(round(det.stamp, 6), world.true_pose))
-        estimate = mcl.estimate().mean
-    events["collector_full_s"] = world.time
-    constants = CameraConstants(
-        ncx=spec.intrinsics.ncx,
-        nfx=spec.intrinsics.nfx,
-        dx=spec.intrinsics.dx,
-        dy=spec.intrinsics.dy,
-        sx=spec.intrinsics.sx,
-        width=width,
-        height=height,
-        cx=(width - 1) / 2.0,
-        cy=(height - 1) / 2.0,
-    )  # the data sheet's constants and the nominal image centre — not the true principal point
-    calibration = collector.calibrate(constants, full_optimisation=full_optimisation)
+    collector = PairCollector((run.width, run.height), target=target_pairs, min_spacing=min_spacing)
+    agent = ZigZagCalibrator(run.grid, approach_path=run.approach_path, collector=collector, config=zigzag)
+    pair_truth = run.collect_pairs(agent, max_calibration_time_s)
+    run.events["collector_full_s"] = run.world.time
+    calibration = collector.calibrate(run.camera_constants(), full_optimisation=full_optimisation)
     provisional = CalibratedCamera(
-        camera_id, calibration, grid, h, PROVISIONAL_SIGMA, PROVISIONAL_P_D, n_pairs=collector.n
+        camera_id, calibration, run.grid, run.marker_height, PROVISIONAL_SIGMA, PROVISIONAL_P_D, n_pairs=collector.n
     )
-
-    # -- phase 2: drive through the view again, fit σ and P_D ---------------------------------
-    fit_start = world.time
+    fit_start = run.world.time
     fit_agent = ZigZagCalibrator(
-        grid,
-        approach_path=approach_path,
-        collector=PairCollector((width, height), target=10**6, min_spacing=min_spacing),
+        run.grid,
+        approach_path=run.approach_path,
+        collector=PairCollector((run.width, run.height), target=10**6, min_spacing=min_spacing),
         config=zigzag,
     )
-    p_d = DetectionProbabilityEstimator()
-    cam_xy: list[NDArray[np.float64]] = []
-    rob_xy: list[NDArray[np.float64]] = []
-    gross = 0
-    detected = False
-    while len(cam_xy) < fit_detections and world.time - fit_start < max_fit_time_s:
-        v, w = fit_agent.command(estimate, detected)
-        detected = False
-        for det, pose_then in run_tick(v, w):
-            p_d.add(provisional, pose_then[:2], det.detected, det.foreground_mask())
-            if not det.detected:
-                continue
-            detected = True
-            fit_agent.collector.offer(pose_then[:2], det.marker_pixel)
-            where = provisional.pixel_to_world(det.marker_pixel)
-            if not np.all(np.isfinite(where)) or math.hypot(*(where - pose_then[:2])) > GROSS_ERROR_M:
-                gross += 1
-                continue
-            cam_xy.append(where)
-            rob_xy.append(pose_then[:2])
-        estimate = mcl.estimate().mean
-    if len(cam_xy) < 10:
-        raise RuntimeError(
-            f"self-calibration of {camera_id!r}: only {len(cam_xy)} detections in {max_fit_time_s:.0f} s of the "
-            "fitting drive; the detection model cannot be fitted"
-        )
-    errors_fit = detection_error_summary(cam_xy, rob_xy)
-    sigma = (errors_fit["sigma_x"], errors_fit["sigma_y"])
-    p_detect = p_d.value if p_d.frames else PROVISIONAL_P_D
-
-    # -- scoring against the truth (never fed back to the robot) -----------------------------
-    score = score_camera(provisional, world.cameras[camera_id].true_camera, grid, h, step_m=score_step_m)
-    pair_truth_xy = np.asarray(pair_truth)[:, :2]
-    pair_err = np.hypot(*(collector.world - pair_truth_xy).T)
-    sim_time = world.time
-    wall = time.perf_counter() - wall_start
-    report: dict[str, Any] = {
-        "camera_id": camera_id,
-        "scenario": scenario.name,
-        "seed": int(seed),
-        "camera_mode": camera_mode,
-        "people": bool(people),
-        "full_optimisation": bool(full_optimisation),
-        "pairs": collector.n,
-        "min_pair_spacing_m": float(
-            np.min(np.hypot(*np.diff(collector.world, axis=0).T)) if collector.n > 1 else math.nan
-        ),
-        "spread": collector.spread(),
-        "image_coverage": collector.coverage,
-        "image_cell_counts": collector.cell_counts.tolist(),
-        "reprojection_rms_px": calibration.rms_px,
-        "reprojection_max_px": calibration.max_px,
-        "outliers_dropped": calibration.n_dropped,
-        "pairs_rejected_ransac": len(collector.rejected),
-        "floor_rms_m": score["floor_rms_m"],
-        "floor_max_m": score["floor_max_m"],
-        "floor_points": score["points"],
-        "pair_pose_error_rms_m": float(np.sqrt(np.mean(pair_err**2))),
-        "sigma_x": sigma[0],
-        "sigma_y": sigma[1],
-        "detection_error": errors_fit,
-        "gross_detections": gross,
-        **p_d.summary(),
-        "calibration": {k: calibration.to_dict()[k] for k in ("f", "kappa1", "Cx", "Cy", "Tx", "Ty", "Tz")},
-        "truth": {
-            "f": spec.intrinsics.f,
-            "kappa1": spec.intrinsics.kappa1,
-            "Cx": spec.intrinsics.cx,
-            "Cy": spec.intrinsics.cy,
-        },
-        "frames": counters["frames"],
-        "detections": counters["detections"],
-        "collisions": counters["collisions"],
-        "legs_driven": agent.legs_driven,
-        "sweeps": agent.sweeps,
-        **events,
-        "fit_time_s": sim_time - fit_start,
-        "sim_time_s": sim_time,
-        "wall_time_s": wall,
-    }
+    fit = run.fit_detection_model(provisional, fit_agent, fit_detections, max_fit_time_s)
+    score = score_camera(
+        provisional, run.world.cameras[camera_id].true_camera, run.grid, run.marker_height, step_m=score_step_m
+    )
+    pair_err = np.hypot(*(collector.world - np.asarray(pair_truth)[:, :2]).T)
+    report = run.report(collector, calibration, agent, fit, score, pair_err, fit_start, full_optimisation)
+    report["wall_time_s"] = time.perf_counter() - wall_start
     model = provisional.with_detection_model(
-        sigma,
-        p_detect,
+        fit.sigma,
+        fit.p_detect,
         errors={
             "reprojection_rms_px": calibration.rms_px,
             "floor_rms_m": score["floor_rms_m"],
-            "detection_mean_error_m": [errors_fit["mean_x"], errors_fit["mean_y"]],
-            "detection_fit_n": errors_fit["n"],
-            "detection_probability_frames": p_d.frames,
+            "detection_mean_error_m": [fit.errors["mean_x"], fit.errors["mean_y"]],
+            "detection_fit_n": fit.errors["n"],
+            "detection_probability_frames": fit.p_d.frames,
             "image_coverage": collector.coverage,
         },
         provenance={
-            "scenario": scenario.name,
-            "scenario_hash": scenario_hash(scenario),
+            "scenario": run.scenario.name,
+            "scenario_hash": scenario_hash(run.scenario),
             "seed": int(seed),
             "camera_mode": camera_mode,
             "people": bool(people),
             "protocol_version": PROTOCOL_VERSION,
             "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
             "command": "python -m coopmcl_env.calibration_runs",
-            "sim_time_s": sim_time,
+            "sim_time_s": run.world.time,
         },
     )
     return model, report
+
+
+@dataclass
+class _DetectionFit:
+    """The joint detection model fitted on the second drive: σ, P_D and what they came from."""
+
+    sigma: tuple[float, float]
+    p_detect: float
+    errors: dict[str, Any]
+    p_d: DetectionProbabilityEstimator
+    gross: int
+
+
+class _CalibrationRun:
+    """One self-calibration in the simulator: the world, the robot (position tracking from a
+    known start, driven through :class:`filters.runtime.RobotRuntime`) and the truth kept to
+    score the pairs."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        camera_id: str,
+        seed: int,
+        camera_mode: str,
+        people: bool,
+        start_pose: NDArray[np.float64] | None,
+        approach_path: NDArray[np.float64] | None,
+        mcl_config: MCLConfig | None,
+        expected_ranges: Any,
+    ) -> None:
+        self.scenario, self.camera_id, self.seed = scenario, camera_id, int(seed)
+        self.camera_mode, self.people = camera_mode, bool(people)
+        self.spec = scenario.camera_mount(camera_id)
+        self.grid = scenario.grid
+        self.marker_height = float(DEFAULT_ROBOT.marker_height)
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), zlib.crc32(camera_id.encode())]))
+        if approach_path is None or start_pose is None:
+            default_start, default_path = _default_approach(scenario)
+            start_pose = default_start if start_pose is None else start_pose
+            approach_path = default_path if approach_path is None else approach_path
+        self.approach_path = approach_path
+        start_pose = np.asarray(start_pose, dtype=np.float64).reshape(3)
+        self.world = World(scenario, WorldConfig(camera_mode=camera_mode, people=people, cameras=(camera_id,)))
+        self.world.reset(rng, start_pose)
+        # Position tracking from a known start, without augmented-MCL recovery: the random particles
+        # it injects can only hurt a robot that knows where it started — one that explains a spoiled
+        # scan better than the true pose makes the estimate jump, and every pair after it is wrong
+        # (on the turtlebot3 world's pillars that failed the calibration). As CoopMCL-Calibrate-v0.
+        self.mcl = CoopMCL(self.grid, mcl_config or MCLConfig(recovery=False), expected_ranges=expected_ranges)
+        self.mcl.reset_tracking(start_pose, np.square(START_STD), rng)
+        self.width, self.height = self.spec.intrinsics.width, self.spec.intrinsics.height
+        # The robot's perception of the camera, before it has learned the camera's empty scene: the
+        # robot calibrates in a quiet office, so it needs the marker only, not occlusion masks.
+        self.tick = _CalibrationTick(PoseSynchroniser(duration=max(2.0, 5.0 * self.spec.latency_s)))
+        perception = {camera_id: CameraPerception(camera_id, (self.height, self.width))}
+        self.robot = RobotRuntime(self.mcl, (camera_id,), perception, listener=self.tick)
+        self.shield = LaserShield(radius=self.world.config.robot.radius)
+        self.truth_log: dict[float, NDArray[np.float64]] = {0.0: self.world.true_pose}
+        self.counters = {"frames": 0, "detections": 0, "collisions": 0}
+        self.events: dict[str, float | None] = {"first_detection_s": None, "collector_full_s": None}
+
+    def drive(self, v: float, w: float) -> list[tuple[CameraDetection, NDArray[np.float64]]]:
+        """One world tick through the robot; returns this tick's camera reports (all frames,
+        detected or not) with the robot's estimated pose at each frame's stamp. The command
+        passes the laser shield first: one the last scans show would touch a wall is replaced
+        by a turn toward the open side."""
+        scans = self.tick.recent_scans
+        if scans and not bool(self.shield.safe([[v, w]], list(scans))[0]):
+            v, w = 0.0, math.copysign(0.6, self.shield.open_side(scans[-1]))
+        step = self.world.step(v, w)
+        self.counters["collisions"] += int(step.collided)
+        self.truth_log[round(step.time, 6)] = self.world.true_pose
+        self.tick.reports.clear()
+        self.robot.receive(step.messages)
+        estimate = self.mcl.estimate().mean
+        return [(d, self.tick.sync.pose_at(d.stamp, estimate)) for d in self.tick.reports]
+
+    def collect_pairs(self, agent: ZigZagCalibrator, max_time_s: float) -> list[NDArray[np.float64]]:
+        """Approach and zig-zag until ``agent``'s collector is full; the true pose of each pair."""
+        collector, world = agent.collector, self.world
+        pair_truth: list[NDArray[np.float64]] = []
+        detected = False
+        estimate = self.mcl.estimate().mean
+        while not collector.full:
+            if world.time > max_time_s:
+                raise RuntimeError(self._too_few_pairs(agent))
+            v, w = agent.command(estimate, detected)
+            detected = False
+            for det, pose_then in self.drive(v, w):
+                self.counters["frames"] += 1
+                if not det.detected:
+                    continue
+                self.counters["detections"] += 1
+                detected = True
+                if self.events["first_detection_s"] is None:
+                    self.events["first_detection_s"] = world.time
+                if collector.offer(pose_then[:2], det.marker_pixel, det.stamp):
+                    pair_truth.append(self.truth_log.get(round(det.stamp, 6), world.true_pose))
+            estimate = self.mcl.estimate().mean
+        return pair_truth
+
+    def _too_few_pairs(self, agent: ZigZagCalibrator) -> str:
+        collector = agent.collector
+        # No leg driven: the camera never reported the robot a few frames in a row, and the
+        # pairs there are are lone (false) detections — the path never met the view.
+        why = (
+            f"the sweep drove {agent.legs_driven} legs through the view"
+            if agent.legs_driven
+            else "the sweep never started (no run of detections: any pairs are lone, likely false "
+            "detections); does the approach path pass through the camera's view?"
+        )
+        return (
+            f"self-calibration of {self.camera_id!r}: only {collector.n} of {collector.target} pairs after "
+            f"{self.world.time:.0f} s of simulated time (coverage {collector.coverage:.2f}); {why}"
+        )
+
+    def camera_constants(self) -> CameraConstants:
+        """The data sheet's constants and the nominal image centre — not the true principal point."""
+        intr = self.spec.intrinsics
+        return CameraConstants(
+            ncx=intr.ncx,
+            nfx=intr.nfx,
+            dx=intr.dx,
+            dy=intr.dy,
+            sx=intr.sx,
+            width=self.width,
+            height=self.height,
+            cx=(self.width - 1) / 2.0,
+            cy=(self.height - 1) / 2.0,
+        )
+
+    def fit_detection_model(
+        self, provisional: CalibratedCamera, agent: ZigZagCalibrator, detections: int, max_time_s: float
+    ) -> _DetectionFit:
+        """Drive through the view again; σ of the calibrated model's detection error and P_D."""
+        fit_start = self.world.time
+        p_d = DetectionProbabilityEstimator()
+        cam_xy: list[NDArray[np.float64]] = []
+        rob_xy: list[NDArray[np.float64]] = []
+        gross = 0
+        detected = False
+        estimate = self.mcl.estimate().mean
+        while len(cam_xy) < detections and self.world.time - fit_start < max_time_s:
+            v, w = agent.command(estimate, detected)
+            detected = False
+            for det, pose_then in self.drive(v, w):
+                p_d.add(provisional, pose_then[:2], det.detected, det.foreground_mask())
+                if not det.detected:
+                    continue
+                detected = True
+                agent.collector.offer(pose_then[:2], det.marker_pixel)
+                where = provisional.pixel_to_world(det.marker_pixel)
+                if not np.all(np.isfinite(where)) or math.hypot(*(where - pose_then[:2])) > GROSS_ERROR_M:
+                    gross += 1
+                    continue
+                cam_xy.append(where)
+                rob_xy.append(pose_then[:2])
+            estimate = self.mcl.estimate().mean
+        if len(cam_xy) < 10:
+            raise RuntimeError(
+                f"self-calibration of {self.camera_id!r}: only {len(cam_xy)} detections in {max_time_s:.0f} s of "
+                "the fitting drive; the detection model cannot be fitted"
+            )
+        errors = detection_error_summary(cam_xy, rob_xy)
+        sigma = (errors["sigma_x"], errors["sigma_y"])
+        return _DetectionFit(sigma, p_d.value if p_d.frames else PROVISIONAL_P_D, errors, p_d, gross)
+
+    def report(
+        self,
+        collector: PairCollector,
+        calibration: Any,
+        agent: ZigZagCalibrator,
+        fit: _DetectionFit,
+        score: dict[str, Any],
+        pair_err: NDArray[np.float64],
+        fit_start: float,
+        full_optimisation: bool,
+    ) -> dict[str, Any]:
+        """The run's report (everything but the wall time)."""
+        intr = self.spec.intrinsics
+        sim_time = self.world.time
+        return {
+            "camera_id": self.camera_id,
+            "scenario": self.scenario.name,
+            "seed": self.seed,
+            "camera_mode": self.camera_mode,
+            "people": self.people,
+            "full_optimisation": bool(full_optimisation),
+            "pairs": collector.n,
+            "min_pair_spacing_m": float(
+                np.min(np.hypot(*np.diff(collector.world, axis=0).T)) if collector.n > 1 else math.nan
+            ),
+            "spread": collector.spread(),
+            "image_coverage": collector.coverage,
+            "image_cell_counts": collector.cell_counts.tolist(),
+            "reprojection_rms_px": calibration.rms_px,
+            "reprojection_max_px": calibration.max_px,
+            "outliers_dropped": calibration.n_dropped,
+            "pairs_rejected_ransac": len(collector.rejected),
+            "floor_rms_m": score["floor_rms_m"],
+            "floor_max_m": score["floor_max_m"],
+            "floor_points": score["points"],
+            "pair_pose_error_rms_m": float(np.sqrt(np.mean(pair_err**2))),
+            "sigma_x": fit.sigma[0],
+            "sigma_y": fit.sigma[1],
+            "detection_error": fit.errors,
+            "gross_detections": fit.gross,
+            **fit.p_d.summary(),
+            "calibration": {k: calibration.to_dict()[k] for k in ("f", "kappa1", "Cx", "Cy", "Tx", "Ty", "Tz")},
+            "truth": {"f": intr.f, "kappa1": intr.kappa1, "Cx": intr.cx, "Cy": intr.cy},
+            **self.counters,
+            "legs_driven": agent.legs_driven,
+            "sweeps": agent.sweeps,
+            **self.events,
+            "fit_time_s": sim_time - fit_start,
+            "sim_time_s": sim_time,
+        }
 
 
 class _CalibrationTick(RuntimeListener):

@@ -12,8 +12,8 @@ import pytest
 
 from agents.base import POLICIES, CommandEncoder, Policy, available_policies, make_policy
 from agents.navigation import CostGrid, LaserShield, hypotheses, propagate_any
-from coopmcl_env.envs.base import RobotState
 from filters.messages import LaserScan
+from filters.robot_state import RobotState
 
 LOCALIZE_AGENTS = ("random-walk", "wall-follower", "path-follower", "entropy-greedy", "lookahead")
 

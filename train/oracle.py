@@ -39,7 +39,7 @@ from filters.visibility import visible_floor_mask
 if TYPE_CHECKING:
     import gymnasium as gym
 
-    from coopmcl_env.envs.base import RobotState
+    from filters.robot_state import RobotState
 
 #: A hypothesis of the planner this close to the true pose (m, rad) is the truth itself.
 _SAME_XY_M = 1.0

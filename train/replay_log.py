@@ -45,6 +45,7 @@ from filters.geometry import wrap_angle
 from filters.logs.carmen import USABLE_RANGE, CarmenLogError, CarmenReader, ScanStep, scan_steps
 from filters.maps import MapFileError, OccupancyGrid, load_map
 from filters.mcl import CoopMCL, MCLConfig
+from filters.runtime import RobotRuntime
 from train.reporting import add_json_option, emit, format_table, machine_info
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -155,22 +156,21 @@ def _errors(estimate: NDArray[np.float64], truth: NDArray[np.float64]) -> tuple[
     return math.hypot(estimate[0] - truth[0], estimate[1] - truth[1]), abs(float(wrap_angle(estimate[2] - truth[2])))
 
 
-def _advance(mcl: CoopMCL, step: ScanStep, first: bool) -> None:
-    if not first:
-        for increment in step.increments:
-            mcl.predict(increment)
-    mcl.update_laser(step.scan)
+def _advance(robot: RobotRuntime, step: ScanStep, first: bool) -> None:
+    """Feed the robot one scan step of the log: its odometry since the last scan, then the scan."""
+    robot.receive([step.scan] if first else [*step.increments, step.scan])
 
 
 def track(grid: OccupancyGrid, steps: Sequence[ScanStep], config: MCLConfig, rng: np.random.Generator) -> dict:
     """Position tracking over the whole log from the first corrected pose."""
     mcl = CoopMCL(grid, config)
     mcl.reset_tracking(steps[0].corrected_pose, np.square(INITIAL_STD), rng)
+    robot = RobotRuntime(mcl)
     estimates = np.empty((len(steps), 3))
     seconds = np.empty(len(steps))
     for k, step in enumerate(steps):
         started = time.perf_counter()
-        _advance(mcl, step, first=k == 0)
+        _advance(robot, step, first=k == 0)
         seconds[k] = time.perf_counter() - started
         estimates[k] = mcl.estimate("cluster").mean
     truth = np.array([s.corrected_pose for s in steps])
@@ -217,10 +217,11 @@ def localize_globally(
     for start, seed in zip(starts, seeds, strict=True):
         mcl = CoopMCL(grid, config)
         mcl.reset_global(np.random.default_rng(seed))
+        robot = RobotRuntime(mcl)
         within = []
         span = steps[start : start + window]
         for k, step in enumerate(span):
-            _advance(mcl, step, first=k == 0)
+            _advance(robot, step, first=k == 0)
             xy, theta = _errors(mcl.estimate("cluster").mean, step.corrected_pose)
             within.append(xy <= LOCALIZED_XY and theta <= LOCALIZED_THETA)
         ok = np.array(within)
