@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-LASER_MODELS = ("beam", "likelihood_field")
+from filters.mcl.laser_models import laser_model_class
 
 
 @dataclass(frozen=True)
@@ -41,8 +41,9 @@ class MCLConfig:
         ``alpha1`` (rot ← rot), ``alpha2`` (rot ← trans), ``alpha3`` (trans ← trans),
         ``alpha4`` (trans ← rot).
     Laser
-        ``laser_model``: ``"beam"`` (beam_range_finder_model on a ray-cast table) or
-        ``"likelihood_field"``; ``laser_beams``: beams used, subsampled evenly from the scan;
+        ``laser_model``: the name of a registered :class:`~filters.mcl.laser_models.LaserModel`:
+        ``"beam"`` (beam_range_finder_model on a ray-cast table), ``"likelihood_field"``, or one
+        defined elsewhere; ``laser_beams``: beams used, subsampled evenly from the scan;
         ``scan_beams``: the length every scan must have (``None``: fixed by the first scan);
         ``z_hit``, ``z_short``, ``z_max``, ``z_rand``: mixture weights (sum 1); ``sigma_hit`` (m);
         ``lambda_short`` (1/m); ``max_range_bin``: width (m) of the uniform bin at the maximum
@@ -191,8 +192,7 @@ class MCLConfig:
         _number(self, "init_clearance", minimum=0.0)
         for name in ("alpha1", "alpha2", "alpha3", "alpha4"):
             _number(self, name, minimum=0.0)
-        if self.laser_model not in LASER_MODELS:
-            raise ValueError(f"MCLConfig.laser_model must be one of {LASER_MODELS}, got {self.laser_model!r}")
+        laser_model_class(self.laser_model)  # refuses a name no laser model is registered under
         _integer(self, "laser_beams", minimum=1)
         if self.scan_beams is not None:
             _integer(self, "scan_beams", minimum=1)

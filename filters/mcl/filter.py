@@ -34,7 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from filters.geometry import all_finite, compose, wrap_angle
 from filters.maps import OccupancyGrid
-from filters.mcl.beam_model import BeamModelParams, ExpectedRanges, beam_log_likelihoods
+from filters.mcl.beam_model import ExpectedRanges
 from filters.mcl.camera_interface import CameraModel
 from filters.mcl.config import MCLConfig
 from filters.mcl.detection import negative_detection_model, positive_detection_model
@@ -49,7 +49,7 @@ from filters.mcl.estimates import (
     weighted_mean,
 )
 from filters.mcl.foreground import foreground_blobs
-from filters.mcl.likelihood_field import LikelihoodField, likelihood_field_range_finder_model
+from filters.mcl.laser_models import LaserModel, laser_model_from_config
 from filters.mcl.motion import sample_motion_model_odometry
 from filters.mcl.particles import (
     adaptive_tempering,
@@ -62,7 +62,6 @@ from filters.mcl.particles import (
 from filters.mcl.resampling import augmented_mcl, injection_probability, kld_sampling, low_variance_sampler
 from filters.mcl.synchronisation import OdometryHistory, carried_by
 from filters.messages import CameraDetection, LaserScan, OdometryIncrement
-from filters.raycast import RangeTable
 
 log = logging.getLogger(__name__)
 
@@ -110,9 +109,9 @@ class CoopMCL:
         grid: the map the robot knows.
         config: :class:`MCLConfig` (default: the paper's 400 particles, beam model, 60 beams).
         cameras: the robot's calibrated camera models (see :class:`CameraModel`), by ``camera_id``.
-        expected_ranges: the beam model's expected-range backend; default: a
-            :class:`~filters.raycast.RangeTable` for the map, built (and cached) on the first scan
-            for that scan's ``range_max``.
+        expected_ranges: the expected-range backend of a laser model that reads one (the beam
+            model); default: a :class:`~filters.raycast.RangeTable` for the map, built (and cached)
+            on the first scan for that scan's ``range_max``.
     """
 
     def __init__(
@@ -129,8 +128,7 @@ class CoopMCL:
         self._cameras: dict[str, CameraModel] = {}
         for camera in (cameras.values() if isinstance(cameras, Mapping) else cameras):
             self.add_camera(camera)
-        self._expected = expected_ranges
-        self._field: LikelihoodField | None = None
+        self._laser: LaserModel = laser_model_from_config(self.config, grid, expected_ranges)
         self._free_area = float(np.count_nonzero(grid.free)) * grid.resolution**2
         if self._free_area <= 0.0:
             raise ValueError(f"map {grid.name!r} has no free cell")
@@ -239,6 +237,11 @@ class CoopMCL:
     def n_particles(self) -> int:
         return int(self._poses.shape[0])
 
+    @property
+    def laser_model(self) -> LaserModel:
+        """The laser model every scan is weighed with (built once from ``config.laser_model``)."""
+        return self._laser
+
     # ------------------------------------------------------------------ motion
     def predict(self, odom: OdometryIncrement) -> None:
         """Move the particles by an odometry increment (sample_motion_model_odometry)."""
@@ -339,20 +342,8 @@ class CoopMCL:
     def _scan_log_likelihood(
         self, poses: NDArray[np.float64], z: NDArray[np.float64], angles: NDArray[np.float64], range_max: float
     ) -> NDArray[np.float64]:
-        """log p(z | x) of the (subsampled, tempered) scan for each pose."""
-        c = self.config
-        if c.laser_model == "beam":
-            params = BeamModelParams(c.z_hit, c.z_short, c.z_max, c.z_rand, c.sigma_hit, c.lambda_short,
-                                     range_max, c.max_range_bin)
-            return beam_log_likelihoods(self._expected_for(range_max), poses, z, angles, params,
-                                        c.laser_tempering, c.laser_pose, c.range_quantum)
-        field = self._field
-        if field is None or field.max_range != range_max:
-            field = self._field = LikelihoodField.for_grid(
-                self.grid, c.z_hit + c.z_short, c.z_rand, c.sigma_hit, range_max, c.likelihood_field_max_distance
-            )
-        return likelihood_field_range_finder_model(field, poses, z, angles, c.z_max, c.z_rand,
-                                                   c.max_range_bin, c.laser_tempering, c.laser_pose)
+        """log p(z | x) of the (subsampled, tempered) scan for each pose, by the config's laser model."""
+        return self._laser.log_likelihoods(poses, z, angles, range_max)
 
     def _replace(self, mask: NDArray[np.bool_], poses: NDArray[np.float64], mass: float) -> None:
         """Put ``poses`` in place of the particles in ``mask``; together they carry ``mass`` of the
@@ -412,17 +403,6 @@ class CoopMCL:
         z = np.minimum(ranges[index], range_max)
         angles = float(scan.angle_min) + float(scan.angle_increment) * index
         return z, angles
-
-    def _expected_for(self, range_max: float) -> ExpectedRanges:
-        expected = self._expected
-        if expected is None:
-            expected = self._expected = RangeTable.for_grid(self.grid, range_max, self.config.range_table_headings)
-        table_max = getattr(expected, "max_range", None)
-        if table_max is not None and abs(float(table_max) - range_max) > 1e-9:
-            raise ValueError(
-                f"LaserScan.range_max is {range_max} m but the expected-range table was built for {table_max} m"
-            )
-        return expected
 
     # ------------------------------------------------------------------ cameras
     def update_detection(self, detection: CameraDetection, camera_model: CameraModel | None = None) -> UpdateResult:
