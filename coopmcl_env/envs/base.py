@@ -50,6 +50,7 @@ from filters.geometry import wrap_angle
 from filters.mcl import CoopMCL, MCLConfig
 from filters.mcl.camera_interface import CameraModel
 from filters.mcl.estimates import belief_summary, sample_error
+from filters.mcl.laser_models import LaserBackend, laser_model_class
 from filters.messages import CameraDetection, CameraFrame, LaserScan, OdometryIncrement
 from filters.perception import BackgroundModel, MarkerDetector
 from filters.raycast import RangeTable
@@ -545,7 +546,7 @@ class CoopMCLEnv(gym.Env):
             {"n_particles": c["particles"], "laser_beams": c["laser_beams"], **c["filter"]}
         )
         expected = None
-        if mcl_config.laser_model == "beam":
+        if laser_model_class(mcl_config.laser_model).backend is LaserBackend.RANGE_TABLE:
             expected = SharedRangeTable(
                 self.scenario.grid, world_config.laser.max_range, mcl_config.range_table_headings
             )
