@@ -49,6 +49,7 @@ from agents.navigation import (
 from agents.zigzag import ZigZagCalibrator, ZigZagConfig
 from filters.geometry import compose, relative
 from filters.mcl.estimates import cluster_estimate
+from filters.mcl.laser_models import laser_model_from_config
 from filters.mcl.resampling import low_variance_sampler
 from filters.raycast import RangeTable
 
@@ -340,9 +341,9 @@ def _densify(points: NDArray[np.float64], step: float) -> NDArray[np.float64]:
 # ====================================================================== sensor models on particles
 class _Predictor:
     """The robot's sensor models on hypothetical poses: expected laser ranges (the filter's
-    range table for the map), the beam model's log-density (its Gaussian hit part plus the
-    random floor, from the filter's own parameters), and camera visibility (the calibrated
-    models' :meth:`sees`)."""
+    range table for the map), the filter's laser model's planning density
+    (:meth:`~filters.mcl.laser_models.LaserModel.planning_log_density`, from the filter's own
+    parameters), and camera visibility (the calibrated models' :meth:`sees`)."""
 
     def __init__(self, state: RobotState, beams: int) -> None:
         c = state.filter_config
@@ -352,8 +353,7 @@ class _Predictor:
         fov = (scan.angle_increment * (len(scan.ranges) - 1)) if scan is not None else math.pi
         start = scan.angle_min if scan is not None else -math.pi / 2
         self.angles = start + np.linspace(0.0, fov, beams)
-        self.sigma = float(c.sigma_hit)
-        self.z_hit, self.z_rand = float(c.z_hit), float(c.z_rand)
+        self.laser = laser_model_from_config(c, state.grid)
         self.tempering = min(1.0, float(c.laser_effective_beams) / beams)
         self.cameras = dict(state.cameras)
         self.p_miss = {
@@ -367,10 +367,7 @@ class _Predictor:
     def log_density(
         self, z: NDArray[np.float64], z_exp: NDArray[np.float64], sigma: float | None = None
     ) -> NDArray[np.float64]:
-        s = self.sigma if sigma is None else sigma
-        u = (z - z_exp) / s
-        hit = self.z_hit * np.exp(-0.5 * u * u) / (math.sqrt(2 * math.pi) * s)
-        return np.log(hit + self.z_rand / self.range_max)
+        return self.laser.planning_log_density(z, z_exp, self.range_max, sigma)
 
     def seen(self, xy: NDArray[np.float64]) -> dict[str, NDArray[np.bool_]]:
         flat = xy.reshape(-1, 2)
