@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from filters.maps import OccupancyGrid, load_map
 from filters.mcl import CoopMCL, MCLConfig
+from filters.mcl.laser_models import laser_model_names
 from filters.messages import LaserScan, OdometryIncrement
 from filters.raycast import RangeTable, cast_rays, cast_rays_reference
 
@@ -434,7 +435,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--map", type=Path, default=DEFAULT_MAP)
     parser.add_argument("--beams", type=int, default=60)
     parser.add_argument("--repeats", type=int, default=30)
-    parser.add_argument("--laser-model", choices=("beam", "likelihood_field"), default="beam")
+    parser.add_argument("--laser-model", choices=laser_model_names(), default="beam")
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
     parser.add_argument(
         "--report",

@@ -1,7 +1,8 @@
 """Cooperative Monte Carlo Localization (Liang et al. 2010, Table 1): the robot's belief.
 
 Reads top to bottom like Probabilistic Robotics: :mod:`.motion` (sample_motion_model_odometry),
-:mod:`.beam_model` (beam_range_finder_model), :mod:`.likelihood_field`, :mod:`.detection`
+:mod:`.beam_model` (beam_range_finder_model), :mod:`.likelihood_field` (both behind one interface
+in :mod:`.laser_models`), :mod:`.detection`
 (positive and negative camera evidence), :mod:`.synchronisation` (late frames),
 :mod:`.resampling` (low_variance_sampler, kld_sampling, augmented_mcl), :mod:`.estimates`
 (mean, covariance, entropy, raster), and :mod:`.filter` (the :class:`CoopMCL` class).

@@ -287,7 +287,7 @@ class CoopMCL:
 
     # ------------------------------------------------------------------ laser
     def update_laser(self, scan: LaserScan) -> UpdateResult:
-        """Weight the particles by the scan (beam model or likelihood field, subsampled beams)."""
+        """Weight the particles by the scan (the config's laser model, subsampled beams)."""
         self._require_reset()
         ranges, range_max = self._check_scan(scan)
         c = self.config
