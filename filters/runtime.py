@@ -10,7 +10,8 @@
                                    occluded pixels left out unless occlusion is switched off
 
 Every job that runs a robot — the environments, the paper's experiments, the localization runs,
-the self-calibration runs, log replay — feeds it through :meth:`RobotRuntime.receive`, so the
+the self-calibration runs, log replay (:func:`replay`) — feeds it through
+:meth:`RobotRuntime.receive`, so the
 robot is the same robot everywhere. The runtime holds only what a real robot has: its filter
 (with the calibrated camera models it was built with), each camera's perception pipeline and the
 latest reports. What a job does with a report beyond the belief (count it, collect calibration
@@ -24,7 +25,7 @@ whether the latest saw the marker, and the stamp and pixel of the latest that di
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -166,3 +167,50 @@ class RobotRuntime:
                 self.positive_updates += 1
             result = self.filter.update_detection(detection)
         self.listener.on_detection(detection, result)
+
+
+@dataclass(frozen=True)
+class LogStep:
+    """The belief after one message of a replayed log: the message's arrival time, the message,
+    the weighted mean pose and the entropy."""
+
+    time: float
+    message: object
+    mean: NDArray[np.float64]
+    entropy: float
+
+
+def arrival_time(message: object) -> float:
+    """When the robot receives a message: camera reports arrive late, the rest at their stamp."""
+    if isinstance(message, (CameraDetection, CameraFrame)):
+        return float(message.arrival_stamp)
+    return float(message.stamp)  # type: ignore[attr-defined]
+
+
+_ARRIVAL_PRIORITY = {OdometryIncrement: 0, LaserScan: 1, CameraFrame: 2, CameraDetection: 2}
+
+
+def replay(
+    robot: RobotRuntime,
+    messages: Iterable[object],
+    on_step: Callable[[LogStep], None] | None = None,
+    record: bool = True,
+) -> list[LogStep]:
+    """Replay a log's messages through the robot in arrival order, as it would receive them.
+
+    Messages are sorted stably by arrival time (camera reports by ``arrival_stamp``, so an
+    out-of-order log is replayed in order); at equal times odometry comes first, then scans,
+    then camera reports (predict before update). ``on_step`` sees the belief after each message;
+    with ``record`` the steps are also returned.
+    """
+    ordered = sorted(messages, key=lambda m: (arrival_time(m), _ARRIVAL_PRIORITY.get(type(m), 3)))
+    steps: list[LogStep] = []
+    for message in ordered:
+        robot.receive((message,))
+        if record or on_step is not None:
+            step = LogStep(arrival_time(message), message, robot.filter.estimate().mean, robot.filter.entropy())
+            if on_step is not None:
+                on_step(step)
+            if record:
+                steps.append(step)
+    return steps

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 from mcl_fixtures import RectangleCamera, box_grid
 
-from filters.mcl import CoopMCL, MCLConfig, run_filter_on_log
+from filters.mcl import CoopMCL, MCLConfig
 from filters.messages import CameraDetection, LaserScan, OdometryIncrement
+from filters.runtime import RobotRuntime, replay
 
 GRID = box_grid(obstacles=[(2.0, 1.0, 2.5, 2.0), (4.0, 2.5, 4.4, 3.5)])
 
@@ -139,7 +140,8 @@ def test_same_seed_same_belief_bit_for_bit_and_log_replay():
     for _ in range(2):
         mcl = CoopMCL(GRID, MCLConfig(n_particles=500), cameras=[RectangleCamera()])
         mcl.reset_global(np.random.default_rng(42))
-        steps = run_filter_on_log(mcl, messages[::-1])  # replayed in arrival order whatever the input order
+        # replayed in arrival order whatever the input order
+        steps = replay(RobotRuntime(mcl, ["cam0"]), messages[::-1])
         runs.append((mcl.poses.copy(), mcl.log_weights.copy(), steps))
     assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
     assert len(runs[0][2]) == len(messages)
@@ -150,7 +152,7 @@ def test_tracking_follows_the_robot():
     messages, final = _log(30)
     mcl = CoopMCL(GRID, MCLConfig(n_particles=1000))
     mcl.reset_tracking([1.0, 1.0, 0.0], [0.1**2, 0.1**2, 0.05**2], np.random.default_rng(3))
-    run_filter_on_log(mcl, [m for m in messages if not isinstance(m, CameraDetection)], record=False)
+    replay(RobotRuntime(mcl), [m for m in messages if not isinstance(m, CameraDetection)], record=False)
     est = mcl.estimate()
     assert np.hypot(*(est.mean[:2] - final[:2])) < 0.1
     assert abs(est.mean[2] - final[2]) < 0.1
@@ -161,7 +163,7 @@ def test_likelihood_field_model_is_selectable():
     messages, final = _log(30)
     mcl = CoopMCL(GRID, MCLConfig(n_particles=1000, laser_model="likelihood_field"))
     mcl.reset_tracking([1.0, 1.0, 0.0], [0.1**2, 0.1**2, 0.05**2], np.random.default_rng(3))
-    run_filter_on_log(mcl, [m for m in messages if not isinstance(m, CameraDetection)], record=False)
+    replay(RobotRuntime(mcl), [m for m in messages if not isinstance(m, CameraDetection)], record=False)
     assert np.hypot(*(mcl.estimate().mean[:2] - final[:2])) < 0.1
 
 

@@ -21,6 +21,7 @@ import pytest
 
 from coopmcl_env.world.simulator import World, WorldConfig
 from filters.mcl import CoopMCL, MCLConfig
+from filters.runtime import RobotRuntime
 from train.experiments import robot_cameras, scenario_named
 
 BELIEVED = np.array([8.0, 5.6, 0.0])  # in camera 1's view of the corridor (x 6.5 … 10.4 at y = 5.6)
@@ -37,11 +38,10 @@ def _seconds_to_leave_the_view(reset_probability: float, seed: int, limit_s: flo
     mcl = CoopMCL(scenario.grid, config, cameras=cameras)
     mcl.reset_tracking(BELIEVED, [0.01, 0.01, 0.005], np.random.default_rng([seed, 1]))
     assert cameras["cam1"].sees(mcl.poses[:, :2]).all() and not cameras["cam1"].sees(TRUTH[None, :2]).any()
-    for message in messages:
-        mcl.process(message)
+    robot = RobotRuntime(mcl, tuple(world.cameras))
+    robot.receive(messages)
     while world.time < limit_s:
-        for message in world.step(0.0, 0.8).messages:
-            mcl.process(message)
+        robot.receive(world.step(0.0, 0.8).messages)
         if mcl.weights[cameras["cam1"].sees(mcl.poses[:, :2])].sum() < 0.5:
             return world.time
     return math.inf

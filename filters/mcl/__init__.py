@@ -22,7 +22,7 @@ from filters.mcl.estimates import (
     weighted_covariance,
     weighted_mean,
 )
-from filters.mcl.filter import CoopMCL, LogStep, PoseEstimate, UpdateResult, run_filter_on_log
+from filters.mcl.filter import CoopMCL, PoseEstimate, UpdateResult
 from filters.mcl.likelihood_field import LikelihoodField, likelihood_field_range_finder_model
 from filters.mcl.motion import decompose_odometry, sample_motion_model_odometry
 from filters.mcl.resampling import augmented_mcl, kld_bound, kld_sampling, low_variance_sampler
@@ -34,7 +34,6 @@ __all__ = [
     "ClusterEstimate",
     "CoopMCL",
     "LikelihoodField",
-    "LogStep",
     "MCLConfig",
     "OdometryHistory",
     "PoseEstimate",
@@ -54,7 +53,6 @@ __all__ = [
     "negative_detection_model",
     "poses_at_stamp",
     "positive_detection_model",
-    "run_filter_on_log",
     "sample_error",
     "sample_motion_model_odometry",
     "weighted_covariance",

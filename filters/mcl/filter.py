@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -68,9 +68,6 @@ log = logging.getLogger(__name__)
 POOL_IDLE_UPDATES = 20
 """Scans without an injection request after which the scan-proposal recovery forgets its
 search (:meth:`CoopMCL._search`): a brief lull in a recovery keeps what the search found."""
-
-Message = LaserScan | OdometryIncrement | CameraDetection
-
 
 @dataclass(frozen=True)
 class UpdateResult:
@@ -768,63 +765,6 @@ class CoopMCL:
         est = self.estimate()
         return {"mean": est.mean, "cov": est.cov, "entropy": self.entropy(),
                 "ess": self.effective_sample_size(), "n_particles": self.n_particles}
-
-    # ------------------------------------------------------------------ messages
-    def process(self, message: Message) -> UpdateResult | None:
-        """Dispatch one message to predict / update_laser / update_detection."""
-        if isinstance(message, OdometryIncrement):
-            self.predict(message)
-            return None
-        if isinstance(message, LaserScan):
-            return self.update_laser(message)
-        if isinstance(message, CameraDetection):
-            return self.update_detection(message)
-        raise ValueError(f"CoopMCL.process: unsupported message type {type(message).__name__}")
-
-
-@dataclass(frozen=True)
-class LogStep:
-    """The filter's state after one message of a log."""
-
-    time: float
-    message: Message
-    result: UpdateResult | None
-    mean: NDArray[np.float64]
-    entropy: float
-
-
-def arrival_time(message: Message) -> float:
-    """When the robot receives a message: camera detections arrive late, the rest at their stamp."""
-    if isinstance(message, CameraDetection):
-        return float(message.arrival_stamp)
-    return float(message.stamp)
-
-
-def run_filter_on_log(
-    mcl: CoopMCL,
-    messages: Sequence[Message] | Iterable[Message],
-    on_step: Callable[[LogStep], None] | None = None,
-    record: bool = True,
-) -> list[LogStep]:
-    """Replay messages through a (reset) filter in arrival order, as the robot would receive them.
-
-    Messages are sorted stably by arrival time (camera detections by ``arrival_stamp``; an
-    out-of-order log is thus replayed in order); at equal times odometry comes first, then
-    scans, then detections (predict before update). ``on_step`` sees the state after each message;
-    with ``record`` the steps are also returned (the mean and entropy per step).
-    """
-    priority = {OdometryIncrement: 0, LaserScan: 1, CameraDetection: 2}
-    ordered = sorted(messages, key=lambda m: (arrival_time(m), priority.get(type(m), 3)))
-    steps: list[LogStep] = []
-    for message in ordered:
-        result = mcl.process(message)
-        if record or on_step is not None:
-            step = LogStep(arrival_time(message), message, result, mcl.estimate().mean, mcl.entropy())
-            if on_step is not None:
-                on_step(step)
-            if record:
-                steps.append(step)
-    return steps
 
 
 @dataclass(frozen=True)
