@@ -100,13 +100,16 @@ def _breakdown(env: Any, actions: list[int], steps: int, seed: int) -> dict[str,
     timed(base.world, "step", "simulator")
     for name in ("predict", "update_laser", "update_detection"):
         timed(base.filter, name, "filter")
-    timed(base, "_frame_to_detection", "perception")
+    for perception in base.robot.perception.values():  # image mode: the frames' pipelines
+        timed(perception, "process", "perception")
     t0 = time.perf_counter()
     for i in range(steps):
         _, _, term, trunc, _ = env.step(actions[i % len(actions)])
         if term or trunc:
             env.reset()
     total = time.perf_counter() - t0
+    for perception in base.robot.perception.values():  # shared by the process: unwrap
+        del perception.process
     us = {part: 1e6 * seconds / steps for part, seconds in spent.items()}
     us["rest"] = 1e6 * total / steps - sum(us.values())
     us["total"] = 1e6 * total / steps
