@@ -21,6 +21,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from filters.validation import check_positive, check_real
+
 
 @dataclass(frozen=True)
 class TsaiIntrinsics:
@@ -40,17 +42,12 @@ class TsaiIntrinsics:
     height: int = 240
 
     def __post_init__(self) -> None:
-        for name in ("f", "sx", "ncx", "nfx", "dx", "dy"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"camera intrinsics: '{name}' must be a positive number, got {value!r}")
+        check_positive(self, ("f", "sx", "ncx", "nfx", "dx", "dy"))
         for name in ("kappa1", "cx", "cy"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"camera intrinsics: '{name}' must be finite, got {getattr(self, name)!r}")
+            check_real("TsaiIntrinsics", name, getattr(self, name), "a finite number", lambda v: True)
         for name in ("width", "height"):
             value = getattr(self, name)
-            if int(value) != value or value <= 0:
-                raise ValueError(f"camera intrinsics: '{name}' must be a positive integer, got {value!r}")
+            check_real("TsaiIntrinsics", name, value, "a positive integer", lambda v: v > 0 and v == int(v))
 
     @property
     def dpx(self) -> float:

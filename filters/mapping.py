@@ -30,6 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from filters.maps import OccupancyGrid, save_map
 from filters.messages import LaserScan
+from filters.validation import check_positive
 
 
 @dataclass(frozen=True)
@@ -51,10 +52,7 @@ class MappingParams:
     free_thresh: float = 0.196
 
     def __post_init__(self) -> None:
-        for name in ("resolution", "l_hit", "margin"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"MappingParams.{name} must be a positive number, got {value!r}")
+        check_positive(self, ("resolution", "l_hit", "margin"))
         if not (math.isfinite(self.l_miss) and self.l_miss < 0):
             raise ValueError(f"MappingParams.l_miss must be negative, got {self.l_miss!r}")
         if not (self.l_min < 0 < self.l_max):

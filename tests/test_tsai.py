@@ -522,7 +522,7 @@ def test_points_that_fit_no_camera_are_refused(good_points):
 
 
 def test_bad_camera_constants():
-    with pytest.raises(ValueError, match="'dx' must be a positive number"):
+    with pytest.raises(ValueError, match=r"TsaiIntrinsics\.dx must be a finite number > 0"):
         CameraConstants(dx=0.0)
 
 

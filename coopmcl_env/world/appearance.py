@@ -15,10 +15,10 @@ Palette rules that keep the marker the only strongly magenta thing in a scene:
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from coopmcl_env.world.people import PALETTE_BGR as PEOPLE_PALETTE_BGR
+from filters.validation import check_positive
 
 BGR = tuple[int, int, int]
 
@@ -51,10 +51,7 @@ class RobotAppearance:
     marker_bgr: BGR = MARKER_BGR
 
     def __post_init__(self) -> None:
-        for name in ("body_radius", "body_height", "marker_radius"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"robot appearance: {name} must be a positive number, got {value!r}")
+        check_positive(self, ("body_radius", "body_height", "marker_radius"))
         if self.marker_radius > self.body_radius:
             raise ValueError(
                 f"robot appearance: marker_radius ({self.marker_radius}) must not exceed body_radius "

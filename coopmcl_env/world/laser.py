@@ -20,7 +20,6 @@ scan); the per-beam work runs in one compiled kernel, so a scan costs tens of mi
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from numbers import Integral, Real
 
@@ -32,6 +31,7 @@ from filters.geometry import all_finite
 from filters.maps import OccupancyGrid
 from filters.messages import LaserScan
 from filters.raycast import cast_ray_one
+from filters.validation import check_real
 
 __all__ = ["LaserConfig", "LaserSimulator"]
 
@@ -62,14 +62,14 @@ class LaserConfig:
     def __post_init__(self) -> None:
         if isinstance(self.n_beams, bool) or not isinstance(self.n_beams, Integral) or self.n_beams < 2:
             raise ValueError(f"laser.n_beams must be an integer >= 2, got {self.n_beams!r}")
-        _check_real("fov", self.fov, "a number in (0, 2π]", lambda v: 0.0 < v <= 2.0 * math.pi)
-        _check_real("max_range", self.max_range, "a positive number (m)", lambda v: v > 0.0)
-        _check_real("sigma_hit", self.sigma_hit, "a number >= 0 (m)", lambda v: v >= 0.0)
-        _check_real("lambda_short", self.lambda_short, "a positive rate (1/m)", lambda v: v > 0.0)
-        _check_real("rate_hz", self.rate_hz, "a positive rate (Hz)", lambda v: v > 0.0)
-        _check_real("mount_x", self.mount_x, "a finite offset (m)", lambda v: True)
+        check_real("laser", "fov", self.fov, "a number in (0, 2π]", lambda v: 0.0 < v <= 2.0 * math.pi)
+        check_real("laser", "max_range", self.max_range, "a positive number (m)", lambda v: v > 0.0)
+        check_real("laser", "sigma_hit", self.sigma_hit, "a number >= 0 (m)", lambda v: v >= 0.0)
+        check_real("laser", "lambda_short", self.lambda_short, "a positive rate (1/m)", lambda v: v > 0.0)
+        check_real("laser", "rate_hz", self.rate_hz, "a positive rate (Hz)", lambda v: v > 0.0)
+        check_real("laser", "mount_x", self.mount_x, "a finite offset (m)", lambda v: True)
         for name in ("p_short", "p_max", "p_rand"):
-            _check_real(name, getattr(self, name), "a probability in [0, 1]", lambda v: 0.0 <= v <= 1.0)
+            check_real("laser", name, getattr(self, name), "a probability in [0, 1]", lambda v: 0.0 <= v <= 1.0)
         total = self.p_short + self.p_max + self.p_rand
         if total > 1.0:
             raise ValueError(
@@ -99,11 +99,6 @@ class LaserConfig:
     def period(self) -> float:
         """Seconds between scans."""
         return 1.0 / self.rate_hz
-
-
-def _check_real(name: str, value: object, expected: str, ok: Callable[[float], bool]) -> None:
-    if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value) or not ok(float(value)):
-        raise ValueError(f"laser.{name} must be {expected}, got {value!r}")
 
 
 # ---------------------------------------------------------------------- compiled kernels

@@ -29,6 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from filters.geometry import all_finite
 from filters.maps import OccupancyGrid
+from filters.validation import check_positive
 
 __all__ = ["DiffDriveRobot", "RobotConfig", "StepResult"]
 
@@ -49,12 +50,7 @@ class RobotConfig:
     dt: float = 0.1
 
     def __post_init__(self) -> None:
-        for name in ("radius", "default_speed", "max_linear_speed", "max_angular_speed", "dt"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"robot.{name} must be a number, got {value!r}")
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"robot.{name} must be a finite number > 0, got {value!r}")
+        check_positive(self, ("radius", "default_speed", "max_linear_speed", "max_angular_speed", "dt"), "robot")
         if self.default_speed > self.max_linear_speed:
             raise ValueError(
                 f"robot.default_speed must be <= robot.max_linear_speed ({self.max_linear_speed}), "

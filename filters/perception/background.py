@@ -43,6 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from filters.perception.marker import MarkerDetection, check_image
+from filters.validation import check_positive
 
 LIGHTING_MODES = ("plane", "global", "none")
 
@@ -63,10 +64,7 @@ class RobotShape:
     max_value: float = 125.0
 
     def __post_init__(self) -> None:
-        for name in ("body_radius", "body_height", "marker_radius", "max_chroma", "max_value"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"robot shape: {name} must be a positive number, got {value!r}")
+        check_positive(self, ("body_radius", "body_height", "marker_radius", "max_chroma", "max_value"))
         if self.marker_radius > self.body_radius:
             raise ValueError("robot shape: marker_radius must not exceed body_radius")
 
