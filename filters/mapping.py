@@ -30,6 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from filters.maps import OccupancyGrid, save_map
 from filters.messages import LaserScan
+from filters.raycast import traversal_start
 from filters.validation import check_positive
 
 
@@ -79,20 +80,8 @@ def _integrate_beams(logodds, touched, origin_x, origin_y, inv_res, sx, sy, ex, 
         ty = math.floor(y1)
         dx = x1 - x0
         dy = y1 - y0
-        step_x = 1 if dx > 0 else -1
-        step_y = 1 if dy > 0 else -1
-        if dx != 0.0:
-            t_max_x = ((cx + 1 - x0) / dx) if dx > 0 else ((x0 - cx) / -dx)
-            t_delta_x = 1.0 / abs(dx)
-        else:
-            t_max_x = math.inf
-            t_delta_x = math.inf
-        if dy != 0.0:
-            t_max_y = ((cy + 1 - y0) / dy) if dy > 0 else ((y0 - cy) / -dy)
-            t_delta_y = 1.0 / abs(dy)
-        else:
-            t_max_y = math.inf
-            t_delta_y = math.inf
+        step_x, t_max_x, t_delta_x = traversal_start(x0, cx, dx)
+        step_y, t_max_y, t_delta_y = traversal_start(y0, cy, dy)
         for _ in range(abs(tx - cx) + abs(ty - cy)):
             if 0 <= cx < width and 0 <= cy < height:
                 v = logodds[cy, cx] + l_miss

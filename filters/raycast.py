@@ -52,6 +52,7 @@ __all__ = [
     "lookup_range_one",
     "lookup_ranges_kernel",
     "range_in_row",
+    "traversal_start",
 ]
 
 DEFAULT_MEMORY_BUDGET_BYTES = 1 << 30
@@ -63,6 +64,18 @@ _TWO_PI = 2.0 * math.pi
 
 
 # ====================================================================== exact traversal
+@numba.njit(cache=True, inline="always")
+def traversal_start(g: float, cell: int, d: float) -> tuple[int, float, float]:
+    """Amanatides–Woo set-up along one grid axis, in cell units, for a ray at grid coordinate
+    ``g`` (in cell ``cell``) moving ``d`` per unit of the ray parameter: the cell step (±1, 0 for
+    a ray parallel to the axis), the parameter at the first cell boundary and between two."""
+    if d > 0.0:
+        return 1, (cell + 1.0 - g) / d, 1.0 / d
+    if d < 0.0:
+        return -1, (g - cell) / -d, -1.0 / d
+    return 0, math.inf, math.inf
+
+
 @numba.njit(cache=True, inline="always")
 def _cast_ray_with_face(
     blocked: NDArray[np.bool_],
@@ -92,18 +105,8 @@ def _cast_ray_with_face(
     dy = math.sin(angle)
     # t is the distance along the ray in cell units; t_next_* the distance to the next vertical /
     # horizontal cell boundary, t_delta_* the distance between two of them.
-    if dx > 0.0:
-        step_col, t_next_x, t_delta_x = 1, (col + 1.0 - gx) / dx, 1.0 / dx
-    elif dx < 0.0:
-        step_col, t_next_x, t_delta_x = -1, (gx - col) / -dx, -1.0 / dx
-    else:
-        step_col, t_next_x, t_delta_x = 0, math.inf, math.inf
-    if dy > 0.0:
-        step_row, t_next_y, t_delta_y = 1, (row + 1.0 - gy) / dy, 1.0 / dy
-    elif dy < 0.0:
-        step_row, t_next_y, t_delta_y = -1, (gy - row) / -dy, -1.0 / dy
-    else:
-        step_row, t_next_y, t_delta_y = 0, math.inf, math.inf
+    step_col, t_next_x, t_delta_x = traversal_start(gx, col, dx)
+    step_row, t_next_y, t_delta_y = traversal_start(gy, row, dy)
     t_limit = max_range / resolution
     while True:
         if t_next_x < t_next_y:
@@ -327,24 +330,14 @@ def lookup_range_one(
     range is moved to where the shifted ray meets that face's line — exact while both rays hit
     the same face; it cuts the median error about tenfold (see the tests).
     """
-    gx = (x - origin_x) / resolution
-    gy = (y - origin_y) / resolution
-    height, width = cell_index.shape
-    if not (0.0 <= gx < width and 0.0 <= gy < height):
-        return 0.0
-    col = int(gx)
-    row = int(gy)
-    index = cell_index[row, col]
+    index, offset_x, offset_y = lookup_cell(cell_index, origin_x, origin_y, resolution, x, y)
     if index < 0:
         return 0.0
     if not math.isfinite(heading):
         return math.nan
     n_headings = table.shape[1]
     k = _heading_bin(heading * (n_headings / (2.0 * math.pi)) + 0.5, n_headings)
-    return _decode(
-        np.int64(table[index, k]), (gx - col - 0.5) * resolution, (gy - row - 0.5) * resolution,
-        inv_direction, k, max_range / RANGE_LEVELS, max_range,
-    )
+    return _decode(np.int64(table[index, k]), offset_x, offset_y, inv_direction, k, max_range / RANGE_LEVELS, max_range)
 
 
 @numba.njit(cache=True, inline="always")
@@ -416,28 +409,17 @@ def lookup_ranges_kernel(
     """``out[n, b]`` = expected range for particle ``poses[n]`` (laser at the pose) and beam
     ``beam_angles[b]`` (robot frame); the compiled body of :meth:`RangeTable.ranges`. Same
     values as :func:`lookup_range_one`, the cell found once per particle."""
-    height, width = cell_index.shape
     n_headings = table.shape[1]
     bins_per_radian = n_headings / (2.0 * math.pi)
     quantum = max_range / RANGE_LEVELS
     for n in range(poses.shape[0]):
-        gx = (poses[n, 0] - origin_x) / resolution
-        gy = (poses[n, 1] - origin_y) / resolution
+        index, offset_x, offset_y = lookup_cell(cell_index, origin_x, origin_y, resolution, poses[n, 0], poses[n, 1])
         theta = poses[n, 2]
-        index = -1
-        col = 0
-        row = 0
-        if 0.0 <= gx < width and 0.0 <= gy < height:
-            col = int(gx)
-            row = int(gy)
-            index = cell_index[row, col]
         if index < 0 or not math.isfinite(theta):
             fill = 0.0 if index < 0 else math.nan
             for b in range(beam_angles.shape[0]):
                 out[n, b] = fill
             continue
-        offset_x = (gx - col - 0.5) * resolution
-        offset_y = (gy - row - 0.5) * resolution
         base = theta * bins_per_radian + 0.5
         for b in range(beam_angles.shape[0]):
             k = _heading_bin(base + beam_angles[b] * bins_per_radian, n_headings)

@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from filters.camera_model import TsaiCamera
 from filters.maps import OccupancyGrid
+from filters.raycast import traversal_start
 
 # Border samples per image side when bounding the floor footprint; the footprint's edges are
 # curves (radial distortion), so the bounding box is padded by a few cells as well.
@@ -64,30 +65,8 @@ def _segments_clear(
         end_row = math.floor(gy1)
         dx = gx1 - gx0
         dy = gy1 - gy0
-        if dx > 0.0:
-            step_c = 1
-            t_max_x = (col + 1.0 - gx0) / dx
-            t_delta_x = 1.0 / dx
-        elif dx < 0.0:
-            step_c = -1
-            t_max_x = (gx0 - col) / -dx
-            t_delta_x = -1.0 / dx
-        else:
-            step_c = 0
-            t_max_x = np.inf
-            t_delta_x = np.inf
-        if dy > 0.0:
-            step_r = 1
-            t_max_y = (row + 1.0 - gy0) / dy
-            t_delta_y = 1.0 / dy
-        elif dy < 0.0:
-            step_r = -1
-            t_max_y = (gy0 - row) / -dy
-            t_delta_y = -1.0 / dy
-        else:
-            step_r = 0
-            t_max_y = np.inf
-            t_delta_y = np.inf
+        step_c, t_max_x, t_delta_x = traversal_start(gx0, col, dx)
+        step_r, t_max_y, t_delta_y = traversal_start(gy0, row, dy)
         steps = abs(end_col - col) + abs(end_row - row)
         # a start in a free cell has no mount to get out of (a camera facing its own wall)
         inside = row < 0 or row >= rows or col < 0 or col >= cols or blocked[row, col]

@@ -60,6 +60,17 @@ def _blocked_at(blocked: NDArray[np.uint8], row: int, col: int) -> bool:
     return blocked[row, col] != 0
 
 
+@njit(cache=True, inline="always")
+def _first_boundary(o: float, d: float, origin: float, cell: int, resolution: float) -> tuple[float, float]:
+    """Along one grid axis, for a ray at world coordinate ``o`` (in cell ``cell``) moving ``d``
+    per metre: the distance to the first cell boundary it crosses and between two (∞ for a ray
+    parallel to the axis)."""
+    if abs(d) > _EPS:
+        next_boundary = origin + (cell + (1 if d > 0 else 0)) * resolution
+        return (next_boundary - o) / d, resolution / abs(d)
+    return _INF, _INF
+
+
 @njit(cache=True)
 def march_static(
     ox: float,
@@ -89,20 +100,8 @@ def march_static(
     row = math.floor((oy - origin_y) / resolution)
     step_x = 1 if dx > 0 else -1
     step_y = 1 if dy > 0 else -1
-    if abs(dx) > _EPS:
-        next_x = origin_x + (col + (1 if dx > 0 else 0)) * resolution
-        t_max_x = (next_x - ox) / dx
-        t_delta_x = resolution / abs(dx)
-    else:
-        t_max_x = _INF
-        t_delta_x = _INF
-    if abs(dy) > _EPS:
-        next_y = origin_y + (row + (1 if dy > 0 else 0)) * resolution
-        t_max_y = (next_y - oy) / dy
-        t_delta_y = resolution / abs(dy)
-    else:
-        t_max_y = _INF
-        t_delta_y = _INF
+    t_max_x, t_delta_x = _first_boundary(ox, dx, origin_x, col, resolution)
+    t_max_y, t_delta_y = _first_boundary(oy, dy, origin_y, row, resolution)
     t_floor = -oz / dz if dz < -_EPS else _INF
     t_ceiling = (wall_height - oz) / dz if (has_ceiling and dz > _EPS) else _INF
     t_enter = 0.0
