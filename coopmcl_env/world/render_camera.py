@@ -407,6 +407,17 @@ def _hit_robot(
 
 
 @njit(cache=True, inline="always")
+def _cylinder_normal(
+    part: int, t: float, px: float, py: float, dx: float, dy: float, radius: float
+) -> tuple[float, float, float]:
+    """Outward unit normal where a ray hit part ``part`` (1 side, 2 top, 3 bottom cap) of an
+    upright cylinder of ``radius`` at ``t`` (``px, py``: the ray's origin from the axis)."""
+    if part == 1:
+        return (px + t * dx) / radius, (py + t * dy) / radius, 0.0
+    return 0.0, 0.0, 1.0 if part == 2 else -1.0
+
+
+@njit(cache=True, inline="always")
 def _hit_person(
     ox: float, oy: float, oz: float, dx: float, dy: float, dz: float,
     x: float, y: float, radius: float, height: float,
@@ -456,28 +467,14 @@ def _hit_person(
     if part != 0:
         best = t
         slot = 0
-        if part == 1:
-            nx = (px + t * dx) / radius
-            ny = (py + t * dy) / radius
-            nz = 0.0
-        else:
-            nx = 0.0
-            ny = 0.0
-            nz = 1.0 if part == 2 else -1.0
+        nx, ny, nz = _cylinder_normal(part, t, px, py, dx, dy, radius)
         if from_above:
             return best, nx, ny, nz, slot
     t, part = _ray_upright_cylinder(oz, dz, inv_dz, a, inv_a, b, c0, leg_radius, 0.0, leg_top, best)
     if part != 0:
         best = t
         slot = 1
-        if part == 1:
-            nx = (px + t * dx) / leg_radius
-            ny = (py + t * dy) / leg_radius
-            nz = 0.0
-        else:
-            nx = 0.0
-            ny = 0.0
-            nz = 1.0 if part == 2 else -1.0
+        nx, ny, nz = _cylinder_normal(part, t, px, py, dx, dy, leg_radius)
     return best, nx, ny, nz, slot
 
 
@@ -562,6 +559,76 @@ def _cylinder_bbox(
     v0 = max(0, math.floor(v_lo - pad))
     v1 = min(height - 1, math.ceil(v_hi + pad))
     return u0, u1, v0, v1
+
+
+@njit(cache=True)
+def _body_boxes(
+    cam: NDArray[np.float64], robot: NDArray[np.float64], people: NDArray[np.float64], width: int, height: int
+) -> NDArray[np.int64]:
+    """(bodies, 4) pixel boxes (u0, u1, v0, v1) of the bodies: body b < n_people is person b,
+    body n_people the robot (when present)."""
+    n_people = people.shape[0]
+    n_bodies = n_people + (1 if robot[0] > 0.5 else 0)
+    boxes = np.empty((n_bodies, 4), dtype=np.int64)
+    for b in range(n_bodies):
+        if b < n_people:
+            u0, u1, v0, v1 = _cylinder_bbox(cam, people[b, 0], people[b, 1], people[b, 2], people[b, 3], width, height)
+        else:
+            u0, u1, v0, v1 = _cylinder_bbox(cam, robot[1], robot[2], robot[4], robot[5], width, height)
+        boxes[b, 0] = u0
+        boxes[b, 1] = u1
+        boxes[b, 2] = v0
+        boxes[b, 3] = v1
+    return boxes
+
+
+@njit(cache=True, inline="always")
+def _in_box(boxes: NDArray[np.int64], b: int, u: int, v: int) -> bool:
+    return boxes[b, 0] <= u <= boxes[b, 1] and boxes[b, 2] <= v <= boxes[b, 3]
+
+
+@njit(cache=True, inline="always")
+def _in_earlier_box(boxes: NDArray[np.int64], first: int, b: int, u: int, v: int) -> bool:
+    """Whether one of the boxes ``first … b−1`` holds pixel (u, v): the pixel was visited there."""
+    for e in range(first, b):  # noqa: SIM110 - a plain loop: numba compiles no any() over a generator
+        if _in_box(boxes, e, u, v):
+            return True
+    return False
+
+
+@njit(cache=True, inline="always")
+def _nearest_body(
+    ox: float, oy: float, oz: float, dx: float, dy: float, dz: float, best: float,
+    robot: NDArray[np.float64], people: NDArray[np.float64], person_params: NDArray[np.float64],
+    boxes: NDArray[np.int64], near: NDArray[np.float64], u: int, v: int, first: int,
+) -> tuple[float, int, float, float, float, int]:
+    """The nearest hit of pixel (u, v)'s ray with the bodies ``first …`` whose box holds the
+    pixel, nearer than ``best`` (the static depth): (t, label, nx, ny, nz, colour slot), label
+    ``LABEL_STATIC`` when no body is nearer."""
+    n_people = people.shape[0]
+    best_label = LABEL_STATIC
+    nx = 0.0
+    ny = 0.0
+    nz = 0.0
+    slot = 0
+    for i in range(first, boxes.shape[0]):
+        if best <= near[i] or not _in_box(boxes, i, u, v):
+            continue
+        if i == n_people:
+            t, lab, hit_nx, hit_ny, hit_nz, hit_slot = _hit_robot(ox, oy, oz, dx, dy, dz, robot, best)
+            if lab != LABEL_STATIC:
+                best = t
+                best_label = lab
+                nx, ny, nz, slot = hit_nx, hit_ny, hit_nz, hit_slot
+        else:
+            t, hit_nx, hit_ny, hit_nz, hit_slot = _hit_person(
+                ox, oy, oz, dx, dy, dz, people[i, 0], people[i, 1], people[i, 2], people[i, 3], person_params, best,
+            )
+            if hit_slot >= 0:
+                best = t
+                best_label = LABEL_PERSON0 + i
+                nx, ny, nz, slot = hit_nx, hit_ny, hit_nz, hit_slot
+    return best, best_label, nx, ny, nz, slot
 
 
 @njit(cache=True)
@@ -669,66 +736,34 @@ def render_frame(
     g0, gx, gy = lighting[0], lighting[1], lighting[2]
     ambient = person_params[4]
     light = person_params[5:8]
-    n_people = people.shape[0]
-    has_robot = robot[0] > 0.5
-    n_bodies = n_people + (1 if has_robot else 0)
-    # Body b < n_people is person b; body n_people is the robot.
-    boxes = np.empty((n_bodies, 4), dtype=np.int64)
-    for b in range(n_bodies):
-        if b < n_people:
-            u0, u1, v0, v1 = _cylinder_bbox(cam, people[b, 0], people[b, 1], people[b, 2], people[b, 3], width, height)
-        else:
-            u0, u1, v0, v1 = _cylinder_bbox(cam, robot[1], robot[2], robot[4], robot[5], width, height)
-        boxes[b, 0] = u0
-        boxes[b, 1] = u1
-        boxes[b, 2] = v0
-        boxes[b, 3] = v1
+    boxes = _body_boxes(cam, robot, people, width, height)
+    n_bodies = boxes.shape[0]
     near = _body_near_bounds(ox, oy, oz, robot, people, person_params, n_bodies)
     for b in range(n_bodies):
         for v in range(boxes[b, 2], boxes[b, 3] + 1):
             for u in range(boxes[b, 0], boxes[b, 1] + 1):
-                seen_before = False
-                for e in range(b):
-                    if boxes[e, 0] <= u <= boxes[e, 1] and boxes[e, 2] <= v <= boxes[e, 3]:
-                        seen_before = True
-                        break
-                if seen_before:
+                if _in_earlier_box(boxes, 0, b, u, v):
                     continue
                 dx, dy, dz = rays[v, u, 0], rays[v, u, 1], rays[v, u, 2]
-                best = float(static_depth[v, u])
-                best_label = LABEL_STATIC
-                cb = 0.0
-                cg = 0.0
-                cr = 0.0
-                for i in range(b, n_bodies):
-                    if best <= near[i] or not (boxes[i, 0] <= u <= boxes[i, 1] and boxes[i, 2] <= v <= boxes[i, 3]):
-                        continue
-                    if i == n_people:
-                        t, lab, nx, ny, nz, slot = _hit_robot(ox, oy, oz, dx, dy, dz, robot, best)
-                        if lab != LABEL_STATIC:
-                            best = t
-                            best_label = lab
-                            shade = _half_lambert(nx, ny, nz, light, ambient)
-                            base = 7 + 3 * slot
-                            cb = robot[base] * shade
-                            cg = robot[base + 1] * shade
-                            cr = robot[base + 2] * shade
-                    else:
-                        t, nx, ny, nz, slot = _hit_person(
-                            ox, oy, oz, dx, dy, dz, people[i, 0], people[i, 1], people[i, 2], people[i, 3],
-                            person_params, best,
-                        )
-                        if slot >= 0:
-                            best = t
-                            best_label = LABEL_PERSON0 + i
-                            shade = _half_lambert(nx, ny, nz, light, ambient)
-                            cb = people_bgr[i, slot, 0] * shade
-                            cg = people_bgr[i, slot, 1] * shade
-                            cr = people_bgr[i, slot, 2] * shade
+                _, best_label, nx, ny, nz, slot = _nearest_body(
+                    ox, oy, oz, dx, dy, dz, float(static_depth[v, u]), robot, people, person_params, boxes, near,
+                    u, v, b,
+                )
                 if best_label == LABEL_STATIC:
                     continue
                 label[v, u] = best_label
                 if write_image:
+                    shade = _half_lambert(nx, ny, nz, light, ambient)
+                    if best_label >= LABEL_PERSON0:
+                        person = best_label - LABEL_PERSON0
+                        cb = people_bgr[person, slot, 0] * shade
+                        cg = people_bgr[person, slot, 1] * shade
+                        cr = people_bgr[person, slot, 2] * shade
+                    else:
+                        base = 7 + 3 * slot
+                        cb = robot[base] * shade
+                        cg = robot[base + 1] * shade
+                        cr = robot[base + 2] * shade
                     gain = g0 * (1.0 + gx * (u / (width - 1.0) - 0.5) + gy * (v / (height - 1.0) - 0.5))
                     if use_noise:
                         at = row_offsets[v] + 3 * u
@@ -764,18 +799,8 @@ def truth_view(
     height, width = rays.shape[0], rays.shape[1]
     ox, oy, oz = cam[12], cam[13], cam[14]
     n_people = people.shape[0]
-    has_robot = robot[0] > 0.5
-    n_bodies = n_people + (1 if has_robot else 0)
-    boxes = np.empty((n_bodies, 4), dtype=np.int64)
-    for b in range(n_bodies):
-        if b < n_people:
-            u0, u1, v0, v1 = _cylinder_bbox(cam, people[b, 0], people[b, 1], people[b, 2], people[b, 3], width, height)
-        else:
-            u0, u1, v0, v1 = _cylinder_bbox(cam, robot[1], robot[2], robot[4], robot[5], width, height)
-        boxes[b, 0] = u0
-        boxes[b, 1] = u1
-        boxes[b, 2] = v0
-        boxes[b, 3] = v1
+    boxes = _body_boxes(cam, robot, people, width, height)
+    n_bodies = boxes.shape[0]
     near = _body_near_bounds(ox, oy, oz, robot, people, person_params, n_bodies)
     n_marker = 0
     n_person = 0
@@ -783,34 +808,15 @@ def truth_view(
     for b in range(first, n_bodies):
         for v in range(boxes[b, 2], boxes[b, 3] + 1):
             for u in range(boxes[b, 0], boxes[b, 1] + 1):
-                seen_before = False
-                for e in range(first, b):
-                    if boxes[e, 0] <= u <= boxes[e, 1] and boxes[e, 2] <= v <= boxes[e, 3]:
-                        seen_before = True
-                        break
-                if seen_before:
+                if _in_earlier_box(boxes, first, b, u, v):
                     continue
                 dx, dy, dz = rays[v, u, 0], rays[v, u, 1], rays[v, u, 2]
-                best = float(static_depth[v, u])
-                best_label = LABEL_STATIC
                 # Bodies before b cannot contain this pixel in the full pass (it would have been
                 # seen in their box); in the robot's pass alone they may, and are tested.
-                for i in range(0 if marker_only else b, n_bodies):
-                    if best <= near[i] or not (boxes[i, 0] <= u <= boxes[i, 1] and boxes[i, 2] <= v <= boxes[i, 3]):
-                        continue
-                    if i == n_people:
-                        t, lab, _, _, _, _ = _hit_robot(ox, oy, oz, dx, dy, dz, robot, best)
-                        if lab != LABEL_STATIC:
-                            best = t
-                            best_label = lab
-                    else:
-                        t, _, _, _, slot = _hit_person(
-                            ox, oy, oz, dx, dy, dz, people[i, 0], people[i, 1], people[i, 2], people[i, 3],
-                            person_params, best,
-                        )
-                        if slot >= 0:
-                            best = t
-                            best_label = LABEL_PERSON0 + i
+                _, best_label, _, _, _, _ = _nearest_body(
+                    ox, oy, oz, dx, dy, dz, float(static_depth[v, u]), robot, people, person_params, boxes, near,
+                    u, v, 0 if marker_only else b,
+                )
                 if best_label >= LABEL_PERSON0:
                     if not marker_only:
                         foreground[v, u] = True
