@@ -62,6 +62,12 @@ def mod_two_pi(y: float) -> float:
     return y if 0.0 <= y < two_pi else y % two_pi
 
 
+@numba.njit(cache=True, inline="always")
+def wrap_angle_compiled(angle: float) -> float:
+    """:func:`wrap_angle` of one angle inside compiled kernels, bit for bit the same."""
+    return math.pi - mod_two_pi(math.pi - angle)
+
+
 @numba.njit(cache=True)
 def _compose_each(poses, delta, out):  # pragma: no cover - compiled
     """compose(poses, delta) row by row: the numpy expression's operations in its order, and
@@ -71,7 +77,7 @@ def _compose_each(poses, delta, out):  # pragma: no cover - compiled
         s = math.sin(poses[i, 2])
         out[i, 0] = poses[i, 0] + c * delta[0] - s * delta[1]
         out[i, 1] = poses[i, 1] + s * delta[0] + c * delta[1]
-        out[i, 2] = math.pi - mod_two_pi(math.pi - (poses[i, 2] + delta[2]))  # wrap_angle
+        out[i, 2] = wrap_angle_compiled(poses[i, 2] + delta[2])
 
 
 def compose_each(poses: NDArray[np.float64], delta: ArrayLike) -> NDArray[np.float64]:

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from filters.geometry import wrap_angle
 from filters.mcl.estimates import (
     belief_entropy,
     belief_raster,
@@ -28,10 +29,10 @@ def _beliefs():
     yield spread, rng.exponential(1.0, n) ** 8
     centres = np.array([[3.0, 4.0, 0.5], [10.0, 2.0, -2.9], [20.0, 8.0, 3.1]])
     modes = centres[rng.integers(0, 3, n)] + rng.normal(0, [0.3, 0.3, 0.2], (n, 3))
-    modes[:, 2] = np.pi - np.mod(np.pi - modes[:, 2], 2 * np.pi)
+    modes[:, 2] = wrap_angle(modes[:, 2])
     yield modes, rng.uniform(0, 1, n)
     tight = np.array([7.0, 5.0, math.pi - 0.01]) + rng.normal(0, [0.02, 0.02, 0.02], (n, 3))
-    tight[:, 2] = np.pi - np.mod(np.pi - tight[:, 2], 2 * np.pi)
+    tight[:, 2] = wrap_angle(tight[:, 2])
     yield tight, rng.uniform(0, 1, n)
     one = np.zeros(n)
     one[17] = 1.0
@@ -102,7 +103,7 @@ def test_compose_each_is_bit_identical_to_compose():
 def test_single_pose_geometry_is_bit_identical_to_the_array_path():
     """compose / relative / wrap_angle of one pose take a Python-float path; it must give the
     bits the (N, 3) numpy path gives for the same rows."""
-    from filters.geometry import compose, relative, wrap_angle
+    from filters.geometry import compose, relative
 
     rng = np.random.default_rng(12)
     a = np.column_stack([rng.normal(0, 10, 3000), rng.normal(0, 10, 3000), rng.uniform(-7, 7, 3000)])

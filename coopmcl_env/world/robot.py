@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from filters.geometry import all_finite
+from filters.geometry import all_finite, wrap_angle_compiled
 from filters.maps import OccupancyGrid
 from filters.validation import check_positive
 
@@ -163,11 +163,6 @@ def _arc_pose(x: float, y: float, theta: float, v: float, w: float, t: float) ->
 
 
 @njit(cache=True)
-def _wrap(angle: float) -> float:
-    return math.pi - ((math.pi - angle) % (2.0 * math.pi))
-
-
-@njit(cache=True)
 def _integrate(
     x: float,
     y: float,
@@ -201,14 +196,14 @@ def _integrate(
         nx, ny, nth = _arc_pose(x, y, theta, v, w, dt * k / n_sub)
         if moves:
             if _disc_hits_grid(nx, ny, radius, blocked, ox, oy, res):
-                return best_x, best_y, _wrap(best_theta), k - 1
+                return best_x, best_y, wrap_angle_compiled(best_theta), k - 1
             for i in range(n_people):
                 reach = radius + people_r[i]
                 gap = math.hypot(nx - people_xy[i, 0], ny - people_xy[i, 1])
                 if gap < reach and (start_gap[i] >= reach or gap < start_gap[i]):
-                    return best_x, best_y, _wrap(best_theta), k - 1
+                    return best_x, best_y, wrap_angle_compiled(best_theta), k - 1
         best_x, best_y, best_theta = nx, ny, nth
-    return best_x, best_y, _wrap(best_theta), n_sub
+    return best_x, best_y, wrap_angle_compiled(best_theta), n_sub
 
 
 _NO_PEOPLE_XY = np.zeros((0, 2))
