@@ -33,15 +33,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import multiprocessing
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from train.jobs import progress_bar, run_tasks, writable_dir
 from train.reporting import add_json_option, emit, format_table, strict_json
 from train.statistics import empirical_quantile, mean_ci, median_ci, sign_test
 
@@ -363,25 +362,13 @@ def privileged_policy(name: str) -> bool:
     return bool(getattr(POLICIES.get(name), "privileged", False))
 
 
-def _writable_dir(path: str, option: str) -> Path:
-    out = Path(path)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write-test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        raise SystemExit(f"{option} {path}: cannot write there ({exc.strerror or exc})") from exc
-    return out
-
-
 def run(args: argparse.Namespace) -> int:
     policies, envs, config = parse_request(args)
-    plots = _writable_dir(args.plots, "--plots") if args.plots else None
+    plots = writable_dir(args.plots, "--plots") if args.plots else None
     log_path = None
     if args.json and args.json != "-":
         target = Path(args.json)
-        _writable_dir(str(target.parent), "--json")
+        writable_dir(target.parent, "--json")
         log_path = target.with_name(target.name + ".episodes.jsonl")
     options = {}
     if args.ppo_model is not None:
@@ -434,9 +421,8 @@ def evaluate(
         (p, e, s, config, options.get(p)) for s in range(seed, seed + episodes) for e in envs for p in policies
     ]
     records: list[dict[str, Any]] = []
-    interrupted = False
     log = log_path.open("w") if log_path is not None else None
-    bar = _progress(len(tasks))
+    bar = progress_bar(len(tasks), "episodes", "ep")
 
     def keep(record: dict[str, Any]) -> None:
         records.append(record)
@@ -448,23 +434,9 @@ def evaluate(
             bar.set_postfix_str(f"{record['policy']} seed {record['seed']}: {'ok' if record['success'] else 'fail'}")
 
     try:
-        if jobs == 1:
-            for task in tasks:
-                keep(_task(task))
-        else:
-            context = multiprocessing.get_context("spawn")  # numba's threads do not survive fork
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
-                futures = [pool.submit(_task, task) for task in tasks]
-                try:
-                    for future in as_completed(futures):
-                        keep(future.result())
-                except KeyboardInterrupt:
-                    for future in futures:
-                        future.cancel()
-                    raise
-    except KeyboardInterrupt:
-        interrupted = True
-        print(f"\ninterrupted: reporting the {len(records)} finished episodes", file=sys.stderr)
+        interrupted = run_tasks(_task, tasks, jobs, keep)
+        if interrupted:
+            print(f"\ninterrupted: reporting the {len(records)} finished episodes", file=sys.stderr)
     finally:
         if log is not None:
             log.close()
@@ -485,14 +457,6 @@ def evaluate(
         "paired": paired_comparisons(records),
         "episodes": records,
     }
-
-
-def _progress(total: int) -> Any:
-    try:
-        from tqdm import tqdm
-    except ImportError:  # pragma: no cover - tqdm is a dependency
-        return None
-    return tqdm(total=total, desc="episodes", unit="ep", file=sys.stderr)
 
 
 def draw_curves(report: dict[str, Any], out: Path) -> list[Path]:

@@ -20,16 +20,15 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import multiprocessing
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from train.experiments import CONFIGURATIONS, robot_cameras, run_task
+from train.jobs import progress_bar, run_tasks, writable_dir
 from train.reporting import strict_json
 from train.statistics import mean_ci, median_ci, time_to_stay_below
 
@@ -71,22 +70,11 @@ def run(args: argparse.Namespace) -> int:
     unknown = [c for c in names if c not in CONFIGURATIONS]
     if unknown or not names:
         raise SystemExit(f"--configurations: unknown {unknown}; choose from {', '.join(CONFIGURATIONS)}")
-    out = Path(args.out)
-    _check_writable(out)
+    out = writable_dir(args.out, "--out")
     report = reproduce(names, args.runs, args.jobs, out, args.duration, args.camera_mode, args.particles)
     print(report["markdown"])
     print(f"\nwritten to {out}/: figure10.png, beliefs.png, results.md, results.json, runs.jsonl")
     return 130 if report["interrupted"] else 0
-
-
-def _check_writable(out: Path) -> None:
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write-test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        raise SystemExit(f"--out {out}: cannot write there ({exc.strerror})") from exc
 
 
 def reproduce(
@@ -106,58 +94,27 @@ def reproduce(
     options = {"duration_s": duration_s, "camera_mode": camera_mode, "n_particles": particles}
     tasks = [(c, seed, {**options, "snapshots": seed == 0}) for seed in range(runs) for c in configurations]
     results: list[dict[str, Any]] = []
-    interrupted = False
     log = (out / "runs.jsonl").open("w")
-    progress = _Progress(len(tasks))
+    bar = progress_bar(len(tasks), "runs", "run")
+
+    def keep(result: dict[str, Any]) -> None:
+        log.write(json.dumps({k: v for k, v in result.items() if k != "snapshots"}) + "\n")
+        log.flush()
+        if bar is not None:
+            bar.update(1)
+        results.append(result)
+
     try:
-        if jobs == 1:
-            for task in tasks:
-                results.append(_keep(run_task(task), log, progress))
-        else:
-            context = multiprocessing.get_context("spawn")  # numba's threads do not survive fork
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
-                futures = [pool.submit(run_task, task) for task in tasks]
-                try:
-                    for future in as_completed(futures):
-                        results.append(_keep(future.result(), log, progress))
-                except KeyboardInterrupt:
-                    for future in futures:
-                        future.cancel()
-                    raise
-    except KeyboardInterrupt:
-        interrupted = True
-        print(f"\ninterrupted: reporting the {len(results)} finished runs", file=sys.stderr)
+        interrupted = run_tasks(run_task, tasks, jobs, keep)
+        if interrupted:
+            print(f"\ninterrupted: reporting the {len(results)} finished runs", file=sys.stderr)
     finally:
         log.close()
-        progress.close()
+        if bar is not None:
+            bar.close()
     report = summarise(results, configurations, cameras, interrupted, time.perf_counter() - started, options)
     write_outputs(report, results, out)
     return report
-
-
-class _Progress:
-    def __init__(self, total: int) -> None:
-        try:
-            from tqdm import tqdm
-
-            self._bar = tqdm(total=total, desc="runs", unit="run", file=sys.stderr)
-        except ImportError:  # pragma: no cover - tqdm is a dependency
-            self._bar = None
-
-    def update(self) -> None:
-        if self._bar is not None:
-            self._bar.update(1)
-
-    def close(self) -> None:
-        if self._bar is not None:
-            self._bar.close()
-
-
-def _keep(result: dict[str, Any], log, progress: _Progress) -> dict[str, Any]:
-    log.write(json.dumps({k: v for k, v in result.items() if k != "snapshots"}) + "\n")
-    log.flush()
-    progress.update()
-    return result
 
 
 def summarise(

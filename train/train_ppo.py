@@ -136,27 +136,21 @@ def _positive(name: str, value: int | None, allow_zero: bool = False) -> None:
         raise TrainingError(f"{name} must be {'>= 0' if allow_zero else '>= 1'}, got {value}")
 
 
+#: The ``coopmcl train`` options that :func:`train` takes under the same names.
+_SAME_NAMED_OPTIONS = (
+    "hyperparams", "timesteps", "n_envs", "vec", "seed", "out", "resume", "save_freq", "eval_freq", "eval_episodes",
+    "threads", "expert", "stochastic", "expert_episodes",
+)
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         result = train(
             env_id=args.env,
-            hyperparams=args.hyperparams,
-            timesteps=args.timesteps,
-            n_envs=args.n_envs,
-            vec=args.vec,
-            seed=args.seed,
             config=_json_config(args.config),
-            out=args.out,
-            resume=args.resume,
-            save_freq=args.save_freq,
-            eval_freq=args.eval_freq,
-            eval_episodes=args.eval_episodes,
-            threads=args.threads,
-            expert=args.expert,
-            stochastic=args.stochastic,
-            expert_episodes=args.expert_episodes,
             progress=not args.no_progress,
             command=shlex.join(["coopmcl", *sys.argv[1:]]),
+            **{name: getattr(args, name) for name in _SAME_NAMED_OPTIONS},
         )
     except (TrainingError, HyperparameterError) as exc:
         raise SystemExit(f"coopmcl train: {exc}") from exc
