@@ -20,7 +20,7 @@ from filters.mapping import (
     map_from_carmen_log,
     save_derived_map,
 )
-from filters.maps import load_map
+from filters.maps import OccupancyGrid, load_map
 from filters.messages import LaserScan
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -82,13 +82,14 @@ def test_the_synthetic_room_is_mapped_where_its_walls_are(tmp_path):
     assert grid.free.sum() * grid.resolution**2 > 0.6 * room.free.sum() * room.resolution**2
 
 
-def test_the_saved_map_says_it_is_derived_and_reads_back(tmp_path):
-    write_synthetic_log(tmp_path / "room.log", n_scans=20)
+def map_synthetic_log(log: Path, map_yaml: Path) -> tuple[OccupancyGrid, Path]:
+    """The map of a synthetic room log (default mapping parameters), saved as a derived map at
+    ``map_yaml``: the grid and the saved YAML's path."""
     params = MappingParams()
-    grid, summary = map_from_carmen_log(tmp_path / "room.log", params)
+    grid, summary = map_from_carmen_log(log, params)
     path = save_derived_map(
         grid,
-        tmp_path / "map/room.yaml",
+        map_yaml,
         title="Room",
         attribution="a synthetic log",
         command="test",
@@ -99,6 +100,12 @@ def test_the_saved_map_says_it_is_derived_and_reads_back(tmp_path):
         n_hits=summary["hits"],
         agreement=summary["agreement"],
     )
+    return grid, path
+
+
+def test_the_saved_map_says_it_is_derived_and_reads_back(tmp_path):
+    write_synthetic_log(tmp_path / "room.log", n_scans=20)
+    grid, path = map_synthetic_log(tmp_path / "room.log", tmp_path / "map/room.yaml")
     text = path.read_text()
     assert text.startswith("# Room: derived by coopmcl") and yaml.safe_load(text)["resolution"] == 0.05
     assert "own derivation" in (path.parent / "SOURCE.md").read_text()

@@ -8,8 +8,8 @@ import json
 
 import pytest
 from test_carmen import INTEL_LOG, needs_intel_log, write_lines, write_synthetic_log
+from test_mapping import map_synthetic_log
 
-from filters.mapping import MappingParams, map_from_carmen_log, save_derived_map
 from train import replay_log
 
 
@@ -24,21 +24,7 @@ def run(argv: list[str]) -> int:
 def room(tmp_path_factory):
     folder = tmp_path_factory.mktemp("room")
     truth = write_synthetic_log(folder / "room.log.gz", n_scans=40)
-    params = MappingParams()
-    grid, summary = map_from_carmen_log(folder / "room.log.gz", params)
-    path = save_derived_map(
-        grid,
-        folder / "room.yaml",
-        title="Room",
-        attribution="synthetic",
-        command="test",
-        params=params,
-        max_range=20.0,
-        n_scans=40,
-        n_beams=summary["beams"],
-        n_hits=summary["hits"],
-        agreement=summary["agreement"],
-    )
+    _, path = map_synthetic_log(folder / "room.log.gz", folder / "room.yaml")
     return {"folder": folder, "log": folder / "room.log.gz", "map": path, "truth": truth}
 
 
