@@ -42,6 +42,8 @@ import numpy as np
 import yaml
 from numpy.typing import ArrayLike, NDArray
 
+from filters.yaml_file import read_yaml
+
 MODES = ("trinary", "scale", "raw")
 UNKNOWN = -1
 FREE = 0
@@ -232,12 +234,7 @@ _REQUIRED = ("image", "resolution", "origin", "negate", "occupied_thresh", "free
 def load_map(path: str | Path) -> OccupancyGrid:
     """Read a ROS ``map_server`` map (YAML + PGM/PNG)."""
     yaml_path = Path(path)
-    if not yaml_path.is_file():
-        raise MapFileError(f"{yaml_path}: map YAML file not found")
-    try:
-        meta = yaml.safe_load(yaml_path.read_text())
-    except yaml.YAMLError as exc:
-        raise MapFileError(f"{yaml_path}: not valid YAML ({exc})") from exc
+    meta = read_yaml(yaml_path, MapFileError, "map YAML file")
     if not isinstance(meta, dict):
         raise MapFileError(f"{yaml_path}: expected a mapping with fields {', '.join(_REQUIRED)}")
     missing = [k for k in _REQUIRED if k not in meta]

@@ -92,7 +92,7 @@ def test_bad_hyperparameters_are_refused_by_name(tmp_path, change, message):
 
 
 def test_missing_file_and_missing_entry(tmp_path):
-    with pytest.raises(HyperparameterError, match="does not exist"):
+    with pytest.raises(HyperparameterError, match="hyper-parameter file not found"):
         load_hyperparams("CoopMCL-Localize-v0", tmp_path / "none.yml")
     path = _write(tmp_path, {"CoopMCL-Calibrate-v0": TINY})
     with pytest.raises(HyperparameterError, match="no entry for env id 'CoopMCL-Localize-v0'"):

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
+from filters.yaml_file import read_yaml
 
 #: The project's hyper-parameter file.
 DEFAULT_HYPERPARAMS = Path(__file__).with_name("hyperparams") / "ppo.yml"
@@ -92,12 +92,7 @@ def import_object(path: str, what: str) -> Any:
 def load_hyperparams(env_id: str, path: str | Path | None = None) -> TrainingSpec:
     """The checked entry for ``env_id`` of the hyper-parameter file ``path`` (default: the project's)."""
     source = Path(path) if path is not None else DEFAULT_HYPERPARAMS
-    if not source.is_file():
-        raise HyperparameterError(f"hyper-parameter file {source} does not exist")
-    try:
-        document = yaml.safe_load(source.read_text())
-    except yaml.YAMLError as exc:
-        raise HyperparameterError(f"{source}: not valid YAML ({exc})") from exc
+    document = read_yaml(source, HyperparameterError, "hyper-parameter file")
     if not isinstance(document, dict):
         raise HyperparameterError(f"{source}: expected a mapping of env ids to hyper-parameters")
     bare_id = env_id.split(":", 1)[-1]
