@@ -41,6 +41,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from filters.calibration.tsai import TsaiCalibration
 from filters.camera_model import TsaiCamera
+from filters.json_values import strict_json
 from filters.maps import OccupancyGrid
 from filters.visibility import visible_floor_mask
 
@@ -362,8 +363,8 @@ class CalibratedCamera:
             "detection_sigma": [self._sigma[0], self._sigma[1]],
             "detection_probability": self._p_d,
             "n_pairs": self.n_pairs,
-            "errors": _plain(self.errors),
-            "provenance": _plain(self.provenance),
+            "errors": strict_json(self.errors),
+            "provenance": strict_json(self.provenance),
         }
 
     @classmethod
@@ -423,16 +424,3 @@ class CalibratedCamera:
             raise ValueError(f"{path}: {err}") from None
 
 
-def _plain(value: Any) -> Any:
-    """Numpy scalars and arrays → Python numbers and lists, recursively (for JSON)."""
-    if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value

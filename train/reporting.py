@@ -13,6 +13,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from filters.json_values import strict_json as strict_json  # the reports' JSON values, re-exported
+
 
 def add_json_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
@@ -84,25 +86,3 @@ def emit(report: dict[str, Any], table: str, json_target: str | None) -> None:
         except OSError as exc:
             raise SystemExit(f"--json {json_target}: cannot write ({exc.strerror})") from exc
         print(f"figures written to {path}")
-
-
-def strict_json(value: Any) -> Any:
-    """Plain JSON values: numpy scalars and arrays as numbers and lists, paths as strings, ``inf``
-    (a run that never settled) and NaN as ``null`` — strict parsers reject ``Infinity``."""
-    import math
-
-    import numpy as np
-
-    if isinstance(value, dict):
-        return {str(k): strict_json(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [strict_json(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return strict_json(value.tolist())
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, Path):
-        return str(value)
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
