@@ -28,7 +28,7 @@ modules register on import; :func:`available_policies` imports the known provide
 Scripted agents think in (v, ω) commands; :class:`CommandEncoder` turns a command into an action of
 the env's space — scaled for a continuous space; for the default ``Discrete(5)`` by error diffusion
 (the chosen actions' running mean follows the wanted command, as a PWM does), restricted to the
-actions a laser check (:mod:`agents.navigation`) finds safe.
+actions a laser check (:mod:`filters.navigation.shield`) finds safe.
 """
 
 from __future__ import annotations

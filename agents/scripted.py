@@ -2,7 +2,7 @@
 
 Each one computes a (v, ω) command from the robot's own state (:class:`~coopmcl_env.envs.base.RobotState`:
 its belief, map, calibrated cameras and latest scan — never the truth), passes it through the
-laser shield (:class:`agents.navigation.LaserShield`: commands that the current scan shows would
+laser shield (:class:`filters.navigation.shield.LaserShield`: commands that the current scan shows would
 hit something are replaced by the nearest safe one) and encodes it for the env's action space
 (:class:`agents.base.CommandEncoder`).
 
@@ -21,7 +21,7 @@ hit something are replaced by the nearest safe one) and encodes it for the env's
                      belief's hypotheses (laser at the target, camera views on the way) per
                      second of travel, driven by Dijkstra + pure pursuit (see :class:`LookAheadPlanner`)
 ``zigzag``           the paper's Figure 2 calibration drive for ``CoopMCL-Calibrate-v0``
-                     (:class:`agents.zigzag.ZigZagCalibrator` behind the policy interface)
+                     (:class:`filters.navigation.zigzag.ZigZagCalibrator` behind the policy interface)
 ===================  ==========================================================================
 """
 
@@ -35,21 +35,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.base import CommandEncoder, Policy, register_policy, wrap
-from agents.control import PurePursuit
-from agents.navigation import (
-    CostGrid,
-    Hypotheses,
-    LaserShield,
-    ShortestPaths,
-    denoised_ranges,
-    hypotheses,
-    propagate_any,
-    thin_path,
-)
-from agents.zigzag import ZigZagCalibrator, ZigZagConfig
+from agents.belief_modes import Hypotheses, hypotheses
 from filters.geometry import compose, relative
 from filters.mcl.estimates import cluster_estimate
 from filters.mcl.resampling import low_variance_sampler
+from filters.navigation.planner import CostGrid, ShortestPaths, propagate_any, thin_path
+from filters.navigation.pursuit import PurePursuit
+from filters.navigation.shield import LaserShield, denoised_ranges
+from filters.navigation.zigzag import ZigZagCalibrator, ZigZagConfig
 from filters.raycast import RangeTable
 
 if TYPE_CHECKING:
@@ -411,7 +404,7 @@ def _histogram_entropy(
 
 def _mode_entropy(poses: NDArray[np.float64], post: NDArray[np.float64]) -> tuple[float, float]:
     """(entropy of the equally weighted ``poses`` over their modes, mean entropy over the modes
-    under each row of ``post`` (J, M)): the modes of :func:`agents.navigation.hypotheses` (1 m,
+    under each row of ``post`` (J, M)): the modes of :func:`agents.belief_modes.hypotheses` (1 m,
     45°), the particles in none of them counted as one more."""
     labels = hypotheses(poses, np.ones(len(poses)), max_modes=8, min_mass=0.0).labels
     labels = np.where(labels < 0, labels.max() + 1, labels)
@@ -641,7 +634,7 @@ class LookAheadPlanner(BeliefNavigator):
     Every ``replan_s`` (or when the believed pose jumps, the robot stalls or the target is
     reached):
 
-    1. the belief's modes (:func:`agents.navigation.hypotheses`): up to ``modes`` hypotheses
+    1. the belief's modes (:func:`agents.belief_modes.hypotheses`): up to ``modes`` hypotheses
        x_k with masses π_k; the heaviest, x_1, is the frame the robot drives in;
     2. a Dijkstra search on the clearance grid from x_1 gives every reachable target g and its
        path; a target is a *relative* motion: under hypothesis k the same motion ends at
@@ -862,7 +855,7 @@ class LookAheadPlanner(BeliefNavigator):
 
 # ====================================================================== calibration
 class ZigZagPolicy(ScriptedPolicy):
-    """The paper's zig-zag calibration drive (:class:`agents.zigzag.ZigZagCalibrator`) for
+    """The paper's zig-zag calibration drive (:class:`filters.navigation.zigzag.ZigZagCalibrator`) for
     ``CoopMCL-Calibrate-v0``: it approaches along the scenario's first path until the camera
     being calibrated (the task's camera) detects the robot, then sweeps its view. The pose is
     the filter's weighted mean (position tracking: the belief is unimodal); ``detected`` is the
@@ -893,7 +886,7 @@ class ZigZagPolicy(ScriptedPolicy):
 
     def known_view(self, state: RobotState) -> NDArray[np.bool_] | None:
         """Where the camera being calibrated sees the marker, if known in advance (a floor mask
-        of the map; :class:`~agents.zigzag.ZigZagCalibrator`'s ``known_view``): None, the robot
+        of the map; :class:`~filters.navigation.zigzag.ZigZagCalibrator`'s ``known_view``): None, the robot
         has to find out. The privileged bound ``oracle-zigzag`` (``train.oracle``) knows it."""
         return None
 

@@ -2,7 +2,7 @@
 
 :func:`self_calibrate` plays the paper's protocol for one camera: the robot starts at a known pose
 (laser MCL in position tracking), drives toward the camera along the scenario's path until the
-camera first sees it, zig-zags through the view (:class:`agents.zigzag.ZigZagCalibrator`) until it
+camera first sees it, zig-zags through the view (:class:`filters.navigation.zigzag.ZigZagCalibrator`) until it
 holds 200 (estimated position, marker pixel) pairs at least 0.2 m apart, calibrates (Tsai,
 coplanar, in the marker plane), then drives through the view again to fit the joint detection
 model (σx, σy) and the detection probability. Everything the robot computes uses only messages
@@ -41,8 +41,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.navigation import LaserShield
-from agents.zigzag import ZigZagCalibrator, ZigZagConfig
 from coopmcl_env.assets import MAPS_DIR
 from coopmcl_env.world.appearance import DEFAULT_ROBOT
 from coopmcl_env.world.scenario import Scenario, load_scenario, scenario_to_dict
@@ -58,6 +56,8 @@ from filters.calibration.tsai import CameraConstants
 from filters.cameras import CalibratedCamera
 from filters.mcl import CoopMCL, MCLConfig
 from filters.messages import CameraDetection, CameraFrame, LaserScan, OdometryIncrement
+from filters.navigation.shield import LaserShield
+from filters.navigation.zigzag import ZigZagCalibrator, ZigZagConfig
 from filters.perception.marker import MarkerDetector
 
 log = logging.getLogger(__name__)

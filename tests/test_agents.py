@@ -11,9 +11,11 @@ import numpy as np
 import pytest
 
 from agents.base import POLICIES, CommandEncoder, Policy, available_policies, make_policy
-from agents.navigation import CostGrid, LaserShield, hypotheses, propagate_any
+from agents.belief_modes import hypotheses
 from coopmcl_env.envs.base import RobotState
 from filters.messages import LaserScan
+from filters.navigation.planner import CostGrid, propagate_any
+from filters.navigation.shield import LaserShield
 
 LOCALIZE_AGENTS = ("random-walk", "wall-follower", "path-follower", "entropy-greedy", "lookahead")
 
@@ -233,9 +235,9 @@ def test_zigzag_without_a_leg_to_drive_searches_again():
     """A camera that sees the robot at one spot and then never again (switched off, say): the
     sweep's legs find nothing more, and with no leg worth driving the driver goes back to its
     approach path and searches — every step bounded, never a recursion."""
-    from agents.zigzag import ZigZagCalibrator
     from filters.calibration.self_calibration import PairCollector
     from filters.geometry import compose
+    from filters.navigation.zigzag import ZigZagCalibrator
     from tests.mcl_fixtures import box_grid
 
     grid = box_grid(8.0, 6.0)

@@ -4,14 +4,13 @@ nothing of the simulator, the environments, the agents or Gymnasium, so it canno
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-# The one exception: before any policy drives an environment, the robot calibrates its cameras
-# itself with the scripted zig-zag — part of setting the world up, not the policy under study.
-ALLOWED = {"coopmcl_env/calibration_runs.py": {"agents"}}
 FORBIDDEN_FOR = {
     "filters": ("coopmcl_env", "agents", "train", "gymnasium", "stable_baselines3", "torch"),
     "coopmcl_env": ("agents", "train"),
@@ -35,7 +34,24 @@ def test_package_does_not_import_what_it_must_not_know(package):
     offenders = {}
     for path in sorted((ROOT / package).rglob("*.py")):
         relative = path.relative_to(ROOT).as_posix()
-        bad = _imports(path) & set(FORBIDDEN_FOR[package]) - ALLOWED.get(relative, set())
+        bad = _imports(path) & set(FORBIDDEN_FOR[package])
         if bad:
             offenders[relative] = sorted(bad)
     assert not offenders, f"{package}/ must not import {FORBIDDEN_FOR[package]}: {offenders}"
+
+
+@pytest.mark.parametrize("package", sorted(FORBIDDEN_FOR))
+def test_importing_a_package_loads_nothing_it_must_not_know(package):
+    """Every module of the package imported in a fresh interpreter: none of the forbidden packages
+    is loaded, however it is reached (a lazy import, ``importlib``, another package's import)."""
+    script = (
+        "import importlib, pkgutil, sys\n"
+        f"import {package}\n"
+        f"for info in pkgutil.walk_packages({package}.__path__, '{package}.'):\n"
+        "    importlib.import_module(info.name)\n"
+        f"forbidden = {FORBIDDEN_FOR[package]!r}\n"
+        "print(sorted({name for name in sys.modules if name.split('.')[0] in forbidden}))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, check=True)
+    loaded = done.stdout.strip().splitlines()[-1]
+    assert loaded == "[]", f"importing {package}/ loads {loaded}"

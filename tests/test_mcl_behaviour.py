@@ -33,7 +33,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.control import PurePursuit
 from coopmcl_env.world.localization_runs import (
     OFFICE_CORRIDOR,
     LookAround,
@@ -44,6 +43,7 @@ from coopmcl_env.world.localization_runs import (
     settle_time,
 )
 from filters.mcl import CoopMCL, MCLConfig
+from filters.navigation.pursuit import PurePursuit
 
 SEEDS = range(20)
 

@@ -127,8 +127,8 @@ def test_knowing_the_truth_localizes_at_least_as_often_and_not_slower_seed_by_se
 
 def test_a_known_view_starts_the_sweep_at_once_and_plans_legs_on_it():
     """ZigZagCalibrator(known_view=...): no approach, and the first leg lies in the view given."""
-    from agents.zigzag import ZigZagCalibrator
     from filters.calibration.self_calibration import PairCollector
+    from filters.navigation.zigzag import ZigZagCalibrator
     from tests.mcl_fixtures import box_grid
 
     grid = box_grid(8.0, 6.0)

@@ -9,7 +9,6 @@ import math
 import numpy as np
 import pytest
 
-from agents.zigzag import ZigZagCalibrator, plan_route
 from coopmcl_env.calibration_runs import OFFICE_SCENARIO, self_calibrate
 from coopmcl_env.world.appearance import DEFAULT_ROBOT
 from coopmcl_env.world.scenario import load_scenario
@@ -25,6 +24,8 @@ from filters.cameras import CalibratedCamera
 from filters.geometry import compose
 from filters.mcl import CoopMCL, MCLConfig
 from filters.messages import CameraDetection, OdometryIncrement
+from filters.navigation.planner import plan_route
+from filters.navigation.zigzag import ZigZagCalibrator
 from filters.visibility import visible_floor_mask
 from tests.mcl_fixtures import box_grid
 

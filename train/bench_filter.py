@@ -168,8 +168,8 @@ def create_amcl_venv(path: Path = AMCL_VENV, python: str = sys.executable) -> Pa
 def office_log(n_scans: int = 100, seed: int = 0) -> dict[str, Any]:
     """Scans, odometry and true poses of the simulated robot driving from A toward B and C in
     the built-in office (181-beam laser with its noise, people walking, 10 Hz)."""
-    from agents.control import PurePursuit
     from coopmcl_env.world.localization_runs import office_world
+    from filters.navigation.pursuit import PurePursuit
 
     world = office_world(people=True)
     rng = np.random.default_rng(seed)

@@ -20,12 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.control import PurePursuit
 from coopmcl_env.assets import map_path
 from coopmcl_env.world.scenario import scenario_for_map
 from coopmcl_env.world.simulator import World, WorldConfig
 from filters.geometry import compose
 from filters.messages import CameraFrame, LaserScan
+from filters.navigation.pursuit import PurePursuit
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

@@ -31,13 +31,13 @@ from typing import Any
 
 import numpy as np
 
-from agents.control import PurePursuit
 from coopmcl_env.assets import map_path
 from coopmcl_env.calibration_runs import robot_camera_models
 from coopmcl_env.world.scenario import Scenario, scenario_for_map
 from coopmcl_env.world.simulator import World, WorldConfig
 from filters.mcl import CoopMCL, MCLConfig
 from filters.messages import CameraDetection, CameraFrame
+from filters.navigation.pursuit import PurePursuit
 from filters.perception import CameraPerception
 
 SNAPSHOT_PARTICLES = 400

@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.base import register_policy, wrap
-from agents.navigation import Hypotheses
+from agents.belief_modes import Hypotheses
 from agents.scripted import LookAheadPlanner, ZigZagPolicy
 from coopmcl_env.world.appearance import DEFAULT_ROBOT
 from filters.visibility import visible_floor_mask

@@ -6,12 +6,12 @@ The filter never sees the truth: it only gets the messages of :meth:`World.step`
 steers the robot (so the route does not depend on how well the filter is doing) and scores the
 estimate. Used by the behaviour tests (``tests/test_mcl_behaviour.py``) and benchmarks.
 
-Routes. :func:`plan_path` finds a short path on the map that keeps away from walls (Dijkstra on
-the 8-connected grid of cells with clearance ≥ the robot's radius, each step's cost raised
-near walls so the path runs down the middle of doors and corridors); :func:`office_route`
-chains such paths from any start pose into the built-in office's hall (:data:`OFFICE_HALL_TOUR`)
-and then around it, over and over, so the robot keeps moving for the whole run. The steering
-itself (pure pursuit) belongs to ``agents/`` and is passed in by the caller.
+Routes. :func:`plan_path` finds a short path on the map that keeps away from walls (Dijkstra,
+:func:`filters.navigation.planner.grid_dijkstra`, on the 8-connected grid of cells with
+clearance ≥ the robot's radius, each step's cost raised near walls so the path runs down the
+middle of doors and corridors); :func:`office_route` chains such paths from any start pose into
+the built-in office's hall (:data:`OFFICE_HALL_TOUR`) and then around it, over and over, so the
+robot keeps moving for the whole run. The steering itself (pure pursuit) is passed in by the caller.
 
 Scoring. :func:`settle_time` is the first scan time from which the estimate stays within the
 bar until the end of the run — "converged and staying there" — or ``None``.
@@ -19,12 +19,10 @@ bar until the end of the run — "converged and staying there" — or ``None``.
 
 from __future__ import annotations
 
-import heapq
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -32,6 +30,7 @@ from coopmcl_env.world.simulator import World, WorldConfig
 from filters.geometry import wrap_angle
 from filters.maps import OccupancyGrid
 from filters.messages import LaserScan
+from filters.navigation.planner import grid_dijkstra
 
 __all__ = [
     "OFFICE_CORRIDOR",
@@ -69,35 +68,6 @@ SUCCESS_THETA = 0.25
 
 
 # ---------------------------------------------------------------------- routes
-@numba.njit(cache=True)
-def _dijkstra(cost: NDArray[np.float64], goal_row: int, goal_col: int) -> NDArray[np.float64]:
-    """Cost-to-go from every cell to the goal over the 8-connected grid; ``cost`` is the per
-    metre cost of a cell (inf: not traversable)."""
-    h, w = cost.shape
-    dist = np.full((h, w), np.inf)
-    dist[goal_row, goal_col] = 0.0
-    heap = [(0.0, goal_row * w + goal_col)]
-    diag = math.sqrt(2.0)
-    while len(heap) > 0:
-        d, flat = heapq.heappop(heap)
-        r, c = flat // w, flat % w
-        if d > dist[r, c]:
-            continue
-        for dr in range(-1, 2):
-            for dc in range(-1, 2):
-                if dr == 0 and dc == 0:
-                    continue
-                rr, cc = r + dr, c + dc
-                if rr < 0 or rr >= h or cc < 0 or cc >= w or not math.isfinite(cost[rr, cc]):
-                    continue
-                step = diag if dr != 0 and dc != 0 else 1.0
-                nd = d + step * 0.5 * (cost[r, c] + cost[rr, cc])
-                if nd < dist[rr, cc]:
-                    dist[rr, cc] = nd
-                    heapq.heappush(heap, (nd, rr * w + cc))
-    return dist
-
-
 def plan_path(
     grid: OccupancyGrid,
     start_xy: ArrayLike,
@@ -117,7 +87,8 @@ def plan_path(
     # A start or goal a little too close to a wall is still allowed as the path's end.
     for r, c in (start_rc, goal_rc):
         cost[r, c] = min(cost[r, c], 10.0) if grid.free[r, c] else cost[r, c]
-    dist = _dijkstra(cost, int(goal_rc[0]), int(goal_rc[1]))
+    h, w = cost.shape
+    dist = grid_dijkstra(cost, int(goal_rc[0]) * w + int(goal_rc[1]))[0].reshape(h, w)
     r, c = int(start_rc[0]), int(start_rc[1])
     if not math.isfinite(dist[r, c]):
         raise ValueError(
@@ -125,7 +96,6 @@ def plan_path(
             f"{np.asarray(goal_xy)[:2].tolist()} with clearance >= {min_clearance} m"
         )
     cells = [(r, c)]
-    h, w = dist.shape
     while (r, c) != (int(goal_rc[0]), int(goal_rc[1])):
         best = (dist[r, c], r, c)
         for dr in (-1, 0, 1):
@@ -149,7 +119,7 @@ def office_route(
     grid: OccupancyGrid, start_xy: ArrayLike, tour: Sequence[tuple[float, float]] = OFFICE_HALL_TOUR, laps: int = 4
 ) -> NDArray[np.float64]:
     """From ``start_xy`` out of its room, along the corridor into the hall (to C), then ``laps``
-    times around the hall tour: one polyline for :class:`~agents.control.PurePursuit`."""
+    times around the hall tour: one polyline for :class:`~filters.navigation.pursuit.PurePursuit`."""
     points = [np.asarray(start_xy, dtype=np.float64)[:2]]
     goals = [tour[0]] + [g for _ in range(laps) for g in tour[1:]]
     pieces = []

@@ -64,6 +64,7 @@ from numpy.typing import NDArray
 
 from filters.camera_model import TsaiCamera, TsaiIntrinsics
 from filters.maps import MapFileError, OccupancyGrid, load_map
+from filters.navigation.planner import grid_dijkstra
 from filters.visibility import line_of_sight, visible_floor_mask
 
 from .appearance import DEFAULT_ROBOT
@@ -760,32 +761,25 @@ _NEIGHBOURS = tuple((dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if dr or 
 def route_into(
     grid: OccupancyGrid, start: NDArray[np.float64], target: NDArray[np.bool_], radius: float = ROBOT_RADIUS
 ) -> NDArray[np.float64] | None:
-    """The shortest way (8-connected cells, a breadth-first wavefront) for a disc of ``radius``
-    from ``start`` (x, y) into ``target`` (a cell mask), pulled taut into straight legs that
-    :func:`is_drivable` accepts: (K, 2) world points from ``start`` to a cell of ``target``, or
-    None when no cell of ``target`` is reachable. Why: on a floor of rooms and doors no straight
+    """The shortest way (fewest 8-connected cell steps) for a disc of ``radius`` from ``start``
+    (x, y) into ``target`` (a cell mask), pulled taut into straight legs that :func:`is_drivable`
+    accepts: (K, 2) world points from ``start`` to a cell of ``target``, or None when no cell of
+    ``target`` is reachable. Why: on a floor of rooms and doors no straight
     leg may join two cameras' views, and the robot meets a camera only on the scenario's path."""
     margin = math.sqrt(2.0) * grid.resolution  # as is_drivable: centre-to-centre distances
-    passable = (grid.distance - margin >= radius).astype(np.uint8)
+    passable = grid.distance - margin >= radius
     rows, cols = grid.shape
     r0, c0 = (int(v) for v in grid.world_to_cell(np.asarray(start, dtype=np.float64)))
     if not (0 <= r0 < rows and 0 <= c0 < cols) or not passable[r0, c0]:
         return None
-    steps = np.full(grid.shape, -1, dtype=np.int32)
-    steps[r0, c0] = 0
-    frontier = np.zeros(grid.shape, dtype=np.uint8)
-    frontier[r0, c0] = 1
-    kernel = np.ones((3, 3), dtype=np.uint8)
-    k, reached = 0, target[r0, c0]
-    while not reached:
-        grown = (cv2.dilate(frontier, kernel) & passable).astype(bool) & (steps < 0)
-        if not grown.any():
-            return None
-        k += 1
-        steps[grown] = k
-        reached = bool((grown & target).any())
-        frontier = grown.astype(np.uint8)
-    # walk back down the wavefront from the reached target cell with the most clearance
+    # Every step (diagonal too) costs one: the cost-to-come is a count of steps, final for every
+    # cell up to the nearest target cell's count once that cell is settled.
+    steps = grid_dijkstra(np.where(passable, 1.0, np.inf), r0 * cols + c0, diagonal_step=1.0, stop_at=target)[0]
+    steps = steps.reshape(grid.shape)
+    k = float(np.min(steps[target], initial=np.inf))
+    if not math.isfinite(k):
+        return None
+    # walk back down the steps from the reached target cell with the most clearance
     ends = np.argwhere((steps == k) & target)
     r, c = ends[int(np.argmax(grid.distance[ends[:, 0], ends[:, 1]]))]
     cells = [(int(r), int(c))]

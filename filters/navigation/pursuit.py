@@ -1,4 +1,5 @@
-"""Low-level steering shared by the scripted agents and the demo: pure pursuit along a polyline.
+"""Low-level steering: pure pursuit along a polyline, for the zig-zag driver, the scripted agents,
+the world's scripted runs and the demo.
 
 It turns "where am I, where should I go" into a (v, ω) command; *which* pose it is given (the
 true one in the demo, the robot's estimate in an agent) is the caller's business.

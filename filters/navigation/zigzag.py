@@ -43,9 +43,10 @@ Every step is bounded: a choice is one pass over the candidates (no recursion, n
 one with the blocked spots forgotten), and with no leg worth driving the driver goes back to the
 approach and searches again.
 
-Interface for the agents layer: ``reset()``, then ``command(estimated_pose, detected) -> (v, ω)``
-each tick (``blocked=True`` when the safety layer replaced the last command). ``detected`` says
-whether the camera being calibrated reported the marker in a frame that arrived this tick. The
+Interface for its callers (the ``zigzag`` policy, the world's self-calibration runs): ``reset()``,
+then ``command(estimated_pose, detected) -> (v, ω)`` each tick (``blocked=True`` when the safety
+layer replaced the last command). ``detected`` says whether the camera being calibrated reported
+the marker in a frame that arrived this tick. The
 :class:`~filters.calibration.self_calibration.PairCollector`, when given, tells when to stop and
 which floor already holds pairs, and its pairs give the homography.
 """
@@ -60,10 +61,10 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from agents.control import PurePursuit
-from agents.navigation import CostGrid, ShortestPaths, thin_path
 from filters.calibration.self_calibration import PairCollector
 from filters.maps import OccupancyGrid
+from filters.navigation.planner import CostGrid, ShortestPaths, plan_route, thin_path
+from filters.navigation.pursuit import PurePursuit
 
 _SAMPLE_STEP = 0.05  # m, along a leg's line when clipping it to free space and the view
 _STALL_TICKS = 50  # approach: commands without 3 cm of progress: the robot is stuck, re-plan
@@ -760,74 +761,6 @@ def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
     """[lo, hi) index ranges of the True runs of a 1-D mask."""
     d = np.diff(np.r_[0, mask.astype(np.int8), 0])
     return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))
-
-
-def plan_route(
-    grid: OccupancyGrid, start: ArrayLike, goal: ArrayLike, clearance: float, cell: float = 0.1
-) -> NDArray[np.float64] | None:
-    """Shortest 8-connected route (a wavefront on a ``cell``-metre grid of the cells with at least
-    ``clearance`` to any wall) from start to goal, as (K, 2) waypoints thinned to ~0.3 m; None
-    when the goal is unreachable. Why: pure pursuit alone drives straight into a wall when the
-    goal is behind one (e.g. back to the approach path from a room the sweep strayed into)."""
-    stride = max(1, round(cell / grid.resolution))
-    free = grid.distance[stride // 2 :: stride, stride // 2 :: stride]
-    res = grid.resolution * stride
-    origin = np.array(grid.origin) + grid.resolution * (stride // 2 + 0.5) - 0.5 * res
-    rows, cols = free.shape
-
-    def to_cell(p: ArrayLike) -> tuple[int, int]:
-        q = (np.asarray(p, dtype=np.float64) - origin) / res
-        return int(np.clip(np.floor(q[1]), 0, rows - 1)), int(np.clip(np.floor(q[0]), 0, cols - 1))
-
-    s_rc, g_rc = to_cell(start), to_cell(goal)
-    ok = None
-    for c in (clearance, 0.8 * clearance, 0.3):  # relax near the ends (start may hug a wall)
-        ok = free >= c
-        ok[s_rc] = ok[g_rc] = True
-        dist = _wavefront(ok, g_rc)
-        if np.isfinite(dist[s_rc]):
-            break
-    else:
-        return None
-    path = [s_rc]
-    r, c = s_rc
-    offsets = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
-    for _ in range(rows * cols):
-        if (r, c) == g_rc:
-            break
-        best = min(
-            ((dist[r + dr, c + dc], r + dr, c + dc) for dr, dc in offsets if 0 <= r + dr < rows and 0 <= c + dc < cols),
-            key=lambda t: t[0],
-        )
-        r, c = best[1], best[2]
-        path.append((r, c))
-    rc = np.array(path, dtype=np.float64)
-    xy = np.stack([origin[0] + (rc[:, 1] + 0.5) * res, origin[1] + (rc[:, 0] + 0.5) * res], axis=1)
-    keep = max(1, round(0.3 / res))
-    xy = np.vstack([np.asarray(start, dtype=np.float64), xy[1:-1:keep], np.asarray(goal, dtype=np.float64)])
-    return xy
-
-
-def _wavefront(ok: NDArray[np.bool_], goal: tuple[int, int]) -> NDArray[np.float64]:
-    """Grid distance (8-connected, diagonal √2) to ``goal`` over the cells ``ok`` (inf elsewhere)."""
-    dist = np.full(ok.shape, np.inf)
-    dist[goal] = 0.0
-    padded = np.full((ok.shape[0] + 2, ok.shape[1] + 2), np.inf)
-    for _ in range(4 * sum(ok.shape)):
-        padded[1:-1, 1:-1] = dist
-        best = dist.copy()
-        for dr in (-1, 0, 1):
-            for dc in (-1, 0, 1):
-                if dr == 0 and dc == 0:
-                    continue
-                step = math.sqrt(2.0) if dr and dc else 1.0
-                shifted = padded[1 + dr : 1 + dr + ok.shape[0], 1 + dc : 1 + dc + ok.shape[1]] + step
-                np.minimum(best, shifted, out=best)
-        best[~ok] = np.inf
-        if np.array_equal(best, dist):
-            break
-        dist = best
-    return dist
 
 
 def _apply_homography(h: NDArray[np.float64], p: NDArray[np.float64]) -> NDArray[np.float64]:
