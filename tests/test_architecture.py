@@ -12,6 +12,8 @@
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -95,3 +97,20 @@ def test_robot_state_is_on_the_robot_side():
     for relative, tree in _sources("coopmcl_env") + _sources("agents"):
         defined = {n.name for n in ast.walk(tree) if isinstance(n, ast.ClassDef)}
         assert "RobotState" not in defined, relative
+
+
+@pytest.mark.parametrize("package", sorted(FORBIDDEN_FOR))
+def test_importing_a_package_loads_nothing_it_must_not_know(package):
+    """Every module of the package imported in a fresh interpreter: none of the forbidden packages
+    is loaded, however it is reached (a lazy import, ``importlib``, another package's import)."""
+    script = (
+        "import importlib, pkgutil, sys\n"
+        f"import {package}\n"
+        f"for info in pkgutil.walk_packages({package}.__path__, '{package}.'):\n"
+        "    importlib.import_module(info.name)\n"
+        f"forbidden = {FORBIDDEN_FOR[package]!r}\n"
+        "print(sorted({name for name in sys.modules if name.split('.')[0] in forbidden}))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, check=True)
+    loaded = done.stdout.strip().splitlines()[-1]
+    assert loaded == "[]", f"importing {package}/ loads {loaded}"

@@ -33,7 +33,6 @@ from typing import Any
 
 import numpy as np
 
-from agents.control import PurePursuit
 from coopmcl_env.calibration_runs import robot_camera_models
 from coopmcl_env.envs.shared import shared_perception, shared_scenario
 from coopmcl_env.world.scenario import Scenario
@@ -41,6 +40,7 @@ from coopmcl_env.world.simulator import World, WorldConfig
 from filters.mcl import CoopMCL, MCLConfig
 from filters.mcl.filter import UpdateResult
 from filters.messages import CameraDetection
+from filters.navigation.pursuit import PurePursuit
 from filters.runtime import EvidenceSwitches, RobotRuntime, RuntimeListener
 
 SNAPSHOT_PARTICLES = 400

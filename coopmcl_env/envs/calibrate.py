@@ -39,7 +39,7 @@ class CalibrateEnv(CoopMCLEnv):
     until ``calibration.pairs`` (200). Then Tsai's coplanar calibration runs
     (``PairCollector.calibrate``) and the calibrated model is scored against the truth: the RMS
     floor error of pixel → floor over the camera's true view. A zig-zag through the view
-    (``agents.zigzag``) solves it by hand; the pairs must spread over the image and across the
+    (``filters.navigation.zigzag``, the ``zigzag`` policy) solves it by hand; the pairs must spread over the image and across the
     floor (pairs on one line cannot calibrate), and the robot must not lose its pose on the way
     (the pairs would be wrong).
 
@@ -88,7 +88,7 @@ class CalibrateEnv(CoopMCLEnv):
     * Truncation — ``time_limit`` (450 s) elapsed. Why 450 s: the pairs alone take time — 200
       pairs at least 0.2 m apart are at least 40 m of driving inside the view, 133 s at 0.3 m/s,
       before any turn, detour or wait for a passer-by — and the reference solver (the zig-zag,
-      ``agents.zigzag``) needs 200–330 s from the default starts with people walking (seeds
+      ``filters.navigation.zigzag``) needs 200–330 s from the default starts with people walking (seeds
       0–19 of each camera: median 240 s on camera 1, whose view is a 2 m corridor, 216 s on
       camera 2). The limit leaves its slowest run 120 s to spare and its median run almost
       twice its time, so that a truncation means a solver that wastes time, not one that met
