@@ -38,10 +38,10 @@ class CalibrateEnv(CoopMCLEnv):
     (0.2 m) from the last kept one (:class:`filters.calibration.self_calibration.PairCollector`),
     until ``calibration.pairs`` (200). Then Tsai's coplanar calibration runs
     (``PairCollector.calibrate``) and the calibrated model is scored against the truth: the RMS
-    floor error of pixel → floor over the camera's true view. A zig-zag through the view
-    (``filters.navigation.zigzag``, the ``zigzag`` policy) solves it by hand; the pairs must spread over the image and across the
-    floor (pairs on one line cannot calibrate), and the robot must not lose its pose on the way
-    (the pairs would be wrong).
+    floor error of pixel → floor over the camera's true view. A zig-zag through the view (the
+    ``zigzag`` policy, on ``filters.navigation.zigzag``) solves it by hand; the pairs must spread
+    over the image and across the floor (pairs on one line cannot calibrate), and the robot must
+    not lose its pose on the way (the pairs would be wrong).
 
     ## Action Space
 
