@@ -1,9 +1,9 @@
 """The policy interface every coopmcl agent follows, scripted or learned, and the registry of policies.
 
-What a policy sees — the design decision of issue 6:
+What a policy sees:
 
 * **The Gym observation** (``raster``, ``summary``, ``laser``, ``cameras``; Calibrate adds ``task``)
-  is the honest interface: it is all a learned policy (PPO, issue 7) gets, and all it needs to be
+  is the honest interface: it is all a learned policy (PPO) gets, and all it needs to be
   deployed.
 * **Scripted agents may also read the robot's own state** through one explicit accessor of the
   env, :meth:`coopmcl_env.envs.base.CoopMCLEnv.robot_state` → :class:`~filters.robot_state.RobotState`:
@@ -11,7 +11,8 @@ What a policy sees — the design decision of issue 6:
   settings, the latest laser scan and camera reports, the action table, the map's named places.
   It carries nothing of the world's truth (no true pose, no true camera, no simulator object;
   ``tests/test_agents.py`` checks it), so a scripted agent is a planner the real robot could run
-  on its own models — the "robot's models only" rule of DESIGN.md extended to the policy.
+  on its own models — the one rule of ``docs/design.md`` (the robot sees only what a real robot would) extended to
+  the policy.
   A policy says whether it wants that state with :attr:`Policy.uses_robot_state`; the evaluation
   harness passes ``robot_state=None`` to the others.
 
@@ -23,7 +24,7 @@ A policy is made by a factory ``factory(env, **options) -> Policy`` registered u
 :data:`POLICIES` (``coopmcl evaluate --policy NAME``); the factory sees the env once (its action
 space, its map) — a learned policy's factory loads its weights and checks the spaces. Provider
 modules register on import; :func:`available_policies` imports the known providers
-(:data:`PROVIDERS`: the scripted agents, and ``agents.ppo`` once issue 7 adds it).
+(:data:`PROVIDERS`: the scripted agents, the learned policies and the skills).
 
 Scripted agents think in (v, ω) commands; :class:`CommandEncoder` turns a command into an action of
 the env's space — scaled for a continuous space; for the default ``Discrete(5)`` by error diffusion

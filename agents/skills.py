@@ -3,11 +3,9 @@
 HighwayEnv's meta-actions and the *options* of Sutton, Precup and Singh (1999): instead of a
 (v, ω) command every 0.1 s, the learner chooses which scripted skill (:mod:`agents.scripted`:
 ``lookahead``, ``entropy-greedy``, ``path-follower``, …) drives for the next ``hold_s`` seconds.
-Why: no single planner is best from every start. On ``CoopMCL-Localize-v0`` seeds 0–99 the
-look-ahead planner localizes 97 % with a median of 6.4 s, but the per-seed best of the look-ahead
-and entropy-greedy would reach 100 % in a median of 4.9 s (``coopmcl evaluate --policy
-lookahead,entropy-greedy --episodes 100 --json``); which one suits a start shows in the belief,
-which is what the learner sees.
+Why: no single planner is best from every start (the per-seed best of the look-ahead and
+entropy-greedy beats either alone: ``docs/learning.md``); which one suits a start shows in the
+belief, which is what the learner sees.
 
 * :class:`SkillActions` — the training view: a wrapper whose action space is ``Discrete(K)``
   over the skills (rl-zoo3's ``env_wrapper`` can name it).

@@ -1,4 +1,4 @@
-"""Self-calibration runs in the simulator, scored against the truth (the truth side of issue 4).
+"""Self-calibration runs in the simulator, scored against the truth.
 
 :func:`self_calibrate` plays the paper's protocol for one camera: the robot starts at a known pose
 (laser MCL in position tracking), drives toward the camera along the scenario's path until the
@@ -48,12 +48,14 @@ from coopmcl_env.world.simulator import World, WorldConfig
 from coopmcl_env.world.visibility import visible_floor_mask
 from filters.cache import user_cache_dir
 from filters.calibration.self_calibration import (
+    PROVISIONAL_P_D,
+    PROVISIONAL_SIGMA,
     DetectionProbabilityEstimator,
     PairCollector,
     PoseSynchroniser,
+    data_sheet_constants,
     detection_error_summary,
 )
-from filters.calibration.tsai import CameraConstants
 from filters.cameras import CalibratedCamera
 from filters.mcl import CoopMCL, MCLConfig
 from filters.mcl.filter import UpdateResult
@@ -72,10 +74,6 @@ log = logging.getLogger(__name__)
 PROTOCOL_VERSION = 3
 #: Initial belief of the position tracking: the start pose is known to a few centimetres.
 START_STD = (0.05, 0.05, math.radians(2.0))
-#: σ and P_D the robot assumes before it has fitted its own (the paper's 15 cm): only used to
-#: build the provisional model between calibration and fitting, never saved.
-PROVISIONAL_SIGMA = (0.15, 0.15)
-PROVISIONAL_P_D = 0.9
 #: Detections further than this from the robot's estimate are gross errors (a false detection,
 #: a marker cut by the image border), not samples of the Gaussian; counted and left out of σ.
 GROSS_ERROR_M = 1.0
@@ -123,7 +121,7 @@ def self_calibrate(
     agent = ZigZagCalibrator(run.grid, approach_path=run.approach_path, collector=collector, config=zigzag)
     pair_truth = run.collect_pairs(agent, max_calibration_time_s)
     run.events["collector_full_s"] = run.world.time
-    calibration = collector.calibrate(run.camera_constants(), full_optimisation=full_optimisation)
+    calibration = collector.calibrate(data_sheet_constants(run.spec.intrinsics), full_optimisation=full_optimisation)
     provisional = CalibratedCamera(
         camera_id, calibration, run.grid, run.marker_height, PROVISIONAL_SIGMA, PROVISIONAL_P_D, n_pairs=collector.n
     )
@@ -279,21 +277,6 @@ class _CalibrationRun:
         return (
             f"self-calibration of {self.camera_id!r}: only {collector.n} of {collector.target} pairs after "
             f"{self.world.time:.0f} s of simulated time (coverage {collector.coverage:.2f}); {why}"
-        )
-
-    def camera_constants(self) -> CameraConstants:
-        """The data sheet's constants and the nominal image centre — not the true principal point."""
-        intr = self.spec.intrinsics
-        return CameraConstants(
-            ncx=intr.ncx,
-            nfx=intr.nfx,
-            dx=intr.dx,
-            dy=intr.dy,
-            sx=intr.sx,
-            width=self.width,
-            height=self.height,
-            cx=(self.width - 1) / 2.0,
-            cy=(self.height - 1) / 2.0,
         )
 
     def fit_detection_model(

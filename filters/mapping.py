@@ -9,7 +9,7 @@ poses and hit end points with a margin; cells no beam touched are unknown (-1), 
 their occupancy probability as 0..100.
 
 The known poses here are the SLAM-corrected poses of a log — ground truth, legitimately used to
-*build* the map the robot is then given (the issue's stated method); the map is of this
+*build* the map the robot is then given (the usual way to make a map for localization); the map is of this
 project's own derivation and :func:`save_derived_map` says so beside it.
 
 The traversal is Amanatides & Woo's voxel walk, one compiled loop over all beams of a log.

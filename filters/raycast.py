@@ -14,13 +14,12 @@ Why a table and not ray marching in the filter
 ----------------------------------------------
 The filter's targets are 2,000 particles × 60 beams in about 1 ms, and 100,000 × 60 at 10 Hz or
 better on one shared core: 1.2e8 and 6e7 expected ranges per second. Exact traversal costs one
-step per cell crossed — an 8 m beam on a 5 cm grid crosses up to 160 cells — and measures about
-5e6 rays/s on one core here (``train/bench_laser.py``, built-in office): 25 ms for the first
-target, 1.3 s for the second. A table lookup costs one read per beam whatever the range, and the
-60 beams of a particle read one table row (one cell, 720 bytes) that stays in cache: measured
-0.5–0.8 ms and 30–70 ms. The price is build time and memory (office: about 4 s on two threads and
-77 MiB), paid once per map and cached, and an error set by the cell and heading quantisation,
-which a face correction (see :func:`lookup_range_one`) keeps to a median of about 0.05 cell.
+step per cell crossed — an 8 m beam on a 5 cm grid crosses up to 160 cells — which is far too
+slow for that; a table lookup costs one read per beam whatever the range, and the 60 beams of a
+particle read one table row (one cell) that stays in cache (``train/bench_laser.py`` measures
+both; the figures are in ``docs/speed.md``). The price is build time and memory, paid once per
+map and cached, and an error set by the cell and heading quantisation, which a face correction
+(see :func:`lookup_range_one`) keeps to a small fraction of a cell (``tests/test_raycast.py``).
 
 Grid convention: ``blocked[row, col]``, row 0 at ``origin[1]``; a cell covers
 ``[origin + col·res, origin + (col+1)·res) × [origin + row·res, …)``. Outside the map counts as

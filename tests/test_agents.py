@@ -209,7 +209,7 @@ def _touching_person(base, slack: float = 0.05) -> bool:
 @pytest.mark.slow
 @pytest.mark.parametrize("camera", ["cam1", "cam2"])
 def test_zigzag_completes_calibrate_on_each_camera(camera):
-    """Issue 6's bar: with the env's defaults (people walking, the default time limit), the
+    """The scripted agents' bar: with the env's defaults (people walking, the default time limit), the
     zig-zag fills the pair collector and calibrates within the camera-perception issue's bar
     (floor RMS ≤ 5 cm over the true view), without touching a wall, and well inside the time
     limit (measured: 200–330 s for seeds 0–19 of both cameras against the 450 s limit)."""

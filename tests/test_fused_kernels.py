@@ -1,4 +1,4 @@
-"""The compiled kernels that fuse hot numpy chains (issue 5), each against the plain numpy
+"""The compiled kernels that fuse hot numpy chains, each against the plain numpy
 reference it replaces in the hot path, on fixed seeds: bit for bit where the kernel keeps the
 reference's order of operations, to the last bits where it sums in another order (said so)."""
 

@@ -1,4 +1,4 @@
-"""Behaviour of the robot's MCL on the built-in office (issue 3's acceptance), laser only.
+"""Behaviour of the robot's MCL on the built-in office, laser only.
 
 Simulated sensors: the office world (``coopmcl_env.world.localization_runs.office_world``) with
 its 181-beam laser noise, noisy odometry and the three walkers, cameras off. The robot is
@@ -109,7 +109,7 @@ def test_global_localization_with_2000_particles_converges_within_60_s_in_80_per
 
 @pytest.mark.slow
 def test_kidnapped_robot_is_relocalized_within_30_s_in_95_percent():
-    """Issue 3's bar: 95 % within 30 s. Measured 20/20 (median 1.9 s; on seeds 20–39, not used to
+    """The bar: 95 % within 30 s. Measured 20/20 (median 1.9 s; on seeds 20–39, not used to
     tune, 18/20 within 30 s and 20/20 within 45 s). The slow ones (15–25 s) are robots dropped
     into a twin room: no filter can tell the rooms apart from inside, so the belief settles on
     one of them, and the truth is found only once the robot sees a corridor end or the hall —

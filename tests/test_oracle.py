@@ -1,4 +1,4 @@
-"""Issue 7: the privileged bounds of train/oracle.py — what knowing the true pose is worth."""
+"""The privileged bounds of train/oracle.py — what knowing the true pose is worth."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Marker detection, background subtraction and occlusion inference on rendered frames.
 
-The statistical bars of issue 4 are measured by ``train/bench_perception.py`` over a fixed,
+The perception's statistical bars are measured by ``train/bench_perception.py`` over a fixed,
 seeded set of frames of the built-in office's two cameras (people in several shirt colours,
 including the legal colours nearest the marker's magenta, lighting gain 0.6–1.4, the light
 gradient, sensor noise); the fast tests use a small set, the ``slow`` ones a large one. The

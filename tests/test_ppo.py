@@ -1,4 +1,4 @@
-"""Issue 7: PPO hyper-parameter files, training with checkpoint and resume, the learned policies."""
+"""PPO hyper-parameter files, training with checkpoint and resume, the learned policies."""
 
 from __future__ import annotations
 

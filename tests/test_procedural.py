@@ -1,4 +1,4 @@
-"""Issue 7's curricula: procedurally generated offices and the map curriculum wrapper."""
+"""The learning curricula: procedurally generated offices and the map curriculum wrapper."""
 
 from __future__ import annotations
 

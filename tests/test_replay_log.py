@@ -1,5 +1,5 @@
 """``replay-log`` through a small argparse wrapper: a synthetic room log (fast), the Intel Research
-Lab log against the issue's targets (slow; skipped without the log)."""
+Lab log against the tracking and global-localization targets (slow; skipped without the log)."""
 
 from __future__ import annotations
 
@@ -135,7 +135,7 @@ def test_start_scans_are_spread_and_fit_their_window():
 @pytest.mark.slow
 @needs_intel_log
 def test_intel_log_replay_meets_the_issue_targets(tmp_path):
-    """Issue 8's acceptance on the real log: tracking mean ≤ 0.10 m and never above 0.5 m; global
+    """The targets on the real log: tracking mean ≤ 0.10 m and never above 0.5 m; global
     localization from 20 starts ≥ 80 % within 60 scans; update rates, real next to simulated."""
     out = tmp_path / "intel"
     assert run([str(INTEL_LOG), "--out", str(out), "--timing-updates", "20"]) == 0

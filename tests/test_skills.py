@@ -1,4 +1,4 @@
-"""Issue 7: scripted skills as a learned policy's actions (agents/skills.py)."""
+"""Scripted skills as a learned policy's actions (agents/skills.py)."""
 
 from __future__ import annotations
 

@@ -283,7 +283,7 @@ def test_kappa1_within_one_percent_when_the_data_determine_it():
 
 @pytest.mark.parametrize("pose", sorted(POSES))
 def test_the_one_percent_bar_at_half_a_pixel_of_noise_where_the_data_determine_kappa1(pose):
-    """Issue 4's bar at its stated noise, 0.5 px: f/Tz, κ1 and the angles within 1 %. How well
+    """The calibration bar at its stated noise, 0.5 px: f/Tz, κ1 and the angles within 1 %. How well
     κ1 can be known at all is set by the data: with the simulator's default κ1 (5e-3 /mm², ≈ 4 px
     of distortion in the corners) and 200 points its Cramér–Rao σ is ≈ 9 % — no estimator does
     better. It shrinks as 1/√N and as 1/κ1: with 20,000 points (a few minutes of a camera

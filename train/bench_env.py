@@ -16,7 +16,7 @@ Rows (medians of ``repeats`` timed runs, each on one core — numba's threads ar
   ``env.step`` / ``env.reset`` divided by the run's wall time (a ``DummyVecEnv`` of one env, so
   the two are measured on the same core).
 
-Targets (issue 5): ≥ 2,000 steps/s geometric, ≥ 300 steps/s image, env ≤ 25 % of PPO's time.
+Targets: ≥ 2,000 steps/s geometric, ≥ 300 steps/s image, env ≤ 25 % of PPO's time.
 
 The cameras are the robot's own calibrated models, shipped for the built-in office.
 """

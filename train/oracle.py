@@ -3,7 +3,7 @@
 These policies read the simulator's truth (the true pose; the camera's true view), which no
 agent may (``agents.base``'s rule), so they are not agents, skills or baselines. They answer one
 question an evaluation table cannot: how much faster *could* a policy be if it always knew where
-to go? Their times are the room a learned policy has to beat the scripted ones (issue 7's bars),
+to go? Their times are the room a learned policy has to beat the scripted ones,
 measured on the same seeds with the same filter and pair collector. The robot still has to
 convince its particle filter, or collect its 200 pairs; only the driving is clairvoyant.
 

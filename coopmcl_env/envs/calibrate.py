@@ -14,16 +14,18 @@ from coopmcl_env.envs.config import base_default_config
 from coopmcl_env.envs.observations import raster_window
 from coopmcl_env.world.appearance import DEFAULT_ROBOT
 from coopmcl_env.world.visibility import visible_floor_mask
-from filters.calibration.self_calibration import COVERAGE_GRID, PairCollector, PoseSynchroniser
-from filters.calibration.tsai import CalibrationInputError, CameraConstants
+from filters.calibration.self_calibration import (
+    COVERAGE_GRID,
+    PROVISIONAL_P_D,
+    PROVISIONAL_SIGMA,
+    PairCollector,
+    PoseSynchroniser,
+    data_sheet_constants,
+)
+from filters.calibration.tsai import CalibrationInputError
 from filters.mcl.camera_interface import CameraModel
 from filters.mcl.filter import UpdateResult
 from filters.messages import CameraDetection, OdometryIncrement
-
-#: σ and P_D of the freshly calibrated model before the detection model is fitted (as
-#: ``coopmcl_env.calibration_runs`` uses): only needed to build the model that is scored.
-_PROVISIONAL_SIGMA = (0.15, 0.15)
-_PROVISIONAL_P_D = 0.9
 
 
 class CalibrateEnv(CoopMCLEnv):
@@ -87,12 +89,10 @@ class CalibrateEnv(CoopMCLEnv):
       more than ``calibration.lost_m`` (1 m) from the truth.
     * Truncation — ``time_limit`` (450 s) elapsed. Why 450 s: the pairs alone take time — 200
       pairs at least 0.2 m apart are at least 40 m of driving inside the view, 133 s at 0.3 m/s,
-      before any turn, detour or wait for a passer-by — and the reference solver (the zig-zag,
-      ``filters.navigation.zigzag``) needs 200–330 s from the default starts with people walking (seeds
-      0–19 of each camera: median 240 s on camera 1, whose view is a 2 m corridor, 216 s on
-      camera 2). The limit leaves its slowest run 120 s to spare and its median run almost
-      twice its time, so that a truncation means a solver that wastes time, not one that met
-      the corridor's walker once too often.
+      before any turn, detour or wait for a passer-by — and the limit leaves the reference solver
+      (the zig-zag) time to spare on its slowest measured start, so that a truncation means a
+      solver that wastes time, not one that met the corridor's walker once too often (its
+      times: ``docs/agents.md``).
 
     The filter runs without augmented-MCL recovery (``filter.recovery = False``): the robot
     tracks a pose it was given, and an episode ends as soon as the estimate is 1 m off, so the
@@ -294,23 +294,11 @@ class CalibrateEnv(CoopMCLEnv):
         """Tsai's coplanar calibration of the kept pairs, scored against the truth."""
         from filters.cameras import CalibratedCamera
 
-        spec = self.world.cameras[self.target].spec
-        intr = spec.intrinsics
-        constants = CameraConstants(
-            ncx=intr.ncx,
-            nfx=intr.nfx,
-            dx=intr.dx,
-            dy=intr.dy,
-            sx=intr.sx,
-            width=intr.width,
-            height=intr.height,
-            cx=(intr.width - 1) / 2.0,
-            cy=(intr.height - 1) / 2.0,
-        )  # the data sheet's constants and the nominal image centre — not the true principal point
+        constants = data_sheet_constants(self.world.cameras[self.target].spec.intrinsics)
         try:
             calibration = self.collector.calibrate(constants)
             model = CalibratedCamera(
-                self.target, calibration, self.scenario.grid, self.marker_height, _PROVISIONAL_SIGMA, _PROVISIONAL_P_D
+                self.target, calibration, self.scenario.grid, self.marker_height, PROVISIONAL_SIGMA, PROVISIONAL_P_D
             )
         except (CalibrationInputError, ValueError) as exc:
             self.calibration_failed = str(exc)

@@ -135,9 +135,7 @@ class LocalizeEnv(CoopMCLEnv):
     def default_config(cls) -> dict[str, Any]:
         config = super().default_config()
         # amcl's update gate, a quarter of its values: a scan, or a camera's "not seen", from
-        # where the last one was taken is no new evidence (MCLConfig.update_min_distance). On
-        # seeds 0–49, against every report used: look-ahead 98 % localized, median 4.6 s
-        # (100 %, 4.3 s), and the env runs 1.7 times as fast; amcl's own 0.2 m / 0.5 rad took
-        # look-ahead to 94 %, 9.1 s.
+        # where the last one was taken is no new evidence (MCLConfig.update_min_distance); how it
+        # was chosen, and what amcl's own values do: docs/agents.md, "The update gate".
         config["filter"] = {"update_min_distance": 0.05, "update_min_angle": 0.12}
         return config

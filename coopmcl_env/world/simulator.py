@@ -1,7 +1,7 @@
 """The simulated world: one scenario's map, robot, odometry, laser, people and cameras, advanced
 in fixed ticks, producing the stamped sensor messages a real robot would receive.
 
-Data flow of one tick ``[t, t + dt)`` (DESIGN.md):
+Data flow of one tick ``[t, t + dt)`` (``docs/design.md``):
 
 1. the robot executes the command ``(v, ω)`` for ``dt`` against the true map and the people
    (collision-checked), the people walk;

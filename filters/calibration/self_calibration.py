@@ -40,10 +40,12 @@ from filters.calibration.tsai import (
     MIN_POINTS_COPLANAR,
     MIN_POINTS_FULL,
     CalibrationInputError,
+    CameraConstants,
     CameraConstantsLike,
     TsaiCalibration,
     calibrate_coplanar,
 )
+from filters.camera_model import TsaiIntrinsics
 from filters.geometry import compose
 from filters.mcl.camera_interface import CameraModel
 from filters.mcl.detection import marker_occluded
@@ -62,6 +64,29 @@ MIN_SPREAD_M = 0.05
 MIN_SPREAD_RATIO = 0.05
 #: Pairs further than this (m) from the RANSAC homography of the rest are gross errors.
 HOMOGRAPHY_GATE_M = 0.15
+
+#: σ and P_D the robot assumes for a freshly calibrated camera before it has fitted its own (the
+#: paper's 15 cm): they only serve the provisional model between calibration and fitting.
+PROVISIONAL_SIGMA = (0.15, 0.15)
+PROVISIONAL_P_D = 0.9
+
+
+def data_sheet_constants(intrinsics: TsaiIntrinsics) -> CameraConstants:
+    """What the robot knows of a camera before calibrating it: the data sheet's sensor constants
+    and the nominal image centre — not the true principal point, which calibration estimates."""
+    width, height = intrinsics.width, intrinsics.height
+    return CameraConstants(
+        ncx=intrinsics.ncx,
+        nfx=intrinsics.nfx,
+        dx=intrinsics.dx,
+        dy=intrinsics.dy,
+        sx=intrinsics.sx,
+        width=width,
+        height=height,
+        cx=(width - 1) / 2.0,
+        cy=(height - 1) / 2.0,
+    )
+
 
 
 # ======================================================================================

@@ -55,8 +55,8 @@ per cache line): independent loads that the processor overlaps, where the beam l
 for one row at a time — this pays when the particles are spread over the map (a 20,000-candidate
 global start: about a quarter less time, with :data:`SORT_MIN_PARTICLES`). It then reads their
 expected ranges, and last looks them up in the scan's rows one beam at a time across the block,
-so that a beam's row (3 KB) stays in the first-level cache (10–20 % less time than particle by
-particle, where every lookup went to a different beam's row)."""
+so that a beam's row (3 KB) stays in the first-level cache, where particle by particle every
+lookup went to a different beam's row (the gain: ``docs/speed.md``)."""
 
 SORT_MIN_PARTICLES = 4096
 """Pose sets at least this large are weighed in the order of their range-table rows (then put
@@ -226,8 +226,8 @@ class SensorModelTable:
     A row (one grid reading against every z*) is computed by the density's formula the first
     time a scan has a reading next to it, and kept: readings recur from scan to scan, so after
     the first scans weighing a scan costs no exp and no log at all, however spread the belief
-    is. (A per-scan table filled entry by entry, the previous design, paid ~25 ns per entry read
-    for the first time — about 0.2 ms per scan while the belief was spread over the office.)
+    is. (A per-scan table filled entry by entry, the previous design, paid for every entry read
+    for the first time, which dominated while the belief was spread over the office.)
     Rows are allocated up front and written on first use, so a long-range laser's table (30 m:
     18 MB) only occupies the rows its readings touch.
 

@@ -152,7 +152,7 @@ def _belief_summary(poses, w, bin_xy, n_theta, mean, cov):  # pragma: no cover -
     """The bodies of weighted_mean, weighted_covariance, belief_entropy and
     effective_sample_size over normalised weights ``w``, fused into one compiled call: each of
     those is a dozen small numpy calls on 400 particles, and their Python overhead, not their
-    arithmetic, was the cost (~100 µs per step). Returns (Σ w·(−log p) over occupied bins, Σ w²).
+    arithmetic, was the cost. Returns (Σ w·(−log p) over occupied bins, Σ w²).
     Each bin's mass is summed in particle order, as ``np.bincount`` does (:func:`_bin_masses`),
     and the bins' terms in the order of their keys, as the bincount lists them."""
     n = poses.shape[0]
