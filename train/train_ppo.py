@@ -192,26 +192,10 @@ def train(
 ) -> dict[str, Any]:
     """Train (or resume) PPO on ``env_id``; returns the run's record (also in ``run.json``)."""
     import torch as th
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+    from stable_baselines3.common.callbacks import CheckpointCallback
 
-    from coopmcl_env.registration import ENV_SPECS
-
-    env_id = env_id.removeprefix("coopmcl_env:")
-    if env_id not in ENV_SPECS:
-        raise TrainingError(f"--env: unknown env id {env_id!r}; choose from {', '.join(ENV_SPECS)}")
-    _positive("--timesteps", timesteps)
-    _positive("--n-envs", n_envs)
-    _positive("--save-freq", save_freq)
-    _positive("--eval-freq", eval_freq, allow_zero=True)
-    _positive("--eval-episodes", eval_episodes)
-    _positive("--expert-episodes", expert_episodes)
-    if expert is not None:
-        from agents.base import available_policies
-
-        if expert not in available_policies() or expert == "ppo":
-            names = [p for p in available_policies() if p != "ppo"]
-            raise TrainingError(f"--expert: unknown scripted policy {expert!r}; choose from {', '.join(names)}")
+    env_id = _checked_options(env_id, timesteps, n_envs, save_freq, eval_freq, eval_episodes, expert,
+                              expert_episodes, threads)
     spec = load_hyperparams(env_id, hyperparams)
     _check_config(env_id, config)
     total = int(timesteps or spec.n_timesteps)
@@ -219,56 +203,19 @@ def train(
     run_dir = Path(out) if out is not None else Path("runs") / env_id
     record_path = run_dir / "run.json"
     saved = json.loads(record_path.read_text()) if record_path.is_file() else None
-    checkpoint = latest_checkpoint(run_dir) if resume else None
-    if resume and checkpoint is None:
-        raise TrainingError(f"--resume: no checkpoint (checkpoints/ppo_<N>_steps.zip) in {run_dir}")
-    if not resume and checkpoint is None and latest_checkpoint(run_dir) is not None:
-        raise TrainingError(f"{run_dir} already holds checkpoints of a run; pass --resume or another --out")
-    try:
-        (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise TrainingError(f"--out {run_dir}: cannot write there ({exc.strerror or exc})") from exc
+    checkpoint = _checkpoint_to_resume(run_dir, resume)
     # One torch thread: the policy's per-step forward pass is tiny, and OpenMP threads that spin
     # while the env workers hold the cores made it 10x slower on this 2-core machine.
-    _positive("--threads", threads)
     th.set_num_threads(threads)
 
     venv = make_vec_env(spec, config, n_envs, TRAIN_SEED_BASE + 1000 * seed, vec)
     eval_env = None
     interrupted = False
     try:
-        if checkpoint is not None:
-            check_compatible(checkpoint, venv, env_id, saved.get("env_id") if saved else None)
-            model = PPO.load(checkpoint, env=venv, device="cpu", tensorboard_log=str(run_dir / "tb"))
-            print(f"resuming from {checkpoint} at {model.num_timesteps} steps")
-        else:
-            # PPO's seed also re-seeds the envs (seed + i at their next reset): keep them in the
-            # training range, away from the evaluation seeds.
-            model = PPO(
-                spec.policy, venv, seed=TRAIN_SEED_BASE + 1000 * seed, verbose=0, device="cpu",
-                tensorboard_log=str(run_dir / "tb"), **spec.ppo_kwargs,
-            )
-        # Saved inside every zip (SB3 stores the model's attributes): what a checkpoint was trained
-        # on, and the wrappers a policy must reproduce when it acts (HoldAction's k).
-        model.coopmcl_env_id = env_id
-        model.coopmcl_wrappers = spec.raw.get("env_wrapper") or []
-        # How the policy is meant to act: by the mode of its action distribution, or by sampling
-        # it (a policy can learn a mixture whose mode alone is poor, e.g. "always turn").
-        model.coopmcl_deterministic = not stochastic if checkpoint is None else getattr(
-            model, "coopmcl_deterministic", True)
+        model = _model(spec, venv, env_id, run_dir, checkpoint, saved, seed, stochastic)
         imitation = (saved or {}).get("imitation")
         if expert is not None and checkpoint is None:
-            from train.imitation import clone, collect_demonstrations
-
-            started = time.perf_counter()
-            demos = collect_demonstrations(expert, spec, config, expert_episodes, TRAIN_SEED_BASE + 1000 * seed + 500,
-                                           model.gamma, jobs=n_envs)
-            fit = clone(model, demos, seed=seed)
-            imitation = {"expert": expert, "episodes": expert_episodes, "samples": len(demos["actions"]),
-                         "expert_success_rate": demos["success_rate"], "expert_median_time_s": demos["median_time_s"],
-                         **fit, "wall_s": round(time.perf_counter() - started, 1)}
-            del demos
-            model.save(run_dir / "checkpoints" / "ppo_0_steps.zip")
+            imitation = _warm_start(model, expert, spec, config, expert_episodes, seed, n_envs, run_dir)
         record = {
             "env_id": env_id,
             "config": config,
@@ -289,48 +236,171 @@ def train(
             eval_env = make_vec_env(spec, config, 1, EVAL_SEED_BASE + 1000 * seed, "dummy")
             callbacks.append(_held_out_eval(eval_env, EVAL_SEED_BASE + 1000 * seed, eval_freq // n_envs, eval_episodes,
                                             run_dir / "eval", model.coopmcl_deterministic))
-        start_steps = int(model.num_timesteps)
-        remaining = max(total - start_steps, 0)
-        started = time.perf_counter()
-        # SIGTERM (a batch system's stop, `kill`) is handled like Ctrl-C: checkpoint, then stop.
-        previous = signal.signal(signal.SIGTERM, _raise_interrupt)
-        try:
-            if remaining:
-                model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=checkpoint is None,
-                            progress_bar=progress, tb_log_name="ppo")
-        except KeyboardInterrupt:
-            interrupted = True
-            path = run_dir / "checkpoints" / f"ppo_{model.num_timesteps}_steps.zip"
-            model.save(path)
-            print(f"interrupted: saved {path}", file=sys.stderr)
-        finally:
-            signal.signal(signal.SIGTERM, previous)
-        wall = time.perf_counter() - started
-        done = int(model.num_timesteps) - start_steps
-        if not interrupted:
-            model.save(run_dir / "model.zip")
-        record["segments"].append({"from_steps": start_steps, "to_steps": int(model.num_timesteps),
-                                   "wall_s": round(wall, 1), "interrupted": interrupted})
+        segment, steps_per_s = _learn(model, total, callbacks, checkpoint is None, progress, run_dir)
+        interrupted = segment["interrupted"]
+        record["segments"].append(segment)
         record.update({
             "run_dir": str(run_dir),
             "timesteps": int(model.num_timesteps),
             "wall_s": round(sum(s["wall_s"] for s in record["segments"]), 1),
-            "steps_per_s": round(done / wall, 1) if wall > 0 and done else None,
+            "steps_per_s": steps_per_s,
             "interrupted": interrupted,
         })
         record_path.write_text(json.dumps(record, indent=2, default=str) + "\n")
         return record
     finally:
-        if interrupted and hasattr(venv, "processes"):
-            # After an interrupt the workers' pipes may hold half a message: stop them instead of
-            # asking them to close (which can wait forever).
-            for process in venv.processes:
-                process.terminate()
-            venv.closed = True
-        for vec_env in (venv, eval_env):
-            if vec_env is not None and not getattr(vec_env, "closed", False):
-                with contextlib.suppress(EOFError, BrokenPipeError, ConnectionResetError):  # workers gone after Ctrl-C
-                    vec_env.close()
+        _close(venv, eval_env, interrupted)
+
+
+def _checked_options(
+    env_id: str,
+    timesteps: int | None,
+    n_envs: int | None,
+    save_freq: int,
+    eval_freq: int,
+    eval_episodes: int,
+    expert: str | None,
+    expert_episodes: int,
+    threads: int,
+) -> str:
+    """The env id without its ``coopmcl_env:`` prefix, once every option is checked."""
+    from coopmcl_env.registration import ENV_SPECS
+
+    env_id = env_id.removeprefix("coopmcl_env:")
+    if env_id not in ENV_SPECS:
+        raise TrainingError(f"--env: unknown env id {env_id!r}; choose from {', '.join(ENV_SPECS)}")
+    _positive("--timesteps", timesteps)
+    _positive("--n-envs", n_envs)
+    _positive("--save-freq", save_freq)
+    _positive("--eval-freq", eval_freq, allow_zero=True)
+    _positive("--eval-episodes", eval_episodes)
+    _positive("--expert-episodes", expert_episodes)
+    _positive("--threads", threads)
+    if expert is not None:
+        from agents.base import available_policies
+
+        if expert not in available_policies() or expert == "ppo":
+            names = [p for p in available_policies() if p != "ppo"]
+            raise TrainingError(f"--expert: unknown scripted policy {expert!r}; choose from {', '.join(names)}")
+    return env_id
+
+
+def _checkpoint_to_resume(run_dir: Path, resume: bool) -> Path | None:
+    """The checkpoint ``--resume`` continues from (None: a new run), the run folder made ready."""
+    checkpoint = latest_checkpoint(run_dir) if resume else None
+    if resume and checkpoint is None:
+        raise TrainingError(f"--resume: no checkpoint (checkpoints/ppo_<N>_steps.zip) in {run_dir}")
+    if not resume and latest_checkpoint(run_dir) is not None:
+        raise TrainingError(f"{run_dir} already holds checkpoints of a run; pass --resume or another --out")
+    try:
+        (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise TrainingError(f"--out {run_dir}: cannot write there ({exc.strerror or exc})") from exc
+    return checkpoint
+
+
+def _model(
+    spec: Any,
+    venv: Any,
+    env_id: str,
+    run_dir: Path,
+    checkpoint: Path | None,
+    saved: dict[str, Any] | None,
+    seed: int,
+    stochastic: bool,
+) -> Any:
+    """A new PPO model, or the checkpoint's, with what a policy needs to act saved inside it."""
+    from stable_baselines3 import PPO
+
+    if checkpoint is not None:
+        check_compatible(checkpoint, venv, env_id, saved.get("env_id") if saved else None)
+        model = PPO.load(checkpoint, env=venv, device="cpu", tensorboard_log=str(run_dir / "tb"))
+        print(f"resuming from {checkpoint} at {model.num_timesteps} steps")
+    else:
+        # PPO's seed also re-seeds the envs (seed + i at their next reset): keep them in the
+        # training range, away from the evaluation seeds.
+        model = PPO(
+            spec.policy, venv, seed=TRAIN_SEED_BASE + 1000 * seed, verbose=0, device="cpu",
+            tensorboard_log=str(run_dir / "tb"), **spec.ppo_kwargs,
+        )
+    # Saved inside every zip (SB3 stores the model's attributes): what a checkpoint was trained
+    # on, and the wrappers a policy must reproduce when it acts (HoldAction's k).
+    model.coopmcl_env_id = env_id
+    model.coopmcl_wrappers = spec.raw.get("env_wrapper") or []
+    # How the policy is meant to act: by the mode of its action distribution, or by sampling
+    # it (a policy can learn a mixture whose mode alone is poor, e.g. "always turn").
+    model.coopmcl_deterministic = not stochastic if checkpoint is None else getattr(
+        model, "coopmcl_deterministic", True)
+    return model
+
+
+def _warm_start(
+    model: Any,
+    expert: str,
+    spec: Any,
+    config: dict[str, Any] | None,
+    episodes: int,
+    seed: int,
+    n_envs: int,
+    run_dir: Path,
+) -> dict[str, Any]:
+    """Behaviour cloning of ``expert`` before PPO; the record of what was cloned."""
+    from train.imitation import clone, collect_demonstrations
+
+    started = time.perf_counter()
+    demos = collect_demonstrations(expert, spec, config, episodes, TRAIN_SEED_BASE + 1000 * seed + 500,
+                                   model.gamma, jobs=n_envs)
+    fit = clone(model, demos, seed=seed)
+    imitation = {"expert": expert, "episodes": episodes, "samples": len(demos["actions"]),
+                 "expert_success_rate": demos["success_rate"], "expert_median_time_s": demos["median_time_s"],
+                 **fit, "wall_s": round(time.perf_counter() - started, 1)}
+    model.save(run_dir / "checkpoints" / "ppo_0_steps.zip")
+    return imitation
+
+
+def _learn(
+    model: Any, total: int, callbacks: list[Any], fresh: bool, progress: bool, run_dir: Path
+) -> tuple[dict[str, Any], float | None]:
+    """Train up to ``total`` steps; (the segment's record, its steps per second). Ctrl-C
+    and SIGTERM (a batch system's stop, ``kill``) save a checkpoint, then stop."""
+    from stable_baselines3.common.callbacks import CallbackList
+
+    start_steps = int(model.num_timesteps)
+    remaining = max(total - start_steps, 0)
+    interrupted = False
+    started = time.perf_counter()
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        if remaining:
+            model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=fresh,
+                        progress_bar=progress, tb_log_name="ppo")
+    except KeyboardInterrupt:
+        interrupted = True
+        path = run_dir / "checkpoints" / f"ppo_{model.num_timesteps}_steps.zip"
+        model.save(path)
+        print(f"interrupted: saved {path}", file=sys.stderr)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    wall = time.perf_counter() - started
+    done = int(model.num_timesteps) - start_steps
+    if not interrupted:
+        model.save(run_dir / "model.zip")
+    segment = {"from_steps": start_steps, "to_steps": int(model.num_timesteps), "wall_s": round(wall, 1),
+               "interrupted": interrupted}
+    return segment, round(done / wall, 1) if wall > 0 and done else None
+
+
+def _close(venv: Any, eval_env: Any, interrupted: bool) -> None:
+    if interrupted and hasattr(venv, "processes"):
+        # After an interrupt the workers' pipes may hold half a message: stop them instead of
+        # asking them to close (which can wait forever).
+        for process in venv.processes:
+            process.terminate()
+        venv.closed = True
+    for vec_env in (venv, eval_env):
+        if vec_env is not None and not getattr(vec_env, "closed", False):
+            with contextlib.suppress(EOFError, BrokenPipeError, ConnectionResetError):  # workers gone after Ctrl-C
+                vec_env.close()
 
 
 def _raise_interrupt(signum: int, frame: Any) -> None:
