@@ -17,8 +17,10 @@ within 30 s (20 of 20 also on 20 other seeds within 45 s, 18 within 30 s), again
 from __future__ import annotations
 
 import difflib
+import functools
 import math
 import numbers
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -188,93 +190,35 @@ class MCLConfig:
     cluster_bin_theta: float = math.radians(10.0)
 
     def __post_init__(self) -> None:
-        _integer(self, "n_particles", minimum=1)
-        _number(self, "init_clearance", minimum=0.0)
-        for name in ("alpha1", "alpha2", "alpha3", "alpha4"):
-            _number(self, name, minimum=0.0)
         laser_model_class(self.laser_model)  # refuses a name no laser model is registered under
-        _integer(self, "laser_beams", minimum=1)
-        if self.scan_beams is not None:
-            _integer(self, "scan_beams", minimum=1)
-        for name in ("z_hit", "z_short", "z_max", "z_rand"):
-            _number(self, name, minimum=0.0, maximum=1.0)
+        for check, names in _FIELD_CHECKS:
+            for name in names:
+                check(self, name)
+        _positive_or_infinite(self, "laser_effective_beams")
+        _finite_triple(self, "laser_pose", "a finite (x, y, theta)", minimum=-math.inf)
+        _finite_triple(self, "recovery_jitter", "three finite numbers >= 0 (m, m, rad)", minimum=0.0)
+        _one_of(self, "recovery_proposal", ("scan", "uniform"))
+        self._check_consistency()
+
+    def _check_consistency(self) -> None:
+        """The rules that tie fields together or need more than a range; the fields' types are checked by now."""
         total = self.z_hit + self.z_short + self.z_max + self.z_rand
         if abs(total - 1.0) > 1e-6:
             raise ValueError(
                 f"MCLConfig.z_hit + z_short + z_max + z_rand must sum to 1 (a normalised mixture), got {total:.6g}"
             )
-        _number(self, "sigma_hit", minimum=0.0, strict=True)
-        _number(self, "lambda_short", minimum=0.0, strict=True)
-        _number(self, "max_range_bin", minimum=0.0, strict=True)
-        ebeams = self.laser_effective_beams
-        if isinstance(ebeams, bool) or not isinstance(ebeams, numbers.Real) or math.isnan(ebeams) or ebeams <= 0:
-            raise ValueError(f"MCLConfig.laser_effective_beams must be a positive number or inf, got {ebeams!r}")
-        _number(self, "range_quantum", minimum=0.0, strict=True)
-        _number(self, "likelihood_field_max_distance", minimum=0.0, strict=True)
-        pose = self.laser_pose
-        if not (isinstance(pose, (tuple, list)) and len(pose) == 3 and all(_is_finite_number(v) for v in pose)):
-            raise ValueError(f"MCLConfig.laser_pose must be a finite (x, y, theta), got {pose!r}")
-        object.__setattr__(self, "laser_pose", tuple(float(v) for v in pose))
-        _integer(self, "range_table_headings", minimum=4)
-        _number(self, "detection_epsilon", minimum=0.0, maximum=1.0)
         if self.detection_epsilon <= 0.0:
             raise ValueError("MCLConfig.detection_epsilon must be > 0, so that one false detection cannot annihilate "
                              f"the belief; got {self.detection_epsilon!r}")
-        _number(self, "odometry_history", minimum=0.0, strict=True)
-        _number(self, "resample_threshold", minimum=0.0, maximum=1.0)
-        _boolean(self, "kld_sampling")
-        _integer(self, "kld_min_particles", minimum=1)
-        _integer(self, "kld_max_particles", minimum=1)
         if self.kld_max_particles < self.kld_min_particles:
             raise ValueError(
                 f"MCLConfig.kld_max_particles ({self.kld_max_particles}) must be >= kld_min_particles "
                 f"({self.kld_min_particles})"
             )
-        _number(self, "kld_epsilon", minimum=0.0, strict=True)
-        _number(self, "kld_delta", minimum=0.0, maximum=1.0, strict=True)
-        if self.kld_delta >= 1.0:
-            raise ValueError(f"MCLConfig.kld_delta must be in (0, 1), got {self.kld_delta!r}")
-        _number(self, "kld_bin_xy", minimum=0.0, strict=True)
-        _number(self, "kld_bin_theta", minimum=0.0, strict=True)
-        _boolean(self, "recovery")
-        _number(self, "alpha_slow", minimum=0.0, maximum=1.0, strict=True)
-        _number(self, "alpha_fast", minimum=0.0, maximum=1.0, strict=True)
         if self.recovery and self.alpha_fast <= self.alpha_slow:
             raise ValueError(
                 f"MCLConfig.alpha_fast ({self.alpha_fast}) must exceed alpha_slow ({self.alpha_slow}) for recovery"
             )
-        _number(self, "recovery_max_fraction", minimum=0.0, maximum=1.0)
-        if self.recovery_proposal not in ("scan", "uniform"):
-            raise ValueError(f"MCLConfig.recovery_proposal must be 'scan' or 'uniform', got {self.recovery_proposal!r}")
-        for name in ("recovery_candidates", "recovery_pool"):
-            if getattr(self, name) is not None:
-                _integer(self, name, minimum=1)
-        jitter = self.recovery_jitter
-        if not (isinstance(jitter, (tuple, list)) and len(jitter) == 3
-                and all(_is_finite_number(v) and v >= 0 for v in jitter)):
-            raise ValueError(f"MCLConfig.recovery_jitter must be three finite numbers >= 0 (m, m, rad), got {jitter!r}")
-        object.__setattr__(self, "recovery_jitter", tuple(float(v) for v in jitter))
-        _number(self, "recovery_min_log_ratio", minimum=0.0)
-        _number(self, "foreground_max_width", minimum=0.0)
-        _number(self, "foreground_min_jump", minimum=0.0, strict=True)
-        _number(self, "laser_min_ess_fraction", minimum=0.0, maximum=1.0)
-        _number(self, "update_min_distance", minimum=0.0)
-        _number(self, "update_min_angle", minimum=0.0)
-        if isinstance(self.global_init_candidates, bool) or not isinstance(self.global_init_candidates, int) or (
-            self.global_init_candidates < 0
-        ):
-            raise ValueError(
-                f"MCLConfig.global_init_candidates must be an integer >= 0, got {self.global_init_candidates!r}"
-            )
-        _number(self, "detection_sigma_floor", minimum=0.0)
-        _number(self, "max_detection_probability", minimum=0.0, maximum=1.0)
-        _number(self, "detection_reset_fraction", minimum=0.0, maximum=1.0)
-        _number(self, "detection_reset_bayes_factor", minimum=0.0)
-        _number(self, "negative_reset_probability", minimum=0.0, maximum=1.0)
-        _number(self, "entropy_bin_xy", minimum=0.0, strict=True)
-        _number(self, "entropy_bin_theta", minimum=0.0, strict=True)
-        _number(self, "cluster_bin_xy", minimum=0.0, strict=True)
-        _number(self, "cluster_bin_theta", minimum=0.0, strict=True)
 
     @property
     def laser_tempering(self) -> float:
@@ -297,25 +241,84 @@ def _is_finite_number(value: object) -> bool:
     return not isinstance(value, bool) and isinstance(value, numbers.Real) and math.isfinite(float(value))
 
 
-def _number(cfg: MCLConfig, name: str, minimum: float, maximum: float = math.inf, strict: bool = False) -> None:
+def _number(
+    cfg: MCLConfig, name: str, minimum: float, maximum: float = math.inf, strict: bool = False,
+    open_above: bool = False,
+) -> None:
+    """A finite real above ``minimum`` (``strict``: excluded) and below ``maximum`` (``open_above``: excluded)."""
     value = getattr(cfg, name)
     if isinstance(value, numbers.Real) and not isinstance(value, bool):
         value = float(value)
     low_ok = _is_finite_number(value) and (value > minimum if strict else value >= minimum)
-    if not (low_ok and value <= maximum):
+    if not (low_ok and (value < maximum if open_above else value <= maximum)):
         bound = f"> {minimum}" if strict else f">= {minimum}"
-        upper = f" and <= {maximum}" if math.isfinite(maximum) else ""
+        upper = f" and {'<' if open_above else '<='} {maximum}" if math.isfinite(maximum) else ""
         raise ValueError(f"MCLConfig.{name} must be a finite number {bound}{upper}, got {value!r}")
 
 
 def _integer(cfg: MCLConfig, name: str, minimum: int) -> None:
+    """An integer (not a bool) at least ``minimum``, stored as a Python int."""
     value = getattr(cfg, name)
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
         raise ValueError(f"MCLConfig.{name} must be an integer >= {minimum}, got {value!r}")
     object.__setattr__(cfg, name, int(value))
 
 
+def _optional_positive_integer(cfg: MCLConfig, name: str) -> None:
+    """``None`` (the filter picks the value) or an integer >= 1."""
+    if getattr(cfg, name) is not None:
+        _integer(cfg, name, minimum=1)
+
+
 def _boolean(cfg: MCLConfig, name: str) -> None:
     value = getattr(cfg, name)
     if not isinstance(value, (bool, np.bool_)):
         raise ValueError(f"MCLConfig.{name} must be True or False, got {value!r}")
+
+
+def _positive_or_infinite(cfg: MCLConfig, name: str) -> None:
+    """A real > 0, where ``math.inf`` is allowed (it switches the feature off)."""
+    value = getattr(cfg, name)
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or math.isnan(value) or value <= 0:
+        raise ValueError(f"MCLConfig.{name} must be a positive number or inf, got {value!r}")
+
+
+def _finite_triple(cfg: MCLConfig, name: str, expected: str, minimum: float) -> None:
+    """Three finite numbers, each >= ``minimum``, stored as a tuple of floats."""
+    value = getattr(cfg, name)
+    if not (isinstance(value, (tuple, list)) and len(value) == 3
+            and all(_is_finite_number(v) and v >= minimum for v in value)):
+        raise ValueError(f"MCLConfig.{name} must be {expected}, got {value!r}")
+    object.__setattr__(cfg, name, tuple(float(v) for v in value))
+
+
+def _one_of(cfg: MCLConfig, name: str, choices: tuple[str, ...]) -> None:
+    value = getattr(cfg, name)
+    if value not in choices:
+        raise ValueError(f"MCLConfig.{name} must be {' or '.join(repr(c) for c in choices)}, got {value!r}")
+
+
+# Fields that share a rule, checked in this order by ``MCLConfig.__post_init__``; the fields with a rule
+# of their own (laser_model, laser_effective_beams, laser_pose, recovery_jitter, recovery_proposal) and
+# the rules across fields follow it there.
+_FIELD_CHECKS: tuple[tuple[Callable[[MCLConfig, str], None], tuple[str, ...]], ...] = (
+    (functools.partial(_integer, minimum=1),
+     ("n_particles", "laser_beams", "kld_min_particles", "kld_max_particles")),
+    (functools.partial(_integer, minimum=0), ("global_init_candidates",)),
+    (functools.partial(_integer, minimum=4), ("range_table_headings",)),
+    (_optional_positive_integer, ("scan_beams", "recovery_candidates", "recovery_pool")),
+    (_boolean, ("kld_sampling", "recovery")),
+    (functools.partial(_number, minimum=0.0),  # finite and >= 0
+     ("init_clearance", "alpha1", "alpha2", "alpha3", "alpha4", "foreground_max_width", "update_min_distance",
+      "update_min_angle", "detection_sigma_floor", "detection_reset_bayes_factor", "recovery_min_log_ratio")),
+    (functools.partial(_number, minimum=0.0, strict=True),  # finite and > 0
+     ("sigma_hit", "lambda_short", "max_range_bin", "range_quantum", "likelihood_field_max_distance",
+      "foreground_min_jump", "odometry_history", "kld_epsilon", "kld_bin_xy", "kld_bin_theta", "entropy_bin_xy",
+      "entropy_bin_theta", "cluster_bin_xy", "cluster_bin_theta")),
+    (functools.partial(_number, minimum=0.0, maximum=1.0),  # in [0, 1]
+     ("z_hit", "z_short", "z_max", "z_rand", "laser_min_ess_fraction", "detection_epsilon",
+      "max_detection_probability", "detection_reset_fraction", "negative_reset_probability", "resample_threshold",
+      "recovery_max_fraction")),
+    (functools.partial(_number, minimum=0.0, maximum=1.0, strict=True), ("alpha_slow", "alpha_fast")),  # (0, 1]
+    (functools.partial(_number, minimum=0.0, maximum=1.0, strict=True, open_above=True), ("kld_delta",)),  # (0, 1)
+)
