@@ -190,6 +190,8 @@ class MCLConfig:
     cluster_bin_theta: float = math.radians(10.0)
 
     def __post_init__(self) -> None:
+        """Check every field (a ``ValueError`` names the field, the rule and the value) and store
+        counts as ints and triples as tuples of floats."""
         laser_model_class(self.laser_model)  # refuses a name no laser model is registered under
         for check, names in _FIELD_CHECKS:
             for name in names:
