@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from coopmcl_env.world.appearance import PERSON_HEIGHT
-from coopmcl_env.world.camera import CameraSpec, SimCamera
+from coopmcl_env.world.camera import CameraSpec, PrecomputeTimes, SimCamera
 from coopmcl_env.world.office import OFFICE_MAP_PATH, OFFICE_SCENARIO_PATH
 from filters.maps import OccupancyGrid
 from train.timing import median_seconds, row
@@ -89,19 +89,45 @@ def bench_camera(
     if repeats < 1 or frames < 1 or build_repeats < 1:
         raise ValueError(f"repeats, frames and build_repeats must be >= 1, got {repeats}, {frames}, {build_repeats}")
     grid, spec = bench_scene()
-    where = f"camera {spec.id!r} on map {grid.name}"
+    camera, builds = _time_camera_builds(spec, grid, build_repeats)
+    pose, people = bodies_in_view(camera, np.random.default_rng(seed))
+    rows = _render_rows(camera, pose, people, frames, repeats, seed, where=f"camera {spec.id!r} on map {grid.name}")
+    rows.append(_body_pixels_row(camera, pose, people))
+    rows.append(_truth_queries_row(camera, pose, people, frames, repeats))
+    rows.extend(_precompute_rows(camera, builds))
+    if example_path is not None:
+        write_example(camera, pose, people, example_path, seed)
+    return rows
+
+
+def _time_camera_builds(
+    spec: CameraSpec, grid: OccupancyGrid, build_repeats: int
+) -> tuple[SimCamera, list[tuple[float, PrecomputeTimes]]]:
+    """Build the camera ``build_repeats`` times: the last camera, and each build's wall time with
+    the camera's own split of its precompute."""
     builds = []
     for _ in range(build_repeats):
         started = time.perf_counter()
         camera = SimCamera(spec, grid)
         builds.append((time.perf_counter() - started, camera.precompute_times))
-    rng = np.random.default_rng(seed)
-    pose, people = bodies_in_view(camera, rng)
+    return camera, builds
+
+
+def _render_rows(
+    camera: SimCamera,
+    pose: NDArray[np.float64],
+    people: NDArray[np.float64],
+    frames: int,
+    repeats: int,
+    seed: int,
+    where: str,
+) -> list[dict[str, Any]]:
+    """Frames/s of the scene with its moving bodies (wall and CPU time) and of the empty scene,
+    lighting varying from frame to frame and noise on."""
     frame_rng = np.random.default_rng(seed + 1)
     lighting = 1.0 + 0.1 * np.sin(np.arange(frames) * 0.3)
-    intr = spec.intrinsics
+    intr = camera.spec.intrinsics
     size = f"{intr.width}x{intr.height}"
-    rows: list[dict[str, Any]] = []
 
     def render_full() -> None:
         for k in range(frames):
@@ -113,83 +139,79 @@ def bench_camera(
 
     full = frames / median_seconds(render_full, repeats)
     verdict = "meets" if full >= FRAME_TARGET_PER_S else "MISSES"
-    rows.append(
+    # CPU time of this process: what one core delivers when other jobs share the machine.
+    full_cpu = frames / median_seconds(render_full, repeats, clock=time.process_time)
+    static = frames / median_seconds(render_static, repeats)
+    return [
         row(
             f"camera frames {size}, robot + {len(people)} people in view ({where})",
             full,
             "frames/s",
             f"{verdict} target >= {FRAME_TARGET_PER_S:,.0f}; 1 thread, noise and lighting on",
-        )
-    )
-    # CPU time of this process: what one core delivers when other jobs share the machine.
-    full_cpu = frames / median_seconds(render_full, repeats, clock=time.process_time)
-    rows.append(
+        ),
         row(
             f"camera frames {size}, same scene, per CPU second",
             full_cpu,
             "frames/CPU-s",
             "process CPU time: insensitive to other jobs on a shared machine",
-        )
-    )
-    rows.append(
-        row(
-            f"camera frames {size}, empty scene",
-            frames / median_seconds(render_static, repeats),
-            "frames/s",
-            "lighting + noise pass only",
-        )
-    )
+        ),
+        row(f"camera frames {size}, empty scene", static, "frames/s", "lighting + noise pass only"),
+    ]
+
+
+def _body_pixels_row(camera: SimCamera, pose: NDArray[np.float64], people: NDArray[np.float64]) -> dict[str, Any]:
+    """How much of the benchmarked frame the robot and the people cover (what the renderer draws)."""
+    intr = camera.spec.intrinsics
     body_pixels = int(np.count_nonzero(camera.labels(pose, people)))
-    rows.append(
-        row(
-            "pixels showing moving bodies in the benchmarked frame",
-            body_pixels,
-            "px",
-            f"{100.0 * body_pixels / (intr.width * intr.height):.1f} % of the image",
-        )
+    return row(
+        "pixels showing moving bodies in the benchmarked frame",
+        body_pixels,
+        "px",
+        f"{100.0 * body_pixels / (intr.width * intr.height):.1f} % of the image",
     )
 
+
+def _truth_queries_row(
+    camera: SimCamera, pose: NDArray[np.float64], people: NDArray[np.float64], frames: int, repeats: int
+) -> dict[str, Any]:
+    """Pairs of the truth queries a scorer makes per frame, per second."""
+    pairs = frames // 4
+
     def truth_queries() -> None:
-        for _ in range(frames // 4):
+        for _ in range(pairs):
             camera.marker_in_view(pose, people)
             camera.foreground_mask(pose, people)
 
-    rows.append(
-        row(
-            "truth queries (marker_in_view + foreground_mask)",
-            (frames // 4) / median_seconds(truth_queries, repeats),
-            "pairs/s",
-            "scoring side",
-        )
+    return row(
+        "truth queries (marker_in_view + foreground_mask)",
+        pairs / median_seconds(truth_queries, repeats),
+        "pairs/s",
+        "scoring side",
     )
 
+
+def _precompute_rows(camera: SimCamera, builds: list[tuple[float, PrecomputeTimes]]) -> list[dict[str, Any]]:
+    """The per-camera precompute (median over the builds) and its two largest parts."""
     total = statistics.median(seconds for seconds, _ in builds)
     static = statistics.median(times.static_scene_s for _, times in builds)
     visible = statistics.median(times.visible_floor_s for _, times in builds)
-    rows.append(
+    return [
         row(
             "camera precompute (rays, static scene, visible floor, noise)",
             total,
             "s",
-            f"once per camera; median of {build_repeats}",
-        )
-    )
-    rows.append(
+            f"once per camera; median of {len(builds)}",
+        ),
         row(
             "  of which static scene (2x2 supersampled ray march)",
             static,
             "s",
             f"{camera.width * camera.height * 5 / static:,.0f} rays/s",
-        )
-    )
-    rows.append(
+        ),
         row(
             "  of which visible floor region", visible, "s", f"{int(camera.visible_floor_region.sum()):,} visible cells"
-        )
-    )
-    if example_path is not None:
-        write_example(camera, pose, people, example_path, seed)
-    return rows
+        ),
+    ]
 
 
 def write_example(

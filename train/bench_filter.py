@@ -332,8 +332,65 @@ def bench_filter_report(
     build_s = table.build_seconds  # when it was built (once per map and process, then cached)
     ours = {n: float(np.median(_coopmcl_update_times(grid, log, table, n, beams, repeats))) for n in update_sizes}
     amcl = time_amcl(grid, log, update_sizes, beams, repeats) if with_amcl else {"error": "not requested"}
-    theirs = {r["n_particles"]: r["median_ms"] / 1e3 for r in amcl.get("rows", [])}
+    rays = _rays_per_second(grid, table, repeats)
+    scaling = _measure_scaling(grid, log, table, beams, repeats, scaling_sizes)
+    slope = _log_log_slope(scaling)
     rows = [row("range table build (office)", build_s, "s", f"{table.nbytes / 2**20:.1f} MiB, cached per map")]
+    rows += _update_rows(ours, amcl, beams, update_sizes)
+    rows += _ray_rows(rays)
+    rows += _scaling_rows(scaling, beams)
+    rows.append(row("log-log slope of time vs N (N ≥ 1,000)", slope, "", "1 = linear"))
+    return {
+        "suite": "filter",
+        "machine": machine_info(),
+        "affinity": affinity,
+        "rows": rows,
+        "scaling": scaling,
+        "amcl": amcl,
+        "targets": _targets(ours, _amcl_seconds(amcl), scaling, slope),
+    }
+
+
+def _amcl_seconds(amcl: dict[str, Any]) -> dict[int, float]:
+    """amcl's median update time (s) per particle count, from :func:`time_amcl`'s result."""
+    return {r["n_particles"]: r["median_ms"] / 1e3 for r in amcl.get("rows", [])}
+
+
+def _measure_scaling(
+    grid: OccupancyGrid,
+    log: dict[str, Any],
+    table: RangeTable,
+    beams: int,
+    repeats: int,
+    sizes: Sequence[int],
+) -> list[dict[str, Any]]:
+    """Median update time at each N in ``sizes`` (fewer repeats above 10,000 particles)."""
+    scaling = []
+    for n in sizes:
+        reps = repeats if n <= 10_000 else max(5, repeats // 3)
+        t = float(np.median(_coopmcl_update_times(grid, log, table, n, beams, reps)))
+        scaling.append(
+            {"n_particles": int(n), "median_ms": t * 1e3, "hz": 1.0 / t, "ns_per_particle_beam": t * 1e9 / (n * beams)}
+        )
+    return scaling
+
+
+def _log_log_slope(scaling: list[dict[str, Any]]) -> float:
+    """Slope of log time against log N over N >= 1,000 (1: linear); NaN with fewer than two sizes."""
+    big = [s for s in scaling if s["n_particles"] >= 1000]
+    if len(big) < 2:
+        return math.nan
+    return float(np.polyfit(np.log([s["n_particles"] for s in big]), np.log([s["median_ms"] for s in big]), 1)[0])
+
+
+def _update_rows(
+    ours: dict[int, float], amcl: dict[str, Any], beams: int, update_sizes: Sequence[int]
+) -> list[dict[str, Any]]:
+    """coopmcl's update times with amcl's ratio beside them, then amcl's own rows."""
+    from train.timing import row
+
+    theirs = _amcl_seconds(amcl)
+    rows = []
     for n in update_sizes:
         if n in theirs:
             comparison = f"amcl {theirs[n] * 1e3:.2f} ms: {theirs[n] / ours[n]:.1f}× faster"
@@ -351,8 +408,14 @@ def bench_filter_report(
                     f"{next(r['final_xy_error_m'] for r in amcl['rows'] if r['n_particles'] == n)} m",
                 )
             )
-    rays = _rays_per_second(grid, table, repeats)
-    rows.append(
+    return rows
+
+
+def _ray_rows(rays: dict[str, float]) -> list[dict[str, Any]]:
+    """Expected-range rays/s of the range table and of the exact traversal, against the reference."""
+    from train.timing import row
+
+    return [
         row(
             "expected ranges, range table",
             rays["table"],
@@ -360,40 +423,37 @@ def bench_filter_report(
             f"{rays['table'] / rays['reference']:.0f}× the brute-force reference "
             f"({rays['reference']:.3g} rays/s); median error {rays['table_median_error_cells']:.3f} cell, "
             f"p99 {rays['table_p99_error_cells']:.2f} cell",
-        )
-    )
-    rows.append(
+        ),
         row(
             "expected ranges, exact traversal",
             rays["exact"],
             "rays/s",
             f"{rays['exact'] / rays['reference']:.0f}× the brute-force reference",
+        ),
+    ]
+
+
+def _scaling_rows(scaling: list[dict[str, Any]], beams: int) -> list[dict[str, Any]]:
+    """One row per N of the scaling table: time, rate and cost per particle and beam."""
+    from train.timing import row
+
+    return [
+        row(
+            f"scaling N={s['n_particles']:,} × {beams} beams",
+            s["median_ms"],
+            "ms",
+            f"{s['hz']:,.1f} Hz, {s['ns_per_particle_beam']:.2f} ns per particle·beam",
         )
-    )
-    scaling = []
-    for n in scaling_sizes:
-        reps = repeats if n <= 10_000 else max(5, repeats // 3)
-        t = float(np.median(_coopmcl_update_times(grid, log, table, n, beams, reps)))
-        scaling.append(
-            {"n_particles": int(n), "median_ms": t * 1e3, "hz": 1.0 / t, "ns_per_particle_beam": t * 1e9 / (n * beams)}
-        )
-        rows.append(
-            row(
-                f"scaling N={n:,} × {beams} beams",
-                t * 1e3,
-                "ms",
-                f"{1.0 / t:,.1f} Hz, {t * 1e9 / (n * beams):.2f} ns per particle·beam",
-            )
-        )
-    big = [s for s in scaling if s["n_particles"] >= 1000]
-    slope = (
-        float(np.polyfit(np.log([s["n_particles"] for s in big]), np.log([s["median_ms"] for s in big]), 1)[0])
-        if len(big) >= 2
-        else math.nan
-    )
-    rows.append(row("log-log slope of time vs N (N ≥ 1,000)", slope, "", "1 = linear"))
+        for s in scaling
+    ]
+
+
+def _targets(
+    ours: dict[int, float], theirs: dict[int, float], scaling: list[dict[str, Any]], slope: float
+) -> dict[str, Any]:
+    """The three stated targets: 10 % of amcl's time at N = 2,000, 10 Hz at the largest N, linear in N."""
     hz_max = scaling[-1]["hz"] if scaling else math.nan
-    targets: dict[str, Any] = {
+    return {
         "update_2000_vs_amcl": {
             "measured": (ours[2000] / theirs[2000]) if 2000 in theirs and 2000 in ours else None,
             "target": 0.1,
@@ -406,15 +466,6 @@ def bench_filter_report(
             "n_particles": scaling[-1]["n_particles"] if scaling else None,
         },
         "time_linear_in_n": {"measured": slope, "target": 1.1, "met": bool(slope <= 1.1)},
-    }
-    return {
-        "suite": "filter",
-        "machine": machine_info(),
-        "affinity": affinity,
-        "rows": rows,
-        "scaling": scaling,
-        "amcl": amcl,
-        "targets": targets,
     }
 
 
