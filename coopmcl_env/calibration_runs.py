@@ -139,29 +139,7 @@ def self_calibrate(
     pair_err = np.hypot(*(collector.world - np.asarray(pair_truth)[:, :2]).T)
     report = run.report(collector, calibration, agent, fit, score, pair_err, fit_start, full_optimisation)
     report["wall_time_s"] = time.perf_counter() - wall_start
-    model = provisional.with_detection_model(
-        fit.sigma,
-        fit.p_detect,
-        errors={
-            "reprojection_rms_px": calibration.rms_px,
-            "floor_rms_m": score["floor_rms_m"],
-            "detection_mean_error_m": [fit.errors["mean_x"], fit.errors["mean_y"]],
-            "detection_fit_n": fit.errors["n"],
-            "detection_probability_frames": fit.p_d.frames,
-            "image_coverage": collector.coverage,
-        },
-        provenance={
-            "scenario": run.scenario.name,
-            "scenario_hash": scenario_hash(run.scenario),
-            "seed": int(seed),
-            "camera_mode": camera_mode,
-            "people": bool(people),
-            "protocol_version": PROTOCOL_VERSION,
-            "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
-            "command": "python -m coopmcl_env.calibration_runs",
-            "sim_time_s": run.world.time,
-        },
-    )
+    model = run.fitted_model(provisional, fit, calibration, score, collector)
     return model, report
 
 
@@ -314,6 +292,40 @@ class _CalibrationRun:
         errors = detection_error_summary(cam_xy, rob_xy)
         sigma = (errors["sigma_x"], errors["sigma_y"])
         return _DetectionFit(sigma, p_d.value if p_d.frames else PROVISIONAL_P_D, errors, p_d, gross)
+
+    def fitted_model(
+        self,
+        provisional: CalibratedCamera,
+        fit: _DetectionFit,
+        calibration: Any,
+        score: dict[str, Any],
+        collector: PairCollector,
+    ) -> CalibratedCamera:
+        """The robot's model of the camera: the calibration with its fitted detection model, the
+        errors measured on the way and where it came from."""
+        return provisional.with_detection_model(
+            fit.sigma,
+            fit.p_detect,
+            errors={
+                "reprojection_rms_px": calibration.rms_px,
+                "floor_rms_m": score["floor_rms_m"],
+                "detection_mean_error_m": [fit.errors["mean_x"], fit.errors["mean_y"]],
+                "detection_fit_n": fit.errors["n"],
+                "detection_probability_frames": fit.p_d.frames,
+                "image_coverage": collector.coverage,
+            },
+            provenance={
+                "scenario": self.scenario.name,
+                "scenario_hash": scenario_hash(self.scenario),
+                "seed": self.seed,
+                "camera_mode": self.camera_mode,
+                "people": self.people,
+                "protocol_version": PROTOCOL_VERSION,
+                "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+                "command": "python -m coopmcl_env.calibration_runs",
+                "sim_time_s": self.world.time,
+            },
+        )
 
     def report(
         self,

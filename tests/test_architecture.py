@@ -114,3 +114,24 @@ def test_importing_a_package_loads_nothing_it_must_not_know(package):
     done = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, check=True)
     loaded = done.stdout.strip().splitlines()[-1]
     assert loaded == "[]", f"importing {package}/ loads {loaded}"
+
+
+MAX_FUNCTION_LINES = 80
+
+
+def _compiled(function: ast.FunctionDef | ast.AsyncFunctionDef) -> bool:
+    return any("jit" in ast.unparse(decorator) for decorator in function.decorator_list)
+
+
+def test_functions_read_at_a_glance():
+    """No function outside the compiled kernels (which are written out for speed) is longer than
+    about a screen: a longer one does several things, each of which deserves a name."""
+    long = []
+    for package in ("filters", "coopmcl_env", "agents", "train"):
+        for relative, tree in _sources(package):
+            for node in ast.walk(tree):
+                if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and not _compiled(node):
+                    lines = node.end_lineno - node.lineno + 1
+                    if lines > MAX_FUNCTION_LINES:
+                        long.append(f"{relative}:{node.lineno} {node.name} ({lines} lines)")
+    assert not long, long

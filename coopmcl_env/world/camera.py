@@ -162,22 +162,7 @@ class SimCamera:
         gradient_period_s: float = 240.0,
         supersample: int = 2,
     ) -> None:
-        where = f"camera {spec.id!r}"
-        if not (_is_finite_number(wall_height) and wall_height > 0):
-            raise ValueError(f"{where}: wall_height must be > 0, got {wall_height!r}")
-        if not (_is_finite_number(noise_sigma) and noise_sigma >= 0):
-            raise ValueError(f"{where}: noise_sigma must be >= 0, got {noise_sigma!r}")
-        if not (_is_finite_number(gradient_amplitude) and 0 <= gradient_amplitude < 1):
-            raise ValueError(f"{where}: gradient_amplitude must lie in [0, 1), got {gradient_amplitude!r}")
-        if not (_is_finite_number(gradient_period_s) and gradient_period_s > 0):
-            raise ValueError(f"{where}: gradient_period_s must be > 0, got {gradient_period_s!r}")
-        if int(supersample) != supersample or supersample < 1:
-            raise ValueError(f"{where}: supersample must be a positive integer, got {supersample!r}")
-        x, y, _ = spec.position
-        x0, y0 = grid.origin
-        if not (x0 <= x < x0 + grid.width_m and y0 <= y < y0 + grid.height_m):
-            raise ValueError(f"{where}: position ({x}, {y}) lies outside the map {grid.name!r}")
-
+        _check_camera_settings(spec, grid, wall_height, noise_sigma, gradient_amplitude, gradient_period_s, supersample)
         self.spec = spec
         self.grid = grid
         self.wall_height = float(wall_height)
@@ -191,6 +176,28 @@ class SimCamera:
         intr = spec.intrinsics
         self.width, self.height = intr.width, intr.height
 
+        self.precompute_times = self._precompute(supersample, texture_seed)
+        noise_rng = np.random.default_rng(np.random.SeedSequence([int(texture_seed), 0x6E6F697365]))
+        self._noise = _readonly(noise_rng.normal(0.0, self.noise_sigma, size=_NOISE_SEQUENCE).astype(np.float32))
+        self._camera_params = self._camera_vector()
+        self._person_params = np.array(
+            [
+                look.PERSON_LEG_TOP, look.PERSON_LEG_RADIUS, look.PERSON_HEAD_RADIUS, look.PERSON_NECK_GAP,
+                look.AMBIENT, *_unit(look.LIGHT_DIRECTION),
+            ]
+        )
+        self._label = np.zeros((self.height, self.width), dtype=np.int16)
+        self._no_offsets = np.zeros(self.height, dtype=np.int64)
+        self._robot_template = np.zeros(kernels.ROBOT_PARAMS_SIZE)
+        self._robot_template[:7] = [1.0, 0.0, 0.0, 0.0, robot.body_radius, robot.body_height, robot.marker_radius]
+        self._robot_template[7:] = np.concatenate([robot.body_bgr, robot.top_bgr, robot.bumper_bgr, robot.marker_bgr])
+        self._absent_robot = _readonly(np.zeros(kernels.ROBOT_PARAMS_SIZE))
+        self._empty_foreground = _readonly(np.zeros((self.height, self.width), dtype=bool))
+        self._untouched_mask = np.zeros((self.height, self.width), dtype=bool)  # never written: marker-only pass
+
+    def _precompute(self, supersample: int, texture_seed: int) -> PrecomputeTimes:
+        """The per-pixel rays, the static scene's image and the visible floor, made once."""
+        grid = self.grid
         started = time.perf_counter()
         self._rays = _readonly(np.ascontiguousarray(self._rays_at(0.0, 0.0)))
         offsets = (np.arange(supersample) + 0.5) / supersample - 0.5
@@ -218,27 +225,9 @@ class SimCamera:
         """Floor cells (``[row, col]`` over the map) the camera sees, line of sight respected: the
         project's one definition, :func:`~coopmcl_env.world.visibility.visible_floor_mask`."""
         floor_done = time.perf_counter()
-        self.precompute_times = PrecomputeTimes(
+        return PrecomputeTimes(
             rays_s=rays_done - started, static_scene_s=static_done - rays_done, visible_floor_s=floor_done - static_done
         )
-
-        noise_rng = np.random.default_rng(np.random.SeedSequence([int(texture_seed), 0x6E6F697365]))
-        self._noise = _readonly(noise_rng.normal(0.0, self.noise_sigma, size=_NOISE_SEQUENCE).astype(np.float32))
-        self._camera_params = self._camera_vector()
-        self._person_params = np.array(
-            [
-                look.PERSON_LEG_TOP, look.PERSON_LEG_RADIUS, look.PERSON_HEAD_RADIUS, look.PERSON_NECK_GAP,
-                look.AMBIENT, *_unit(look.LIGHT_DIRECTION),
-            ]
-        )
-        self._label = np.zeros((self.height, self.width), dtype=np.int16)
-        self._no_offsets = np.zeros(self.height, dtype=np.int64)
-        self._robot_template = np.zeros(kernels.ROBOT_PARAMS_SIZE)
-        self._robot_template[:7] = [1.0, 0.0, 0.0, 0.0, robot.body_radius, robot.body_height, robot.marker_radius]
-        self._robot_template[7:] = np.concatenate([robot.body_bgr, robot.top_bgr, robot.bumper_bgr, robot.marker_bgr])
-        self._absent_robot = _readonly(np.zeros(kernels.ROBOT_PARAMS_SIZE))
-        self._empty_foreground = _readonly(np.zeros((self.height, self.width), dtype=bool))
-        self._untouched_mask = np.zeros((self.height, self.width), dtype=bool)  # never written: marker-only pass
 
     # ------------------------------------------------------------------ rendering
     def render(
@@ -616,3 +605,30 @@ def _is_finite_number(value: object) -> bool:
 def _readonly(a: NDArray) -> NDArray:
     a.flags.writeable = False
     return a
+
+
+def _check_camera_settings(
+    spec: CameraSpec,
+    grid: OccupancyGrid,
+    wall_height: float,
+    noise_sigma: float,
+    gradient_amplitude: float,
+    gradient_period_s: float,
+    supersample: int,
+) -> None:
+    """Refuse a simulated camera's settings that cannot render: each error names the camera."""
+    where = f"camera {spec.id!r}"
+    if not (_is_finite_number(wall_height) and wall_height > 0):
+        raise ValueError(f"{where}: wall_height must be > 0, got {wall_height!r}")
+    if not (_is_finite_number(noise_sigma) and noise_sigma >= 0):
+        raise ValueError(f"{where}: noise_sigma must be >= 0, got {noise_sigma!r}")
+    if not (_is_finite_number(gradient_amplitude) and 0 <= gradient_amplitude < 1):
+        raise ValueError(f"{where}: gradient_amplitude must lie in [0, 1), got {gradient_amplitude!r}")
+    if not (_is_finite_number(gradient_period_s) and gradient_period_s > 0):
+        raise ValueError(f"{where}: gradient_period_s must be > 0, got {gradient_period_s!r}")
+    if int(supersample) != supersample or supersample < 1:
+        raise ValueError(f"{where}: supersample must be a positive integer, got {supersample!r}")
+    x, y, _ = spec.position
+    x0, y0 = grid.origin
+    if not (x0 <= x < x0 + grid.width_m and y0 <= y < y0 + grid.height_m):
+        raise ValueError(f"{where}: position ({x}, {y}) lies outside the map {grid.name!r}")

@@ -66,6 +66,7 @@ from filters.camera_model import TsaiCamera, TsaiIntrinsics
 from filters.maps import MapFileError, OccupancyGrid, load_map
 from filters.navigation.planner import grid_dijkstra
 from filters.visibility import line_of_sight, visible_floor_mask
+from filters.yaml_file import read_yaml
 
 from .appearance import DEFAULT_ROBOT
 from .camera import CameraSpec
@@ -357,14 +358,8 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario YAML (and the map it names)."""
     scenario_path = Path(path)
     reader = _Reader(scenario_path)
-    if not scenario_path.is_file():
-        raise ScenarioError(f"{scenario_path}: scenario file not found")
-    try:
-        document = yaml.safe_load(scenario_path.read_text())
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"{scenario_path}: not valid YAML ({exc})") from exc
     raw = reader.mapping(
-        document,
+        read_yaml(scenario_path, ScenarioError, "scenario file"),
         "",
         required=("map", "places"),
         optional=("name", "description", "paths", "cameras", "people", "occluders"),
@@ -376,38 +371,8 @@ def load_scenario(path: str | Path) -> Scenario:
     except MapFileError as exc:
         raise ScenarioError(f"{scenario_path}: field 'map' names a map that cannot be read: {exc}") from exc
 
-    places: dict[str, tuple[float, float, float]] = {}
-    raw_places = reader.named(raw["places"], "places")
-    if not raw_places:
-        raise reader.fail("places", "must name at least one place")
-    for name, value in raw_places.items():
-        where = f"places.{name}"
-        pose = reader.mapping(value, where, required=("x", "y"), optional=("theta_deg",))
-        x = reader.number(pose["x"], f"{where}.x")
-        y = reader.number(pose["y"], f"{where}.y")
-        theta = _radians(reader.number(pose.get("theta_deg", 0.0), f"{where}.theta_deg"))
-        reader.free_point(grid, (x, y), where, f"place {name!r}")
-        places[name] = (x, y, theta)
-
-    paths: dict[str, tuple[PathEntry, ...]] = {}
-    raw_paths = reader.named(raw.get("paths") or {}, "paths")
-    for name, entries in raw_paths.items():
-        where = f"paths.{name}"
-        items = reader.sequence(entries, where)
-        if len(items) < 2:
-            raise reader.fail(where, f"needs at least 2 entries, got {len(items)}")
-        resolved: list[PathEntry] = []
-        for i, entry in enumerate(items):
-            if isinstance(entry, str):
-                if entry not in places:
-                    raise reader.fail(f"{where}[{i}]", f"names unknown place {entry!r} (known: {', '.join(places)})")
-                resolved.append(entry)
-            else:
-                xy = reader.point(entry, f"{where}[{i}]", 2)
-                reader.free_point(grid, xy, f"{where}[{i}]", "a waypoint")
-                resolved.append((xy[0], xy[1]))
-        paths[str(name)] = tuple(resolved)
-
+    places = _parse_places(reader, raw["places"], grid)
+    paths = _parse_paths(reader, raw.get("paths") or {}, places, grid)
     cameras = tuple(
         _parse_camera(reader, item, f"cameras[{i}]", grid)
         for i, item in enumerate(reader.sequence(raw.get("cameras") or [], "cameras"))
@@ -435,6 +400,48 @@ def load_scenario(path: str | Path) -> Scenario:
         name=str(raw.get("name", "") or ""),
         description=str(raw.get("description", "") or ""),
     )
+
+
+def _parse_places(reader: _Reader, value: Any, grid: OccupancyGrid) -> dict[str, tuple[float, float, float]]:
+    """The scenario's named places, each a free pose (x, y, θ)."""
+    places: dict[str, tuple[float, float, float]] = {}
+    raw_places = reader.named(value, "places")
+    if not raw_places:
+        raise reader.fail("places", "must name at least one place")
+    for name, value in raw_places.items():
+        where = f"places.{name}"
+        pose = reader.mapping(value, where, required=("x", "y"), optional=("theta_deg",))
+        x = reader.number(pose["x"], f"{where}.x")
+        y = reader.number(pose["y"], f"{where}.y")
+        theta = _radians(reader.number(pose.get("theta_deg", 0.0), f"{where}.theta_deg"))
+        reader.free_point(grid, (x, y), where, f"place {name!r}")
+        places[name] = (x, y, theta)
+    return places
+
+
+def _parse_paths(
+    reader: _Reader, value: Any, places: Mapping[str, Any], grid: OccupancyGrid
+) -> dict[str, tuple[PathEntry, ...]]:
+    """The scenario's named paths: place names or free waypoints, at least two each."""
+    paths: dict[str, tuple[PathEntry, ...]] = {}
+    raw_paths = reader.named(value, "paths")
+    for name, entries in raw_paths.items():
+        where = f"paths.{name}"
+        items = reader.sequence(entries, where)
+        if len(items) < 2:
+            raise reader.fail(where, f"needs at least 2 entries, got {len(items)}")
+        resolved: list[PathEntry] = []
+        for i, entry in enumerate(items):
+            if isinstance(entry, str):
+                if entry not in places:
+                    raise reader.fail(f"{where}[{i}]", f"names unknown place {entry!r} (known: {', '.join(places)})")
+                resolved.append(entry)
+            else:
+                xy = reader.point(entry, f"{where}[{i}]", 2)
+                reader.free_point(grid, xy, f"{where}[{i}]", "a waypoint")
+                resolved.append((xy[0], xy[1]))
+        paths[str(name)] = tuple(resolved)
+    return paths
 
 
 def scenario_to_dict(scenario: Scenario, relative_to: Path) -> dict[str, Any]:

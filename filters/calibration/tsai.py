@@ -308,18 +308,7 @@ def calibrate_coplanar(
             else _robust_threshold(camera, world_xy[inliers], image[inliers])
         )
         new_inliers = errors <= threshold
-        n_out = int(np.sum(~new_inliers))
-        if n_out > max_outlier_fraction * len(world_xy):
-            raise CalibrationInputError(
-                f"{n_out} of {len(world_xy)} points have reprojection errors above {threshold:.3g} px, more than "
-                f"the {max_outlier_fraction:.0%} allowed as outliers: the points do not fit this camera model "
-                "(wrong image centre or pixel constants? try the full optimisation)"
-            )
-        if new_inliers.sum() < min_points:
-            raise CalibrationInputError(
-                f"outlier rejection (threshold {threshold:.3g} px) leaves {int(new_inliers.sum())} of "
-                f"{len(world_xy)} points, fewer than the {min_points} needed; the points do not fit one camera"
-            )
+        _check_inliers(new_inliers, threshold, max_outlier_fraction, min_points)
         if np.array_equal(new_inliers, inliers):
             break
         inliers = new_inliers
@@ -339,6 +328,22 @@ def calibrate_coplanar(
         full=full,
         outlier_threshold_px=threshold,
     )
+
+
+def _check_inliers(inliers: NDArray[np.bool_], threshold: float, max_outlier_fraction: float, min_points: int) -> None:
+    """Refuse an outlier rejection that drops too many points: the model itself does not fit."""
+    n, n_out = len(inliers), int(np.sum(~inliers))
+    if n_out > max_outlier_fraction * n:
+        raise CalibrationInputError(
+            f"{n_out} of {n} points have reprojection errors above {threshold:.3g} px, more than "
+            f"the {max_outlier_fraction:.0%} allowed as outliers: the points do not fit this camera model "
+            "(wrong image centre or pixel constants? try the full optimisation)"
+        )
+    if n - n_out < min_points:
+        raise CalibrationInputError(
+            f"outlier rejection (threshold {threshold:.3g} px) leaves {n - n_out} of "
+            f"{n} points, fewer than the {min_points} needed; the points do not fit one camera"
+        )
 
 
 def reprojection_errors(camera: TsaiCamera, world: ArrayLike, pixels: ArrayLike) -> NDArray[np.float64]:
