@@ -9,6 +9,12 @@ merges ``gym.make(id, **kwargs)`` into the spec's kwargs *shallowly*, so a user'
 ``config={...}`` would silently replace the variant's own config (``-LaserOnly-v0`` would get its
 cameras back). The env merges ``default_config()`` ← ``variant`` ← ``config`` instead.
 
+Every id also has a ``vector_entry_point``, the native vector env
+(:class:`coopmcl_env.envs.vector.CoopMCLVectorEnv`), which gets the same ``variant``:
+``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point", config=...)``. As
+Gymnasium does for any id with one, ``gym.make_vec`` without a ``vectorization_mode`` now picks
+it too; ``vectorization_mode="sync"`` or ``"async"`` still wrap N single envs.
+
 The time limit is part of the config (``time_limit``, seconds) and enforced by the env itself, so
 no ``max_episode_steps`` (a second, step-counted limit) is registered.
 """
@@ -21,6 +27,11 @@ import gymnasium as gym
 
 LOCALIZE = "coopmcl_env.envs.localize:LocalizeEnv"
 CALIBRATE = "coopmcl_env.envs.calibrate:CalibrateEnv"
+#: entry point → the vector entry point that builds N of that env (same variant handling).
+VECTOR_ENTRY_POINTS: dict[str, str] = {
+    LOCALIZE: "coopmcl_env.envs.vector:make_localize_vector_env",
+    CALIBRATE: "coopmcl_env.envs.vector:make_calibrate_vector_env",
+}
 
 #: id → (entry point, config). The paper's Section 4 experiments are the Localize variants.
 ENV_SPECS: dict[str, tuple[str, dict[str, Any]]] = {
@@ -47,7 +58,12 @@ def register_envs() -> None:
     for env_id, (entry_point, config) in ENV_SPECS.items():
         if env_id in gym.registry:
             continue
-        gym.register(id=env_id, entry_point=entry_point, kwargs={"variant": config})
+        gym.register(
+            id=env_id,
+            entry_point=entry_point,
+            vector_entry_point=VECTOR_ENTRY_POINTS[entry_point],
+            kwargs={"variant": config},
+        )
 
 
 def check_config(env_id: str, config: dict[str, Any] | None) -> dict[str, Any]:
