@@ -8,27 +8,88 @@ each with ``space()`` and ``command(action) -> (v, ω)``.
 
 An action outside the space, or a NaN, is a ``ValueError`` naming it — never a silent clip: a
 policy that emits garbage should fail loudly (SB3 clips its Box actions to the space itself).
+
+A type is a subclass of :class:`ActionType` with a ``name`` (the ``action.type`` that selects
+it) and its own ``default_config()``; defining the class registers it. An action drives the robot
+for one env step through :meth:`ActionType.ticks`: the (v, ω) of each world tick of the step. A
+command-level type holds one command for ``action_repeat`` ticks; a type whose action is a goal
+may steer on the robot's own estimate and scans tick by tick, and end the step when it is done.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import numbers
-from collections.abc import Mapping
-from typing import Any
+from abc import ABC, abstractmethod
+from collections.abc import Iterator, Mapping
+from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
 
 from coopmcl_env.world.robot import RobotConfig
+from filters.runtime import RobotRuntime
 
-ACTION_TYPES = ("discrete", "continuous")
 
+class ActionType(ABC):
+    """An action encoding, chosen by ``config["action"]["type"] == name``.
 
-class DiscreteAction:
-    """``Discrete(len(actions))``: action ``k`` drives ``actions[k]`` × (linear_speed, angular_speed)."""
+    A subclass sets :attr:`name`, declares its keys of the ``action`` config section in
+    :meth:`default_config` (a key two types share must have one default), and implements
+    :meth:`space` and :meth:`command`; a type whose action spans more than a held command
+    overrides :meth:`ticks`. Defining it registers it.
+    """
+
+    name: ClassVar[str] = ""
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if cls.name:
+            if cls.name in ACTION_TYPES:
+                raise ValueError(f"action type {cls.name!r} is already registered ({ACTION_TYPES[cls.name]})")
+            ACTION_TYPES[cls.name] = cls
+
+    @classmethod
+    def default_config(cls) -> dict[str, Any]:
+        """The type's own keys of the ``action`` section, with their defaults."""
+        return {"linear_speed": 0.3, "angular_speed": 0.8}
 
     def __init__(self, config: Mapping[str, Any], robot: RobotConfig) -> None:
+        self.config = config
+
+    @abstractmethod
+    def space(self) -> spaces.Space:
+        """The action space."""
+
+    @abstractmethod
+    def command(self, action: Any) -> tuple[float, float]:
+        """The (v, ω) the action starts with; a ``ValueError`` for an action outside the space."""
+
+    def ticks(self, action: Any, robot: RobotRuntime, repeat: int) -> Iterator[tuple[float, float]]:
+        """The (v, ω) of each world tick of one env step (default: the command, held ``repeat``
+        ticks). The action is checked now, before any tick: a refused action changes nothing."""
+        return itertools.repeat(self.command(action), repeat)
+
+
+#: name → class of every defined :class:`ActionType` (filled as the classes are defined).
+ACTION_TYPES: dict[str, type[ActionType]] = {}
+
+
+class DiscreteAction(ActionType):
+    """``Discrete(len(actions))``: action ``k`` drives ``actions[k]`` × (linear_speed, angular_speed)."""
+
+    name = "discrete"
+
+    @classmethod
+    def default_config(cls) -> dict[str, Any]:
+        return {
+            **super().default_config(),
+            "actions": [[1.0, 0.0], [1.0, 0.5], [1.0, -0.5], [0.0, 1.0], [0.0, -1.0]],
+        }
+
+    def __init__(self, config: Mapping[str, Any], robot: RobotConfig) -> None:
+        super().__init__(config, robot)
         table = np.asarray(config["actions"], dtype=np.float64)
         if table.ndim != 2 or table.shape[1] != 2 or table.shape[0] < 1 or not np.all(np.isfinite(table)):
             raise ValueError(
@@ -61,10 +122,13 @@ class DiscreteAction:
         return self.commands[int(value)]
 
 
-class ContinuousAction:
+class ContinuousAction(ActionType):
     """``Box(-1, 1, (2,), float32)``: (v, ω) = action × (linear_speed, angular_speed)."""
 
+    name = "continuous"
+
     def __init__(self, config: Mapping[str, Any], robot: RobotConfig) -> None:
+        super().__init__(config, robot)
         self.scale = np.array([config["linear_speed"], config["angular_speed"]], dtype=np.float64)
 
     def space(self) -> spaces.Box:
@@ -86,11 +150,22 @@ class ContinuousAction:
         return float(v), float(w)
 
 
-def make_action(config: Mapping[str, Any], robot: RobotConfig) -> DiscreteAction | ContinuousAction:
+def action_defaults() -> dict[str, Any]:
+    """The ``action`` section's defaults: the default type and every type's own keys."""
+    out: dict[str, Any] = {"type": DiscreteAction.name}
+    for cls in ACTION_TYPES.values():
+        for key, value in cls.default_config().items():
+            if key in out and out[key] != value:
+                raise ValueError(
+                    f"action key {key!r}: {cls.__name__} declares the default {value!r}, another type {out[key]!r}"
+                )
+            out[key] = value
+    return out
+
+
+def make_action(config: Mapping[str, Any], robot: RobotConfig) -> ActionType:
     """The action type named by ``config["type"]``."""
-    kind = config["type"]
-    if kind == "discrete":
-        return DiscreteAction(config, robot)
-    if kind == "continuous":
-        return ContinuousAction(config, robot)
-    raise ValueError(f"config key 'action.type' must be one of {ACTION_TYPES}, got {kind!r}")
+    cls = ACTION_TYPES.get(config["type"])
+    if cls is None:
+        raise ValueError(f"config key 'action.type' must be one of {sorted(ACTION_TYPES)}, got {config['type']!r}")
+    return cls(config, robot)

@@ -315,20 +315,20 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
-        v, w = self.action_type.command(action)
+        ticks = self.action_type.ticks(action, self.robot, self.config["action_repeat"])
         entropy_before = self.entropy
         self.collided = False
         self.robot.new_step()
         travelled = 0.0
-        for _ in range(self.config["action_repeat"]):
+        for v, w in ticks:
             result = self.world.step(v, w)
             self.collided |= bool(result.collided)
             travelled += result.travelled
             self.robot.receive(result.messages)
+            self.last_command = (v, w)
         self.time = self.world.time
         self.steps += 1
         self.collisions += int(self.collided)
-        self.last_command = (v, w)
         self.travelled = travelled
         self._refresh_belief()
         terminated = self._is_terminated()

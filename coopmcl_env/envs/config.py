@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from coopmcl_env.envs.actions import action_defaults
 from coopmcl_env.envs.observations import observation_defaults
 
 #: Keys whose value is a free-form dict checked elsewhere (``filter`` by ``MCLConfig.from_dict``),
@@ -60,12 +61,7 @@ def base_default_config() -> dict[str, Any]:
             "calibration_seed": 0,
             "cache_dir": None,
         },
-        "action": {
-            "type": "discrete",
-            "linear_speed": 0.3,
-            "angular_speed": 0.8,
-            "actions": [[1.0, 0.0], [1.0, 0.5], [1.0, -0.5], [0.0, 1.0], [0.0, -1.0]],
-        },
+        "action": action_defaults(),
         "observation": observation_defaults(),
         "reward": {"entropy": 1.0, "step_cost": 0.0, "collision": 1.0, "success": 0.0},
         "success": {"position_m": 0.5, "heading_deg": 30.0, "spread_m": 0.5},
