@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 from agents.base import CommandEncoder, Policy, register_policy, wrap
 from agents.belief_modes import Hypotheses, hypotheses
 from filters.geometry import compose, relative
-from filters.mcl.estimates import cluster_estimate
+from filters.mcl.estimates import cluster_estimate, weighted_mean
 from filters.mcl.laser_models import laser_model_from_config
 from filters.mcl.resampling import low_variance_sampler
 from filters.navigation.planner import CostGrid, ShortestPaths, propagate_any, thin_path
@@ -365,38 +365,6 @@ class _Predictor:
     def seen(self, xy: NDArray[np.float64]) -> dict[str, NDArray[np.bool_]]:
         flat = xy.reshape(-1, 2)
         return {cid: m.sees(flat).reshape(xy.shape[:-1]) for cid, m in self.cameras.items()}
-
-
-def _arc(poses: NDArray[np.float64], v: float, w: float, t: NDArray[np.float64]) -> NDArray[np.float64]:
-    """(T, M, 3) poses after driving (v, ω) for each time of ``t`` from each of ``poses`` (M, 3)."""
-    th0 = poses[None, :, 2]
-    tt = t[:, None]
-    if abs(w) < 1e-6:
-        dx, dy, dth = v * tt * np.cos(th0), v * tt * np.sin(th0), np.zeros_like(tt * th0)
-    else:
-        dth = w * tt + 0.0 * th0
-        dx = v / w * (np.sin(th0 + dth) - np.sin(th0))
-        dy = -v / w * (np.cos(th0 + dth) - np.cos(th0))
-    return np.stack([poses[None, :, 0] + dx, poses[None, :, 1] + dy, wrap(th0 + dth)], axis=-1)
-
-
-def _histogram_entropy(
-    poses: NDArray[np.float64], post: NDArray[np.float64], bin_xy: float, bin_theta: float
-) -> NDArray[np.float64]:
-    """Entropy (nats) of the weighted (x, y, θ) histogram of ``poses`` (M, 3), one weight row of
-    ``post`` (J, M) per scenario — the filter's entropy estimator, vectorised over the rows."""
-    n_theta = max(1, round(2 * math.pi / bin_theta))
-    ix = np.floor(poses[:, 0] / bin_xy).astype(np.int64)
-    iy = np.floor(poses[:, 1] / bin_xy).astype(np.int64)
-    it = np.floor((poses[:, 2] + math.pi) / (2 * math.pi) * n_theta).astype(np.int64) % n_theta
-    key = ((ix - ix.min()) * (iy.max() - iy.min() + 1) + (iy - iy.min())) * n_theta + it
-    _, inv = np.unique(key, return_inverse=True)
-    onehot = np.zeros((poses.shape[0], int(inv.max()) + 1))
-    onehot[np.arange(poses.shape[0]), inv] = 1.0
-    mass = post @ onehot
-    with np.errstate(divide="ignore", invalid="ignore"):
-        h = -np.sum(np.where(mass > 0, mass * np.log(mass), 0.0), axis=1)
-    return h + math.log(bin_xy * bin_xy * 2 * math.pi / n_theta)
 
 
 def _mode_entropy(poses: NDArray[np.float64], post: NDArray[np.float64]) -> tuple[float, float]:
@@ -902,14 +870,7 @@ class ZigZagPolicy(ScriptedPolicy):
                 robot_radius=self.radius,
                 known_view=self.known_view(state),
             )
-        w = state.weights / state.weights.sum()
-        mean = np.array(
-            [
-                w @ state.particles[:, 0],
-                w @ state.particles[:, 1],
-                math.atan2(w @ np.sin(state.particles[:, 2]), w @ np.cos(state.particles[:, 2])),
-            ]
-        )
+        mean = weighted_mean(state.particles, state.weights)
         detected = camera in state.frames_now and state.detections.get(camera) is not None
         return self.driver.command(mean, detected, blocked=self.overridden)
 
