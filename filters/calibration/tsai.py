@@ -685,14 +685,3 @@ def _format_rows(rows: tuple[int, ...], limit: int = 10) -> str:
     shown = ", ".join(str(r) for r in rows[:limit])
     return shown + (f", … ({len(rows)} in all)" if len(rows) > limit else "")
 
-
-__all__ = [
-    "MIN_POINTS_COPLANAR",
-    "MIN_POINTS_FULL",
-    "CalibrationInputError",
-    "CameraConstants",
-    "CameraConstantsLike",
-    "TsaiCalibration",
-    "calibrate_coplanar",
-    "reprojection_errors",
-]
