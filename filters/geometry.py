@@ -104,6 +104,14 @@ def relative(pose_from: ArrayLike, pose_to: ArrayLike) -> NDArray[np.float64]:
     return out
 
 
+def pose_errors(poses: ArrayLike, reference: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(N, 3) poses against (N, 3) reference poses: per pose the position error (m) and the
+    absolute wrapped heading error (rad), the two numbers a localization run is scored by."""
+    p = np.asarray(poses, dtype=np.float64)
+    r = np.asarray(reference, dtype=np.float64)
+    return np.hypot(*(p[:, :2] - r[:, :2]).T), np.abs(wrap_angle(p[:, 2] - r[:, 2]))
+
+
 def _compose_one(p: NDArray[np.float64], d: NDArray[np.float64]) -> NDArray[np.float64]:
     """:func:`compose` of two single poses (finite heading) in Python floats: the same
     operations in the same order, and math.cos / sin are numpy's (libm), so bit-identical

@@ -85,7 +85,7 @@ def test_position_tracking_along_a_b_c_keeps_the_mean_error_under_10_cm():
     route = np.array([places[p][:2] for p in world.scenario.paths["paper"]])
     trace = drive_and_localize(world, mcl, PurePursuit(route, speed=0.3).command, 65.0, messages)
     assert np.hypot(*(trace.truth[-1, :2] - places["C"][:2])) < 0.5  # it did drive A → B → C
-    error, heading = trace.mean_xy_error, trace.mean_theta_error
+    error, heading = trace.mean_errors
     print(
         f"tracking A→B→C: position error mean {error.mean():.4f} m, max {error.max():.4f} m; "
         f"heading error mean {heading.mean():.4f} rad, max {heading.max():.4f} rad"

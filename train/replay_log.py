@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from filters.geometry import wrap_angle
+from filters.geometry import pose_errors, wrap_angle
 from filters.logs.carmen import USABLE_RANGE, CarmenLogError, CarmenReader, ScanStep, scan_steps
 from filters.maps import MapFileError, OccupancyGrid, load_map
 from filters.mcl import CoopMCL, MCLConfig
@@ -174,8 +174,7 @@ def track(grid: OccupancyGrid, steps: Sequence[ScanStep], config: MCLConfig, rng
         seconds[k] = time.perf_counter() - started
         estimates[k] = mcl.estimate("cluster").mean
     truth = np.array([s.corrected_pose for s in steps])
-    position = np.hypot(*(estimates[:, :2] - truth[:, :2]).T)
-    heading = np.abs(wrap_angle(estimates[:, 2] - truth[:, 2]))
+    position, heading = pose_errors(estimates, truth)
     stamps = np.array([s.scan.stamp for s in steps])
     return {
         "scans": len(steps),

@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from coopmcl_env.world.simulator import World, WorldConfig
-from filters.geometry import wrap_angle
+from filters.geometry import pose_errors
 from filters.maps import OccupancyGrid
 from filters.mcl.filter import UpdateResult
 from filters.messages import LaserScan
@@ -180,8 +180,7 @@ class LookAround:
 # ---------------------------------------------------------------------- driving and scoring
 @dataclass
 class LocalizationTrace:
-    """Per laser scan: time (s), true pose, the filter's cluster estimate and weighted mean,
-    and the error of the cluster estimate (position m, |heading| rad)."""
+    """Per laser scan: time (s), true pose, the filter's cluster estimate and weighted mean."""
 
     times: NDArray[np.float64]
     truth: NDArray[np.float64]
@@ -190,23 +189,19 @@ class LocalizationTrace:
     collisions: int
 
     @property
-    def xy_error(self) -> NDArray[np.float64]:
-        return np.hypot(*(self.cluster[:, :2] - self.truth[:, :2]).T)
+    def errors(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Per scan, the cluster estimate's (position error m, |heading error| rad)."""
+        return pose_errors(self.cluster, self.truth)
 
     @property
-    def theta_error(self) -> NDArray[np.float64]:
-        return np.abs(wrap_angle(self.cluster[:, 2] - self.truth[:, 2]))
-
-    @property
-    def mean_xy_error(self) -> NDArray[np.float64]:
-        return np.hypot(*(self.mean[:, :2] - self.truth[:, :2]).T)
-
-    @property
-    def mean_theta_error(self) -> NDArray[np.float64]:
-        return np.abs(wrap_angle(self.mean[:, 2] - self.truth[:, 2]))
+    def mean_errors(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Per scan, the weighted mean's (position error m, |heading error| rad)."""
+        return pose_errors(self.mean, self.truth)
 
     def within(self, xy: float = SUCCESS_XY, theta: float = SUCCESS_THETA) -> NDArray[np.bool_]:
-        return (self.xy_error < xy) & (self.theta_error < theta)
+        """Per scan, whether the cluster estimate is within ``xy`` m and ``theta`` rad of the truth."""
+        position, heading = self.errors
+        return (position < xy) & (heading < theta)
 
 
 def drive_and_localize(
