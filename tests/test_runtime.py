@@ -52,7 +52,7 @@ def test_an_observation_type_is_one_class():
 
 
 def test_an_observation_type_name_is_registered_once():
-    with pytest.raises(ValueError, match="already registered"):
+    with pytest.raises(ValueError, match="already taken"):
         type("Again", (HeadingOnly,), {"name": "test-heading-only"})
 
 

@@ -23,16 +23,20 @@ import math
 import numbers
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Mapping
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
 from coopmcl_env.world.robot import RobotConfig
+from filters.registry import Registered, Registry
 from filters.runtime import RobotRuntime
 
+#: name → class of every defined :class:`ActionType` (filled as the classes are defined).
+ACTION_TYPES = Registry("action type")
 
-class ActionType(ABC):
+
+class ActionType(Registered, ABC):
     """An action encoding, chosen by ``config["action"]["type"] == name``.
 
     A subclass sets :attr:`name`, declares its keys of the ``action`` config section in
@@ -41,14 +45,7 @@ class ActionType(ABC):
     overrides :meth:`ticks`. Defining it registers it.
     """
 
-    name: ClassVar[str] = ""
-
-    def __init_subclass__(cls, **kwargs: Any) -> None:
-        super().__init_subclass__(**kwargs)
-        if cls.name:
-            if cls.name in ACTION_TYPES:
-                raise ValueError(f"action type {cls.name!r} is already registered ({ACTION_TYPES[cls.name]})")
-            ACTION_TYPES[cls.name] = cls
+    registry = ACTION_TYPES
 
     @classmethod
     def default_config(cls) -> dict[str, Any]:
@@ -70,10 +67,6 @@ class ActionType(ABC):
         """The (v, ω) of each world tick of one env step (default: the command, held ``repeat``
         ticks). The action is checked now, before any tick: a refused action changes nothing."""
         return itertools.repeat(self.command(action), repeat)
-
-
-#: name → class of every defined :class:`ActionType` (filled as the classes are defined).
-ACTION_TYPES: dict[str, type[ActionType]] = {}
 
 
 class DiscreteAction(ActionType):
@@ -152,20 +145,9 @@ class ContinuousAction(ActionType):
 
 def action_defaults() -> dict[str, Any]:
     """The ``action`` section's defaults: the default type and every type's own keys."""
-    out: dict[str, Any] = {"type": DiscreteAction.name}
-    for cls in ACTION_TYPES.values():
-        for key, value in cls.default_config().items():
-            if key in out and out[key] != value:
-                raise ValueError(
-                    f"action key {key!r}: {cls.__name__} declares the default {value!r}, another type {out[key]!r}"
-                )
-            out[key] = value
-    return out
+    return ACTION_TYPES.section_defaults(DiscreteAction.name)
 
 
 def make_action(config: Mapping[str, Any], robot: RobotConfig) -> ActionType:
     """The action type named by ``config["type"]``."""
-    cls = ACTION_TYPES.get(config["type"])
-    if cls is None:
-        raise ValueError(f"config key 'action.type' must be one of {sorted(ACTION_TYPES)}, got {config['type']!r}")
-    return cls(config, robot)
+    return ACTION_TYPES.lookup(config["type"], "config key 'action.type'")(config, robot)

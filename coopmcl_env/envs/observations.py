@@ -47,7 +47,7 @@ import threading
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
@@ -57,6 +57,7 @@ from filters.maps import OccupancyGrid
 from filters.mcl.camera_interface import CameraModel
 from filters.mcl.estimates import belief_raster, belief_raster_uint8
 from filters.messages import LaserScan
+from filters.registry import Registered, Registry
 
 #: The summary vector, index by index: (name, low, high).
 SUMMARY_FIELDS: tuple[tuple[str, float, float], ...] = (
@@ -253,7 +254,11 @@ class _Features:
         return np.clip(b.task, 0.0, 1.0).astype(np.float32)
 
 
-class ObservationType(ABC):
+#: name → class of every defined :class:`ObservationType` (filled as the classes are defined).
+OBSERVATION_TYPES = Registry("observation type")
+
+
+class ObservationType(Registered, ABC):
     """An observation encoding, chosen by ``config["observation"]["type"] == name``.
 
     A subclass sets :attr:`name`, declares its config keys in :meth:`default_config` (merged into
@@ -261,14 +266,7 @@ class ObservationType(ABC):
     implements :meth:`space` and :meth:`observe`. Defining it registers it.
     """
 
-    name: ClassVar[str] = ""
-
-    def __init_subclass__(cls, **kwargs: Any) -> None:
-        super().__init_subclass__(**kwargs)
-        if cls.name:
-            if cls.name in OBSERVATION_TYPES:
-                raise ValueError(f"observation type {cls.name!r} is already registered ({OBSERVATION_TYPES[cls.name]})")
-            OBSERVATION_TYPES[cls.name] = cls
+    registry = OBSERVATION_TYPES
 
     @classmethod
     def default_config(cls) -> dict[str, Any]:
@@ -287,8 +285,6 @@ class ObservationType(ABC):
         """The observation of ``belief``, an element of :meth:`space`."""
 
 
-#: name → class of every defined :class:`ObservationType` (filled as the classes are defined).
-OBSERVATION_TYPES: dict[str, type[ObservationType]] = {}
 
 
 class BeliefObservation(ObservationType):
@@ -372,23 +368,9 @@ class VectorObservation(ObservationType):
 
 def observation_defaults() -> dict[str, Any]:
     """The ``observation`` section's defaults: the default type and every type's own keys."""
-    out: dict[str, Any] = {"type": BeliefObservation.name}
-    for cls in OBSERVATION_TYPES.values():
-        for key, value in cls.default_config().items():
-            if key in out and out[key] != value:
-                raise ValueError(
-                    f"observation key {key!r}: {cls.__name__} declares the default {value!r}, another type {out[key]!r}"
-                )
-            out[key] = value
-    return out
+    return OBSERVATION_TYPES.section_defaults(BeliefObservation.name)
 
 
 def make_observation(context: ObservationContext, config: Mapping[str, Any]) -> ObservationType:
     """The observation type named by ``config["type"]``."""
-    try:
-        cls = OBSERVATION_TYPES[config["type"]]
-    except KeyError:
-        raise ValueError(
-            f"config key 'observation.type' must be one of {sorted(OBSERVATION_TYPES)}, got {config['type']!r}"
-        ) from None
-    return cls(context, config)
+    return OBSERVATION_TYPES.lookup(config["type"], "config key 'observation.type'")(context, config)

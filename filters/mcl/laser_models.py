@@ -29,6 +29,7 @@ from filters.maps import OccupancyGrid
 from filters.mcl.beam_model import BeamModelParams, ExpectedRanges, beam_log_likelihoods
 from filters.mcl.likelihood_field import LikelihoodField, likelihood_field_range_finder_model
 from filters.raycast import RangeTable
+from filters.registry import Registered, Registry
 
 if TYPE_CHECKING:
     from filters.mcl.config import MCLConfig
@@ -46,10 +47,11 @@ class LaserBackend(enum.Enum):
     """The distance from each cell to the nearest obstacle surface (``grid.surface_distance``)."""
 
 
-_REGISTRY: dict[str, type[LaserModel]] = {}
+#: name → class of every defined :class:`LaserModel` (filled as the classes are defined).
+LASER_MODELS = Registry("laser model")
 
 
-class LaserModel(ABC):
+class LaserModel(Registered, ABC):
     """log p(scan | pose) for many poses at once, from the filter's config and map.
 
     Subclasses set ``name`` (registers the class under it) and ``backend``, and implement
@@ -57,23 +59,8 @@ class LaserModel(ABC):
     supplies to models whose ``backend`` is :attr:`LaserBackend.RANGE_TABLE` (others ignore it).
     """
 
-    name: ClassVar[str]
+    registry = LASER_MODELS
     backend: ClassVar[LaserBackend] = LaserBackend.NONE
-
-    def __init_subclass__(cls, **kwargs: object) -> None:
-        super().__init_subclass__(**kwargs)
-        name = cls.__dict__.get("name")
-        if name is None:
-            return  # an intermediate class: not selectable by itself
-        if not isinstance(name, str) or not name:
-            raise ValueError(f"{cls.__qualname__}.name must be a non-empty string, got {name!r}")
-        known = _REGISTRY.get(name)
-        if known is not None and (known.__module__, known.__qualname__) != (cls.__module__, cls.__qualname__):
-            raise ValueError(
-                f"laser model name {name!r} of {cls.__module__}.{cls.__qualname__} is already taken by "
-                f"{known.__module__}.{known.__qualname__}"
-            )
-        _REGISTRY[name] = cls
 
     def __init__(
         self, config: MCLConfig, grid: OccupancyGrid, expected_ranges: ExpectedRanges | None = None
@@ -166,16 +153,13 @@ class LikelihoodFieldModel(LaserModel):
 
 def laser_model_names() -> tuple[str, ...]:
     """The registered laser models' names, sorted."""
-    return tuple(sorted(_REGISTRY))
+    return tuple(sorted(LASER_MODELS))
 
 
 def laser_model_class(name: str) -> type[LaserModel]:
     """The laser model class registered as ``name``; ``ValueError`` listing the registered names
     otherwise."""
-    cls = _REGISTRY.get(name) if isinstance(name, str) else None
-    if cls is None:
-        raise ValueError(f"MCLConfig.laser_model must be one of {laser_model_names()}, got {name!r}")
-    return cls
+    return LASER_MODELS.lookup(name, "MCLConfig.laser_model")
 
 
 def laser_model_from_config(
