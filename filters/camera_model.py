@@ -21,10 +21,15 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from filters.validation import check_positive, check_real
+from filters.validation import finite, positive, real, validated
 
 
 @dataclass(frozen=True)
+@validated(
+    positive("f", "sx", "ncx", "nfx", "dx", "dy"),
+    finite("kappa1", "cx", "cy"),
+    real("width", "height", expected="a positive integer", ok=lambda v: v > 0 and v == int(v)),
+)
 class TsaiIntrinsics:
     """Camera constants (``ncx, nfx, dx, dy``, image size) and intrinsic parameters
     (``f, kappa1, cx, cy, sx``)."""
@@ -40,14 +45,6 @@ class TsaiIntrinsics:
     dy: float = 0.01
     width: int = 320
     height: int = 240
-
-    def __post_init__(self) -> None:
-        check_positive(self, ("f", "sx", "ncx", "nfx", "dx", "dy"))
-        for name in ("kappa1", "cx", "cy"):
-            check_real("TsaiIntrinsics", name, getattr(self, name), "a finite number", lambda v: True)
-        for name in ("width", "height"):
-            value = getattr(self, name)
-            check_real("TsaiIntrinsics", name, value, "a positive integer", lambda v: v > 0 and v == int(v))
 
     @property
     def dpx(self) -> float:

@@ -182,7 +182,7 @@ def test_every_invalid_setting_is_refused_by_name(field, value):
 
 
 def test_failure_weights_must_leave_a_hit_weight():
-    with pytest.raises(ValueError, match=r"laser\.p_short \+ laser\.p_max \+ laser\.p_rand must be <= 1"):
+    with pytest.raises(ValueError, match=r"laser: need p_short \+ p_max \+ p_rand <= 1 .*got p_short=0\.5, p_max="):
         LaserConfig(p_short=0.5, p_max=0.3, p_rand=0.3)
     assert LaserConfig(p_short=0.5, p_max=0.25, p_rand=0.25).p_hit == 0.0
 

@@ -113,7 +113,7 @@ def test_invalid_config_names_the_setting(field: str, bad: object) -> None:
 
 
 def test_default_speed_above_limit_is_refused() -> None:
-    with pytest.raises(ValueError, match=r"robot\.default_speed"):
+    with pytest.raises(ValueError, match=r"robot: need default_speed <= max_linear_speed, got default_speed=0\.8"):
         RobotConfig(default_speed=0.8, max_linear_speed=0.75)
 
 

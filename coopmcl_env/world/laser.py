@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from numbers import Integral, Real
+from numbers import Real
 
 import numba
 import numpy as np
@@ -31,7 +31,7 @@ from filters.geometry import all_finite
 from filters.maps import OccupancyGrid
 from filters.messages import LaserScan
 from filters.raycast import cast_ray_one
-from filters.validation import check_real
+from filters.validation import finite, integer_at_least, positive, probability, real, together, validated
 
 __all__ = ["LaserConfig", "LaserSimulator"]
 
@@ -42,6 +42,22 @@ _EMPTY_R.flags.writeable = False
 
 
 @dataclass(frozen=True)
+@validated(
+    integer_at_least("n_beams", minimum=2),
+    real("fov", expected="a number in (0, 2π]", ok=lambda v: 0.0 < v <= 2.0 * math.pi),
+    positive("max_range", expected="a positive number (m)"),
+    real("sigma_hit", expected="a number >= 0 (m)", ok=lambda v: v >= 0.0),
+    positive("lambda_short", expected="a positive rate (1/m)"),
+    positive("rate_hz", expected="a positive rate (Hz)"),
+    finite("mount_x", expected="a finite offset (m)"),
+    probability("p_short", "p_max", "p_rand"),
+    together(
+        "p_short", "p_max", "p_rand",
+        expected="p_short + p_max + p_rand <= 1 (the rest is the hit weight)",
+        ok=lambda laser: laser.p_short + laser.p_max + laser.p_rand <= 1.0,
+    ),
+    owner="laser",
+)
 class LaserConfig:
     """Settings of the simulated laser (SI units). Validated on construction; nothing is clamped.
 
@@ -58,24 +74,6 @@ class LaserConfig:
     p_rand: float = 0.01
     rate_hz: float = 10.0
     mount_x: float = 0.0
-
-    def __post_init__(self) -> None:
-        if isinstance(self.n_beams, bool) or not isinstance(self.n_beams, Integral) or self.n_beams < 2:
-            raise ValueError(f"laser.n_beams must be an integer >= 2, got {self.n_beams!r}")
-        check_real("laser", "fov", self.fov, "a number in (0, 2π]", lambda v: 0.0 < v <= 2.0 * math.pi)
-        check_real("laser", "max_range", self.max_range, "a positive number (m)", lambda v: v > 0.0)
-        check_real("laser", "sigma_hit", self.sigma_hit, "a number >= 0 (m)", lambda v: v >= 0.0)
-        check_real("laser", "lambda_short", self.lambda_short, "a positive rate (1/m)", lambda v: v > 0.0)
-        check_real("laser", "rate_hz", self.rate_hz, "a positive rate (Hz)", lambda v: v > 0.0)
-        check_real("laser", "mount_x", self.mount_x, "a finite offset (m)", lambda v: True)
-        for name in ("p_short", "p_max", "p_rand"):
-            check_real("laser", name, getattr(self, name), "a probability in [0, 1]", lambda v: 0.0 <= v <= 1.0)
-        total = self.p_short + self.p_max + self.p_rand
-        if total > 1.0:
-            raise ValueError(
-                f"laser.p_short + laser.p_max + laser.p_rand must be <= 1 (the rest is the hit "
-                f"weight), got {self.p_short} + {self.p_max} + {self.p_rand} = {total}"
-            )
 
     @property
     def p_hit(self) -> float:

@@ -29,12 +29,21 @@ from numpy.typing import ArrayLike, NDArray
 
 from filters.geometry import all_finite, wrap_angle_compiled
 from filters.maps import OccupancyGrid
-from filters.validation import check_positive
+from filters.validation import positive, together, validated
 
 __all__ = ["DiffDriveRobot", "RobotConfig", "StepResult"]
 
 
 @dataclass(frozen=True)
+@validated(
+    positive("radius", "default_speed", "max_linear_speed", "max_angular_speed", "dt"),
+    together(
+        "default_speed", "max_linear_speed",
+        expected="default_speed <= max_linear_speed",
+        ok=lambda robot: robot.default_speed <= robot.max_linear_speed,
+    ),
+    owner="robot",
+)
 class RobotConfig:
     """Geometry and limits of a Pioneer 3-DX-like base.
 
@@ -48,14 +57,6 @@ class RobotConfig:
     max_linear_speed: float = 0.75
     max_angular_speed: float = 1.75
     dt: float = 0.1
-
-    def __post_init__(self) -> None:
-        check_positive(self, ("radius", "default_speed", "max_linear_speed", "max_angular_speed", "dt"), "robot")
-        if self.default_speed > self.max_linear_speed:
-            raise ValueError(
-                f"robot.default_speed must be <= robot.max_linear_speed ({self.max_linear_speed}), "
-                f"got {self.default_speed}"
-            )
 
     def check_command(self, v: float, w: float) -> None:
         """Raise ``ValueError`` naming the offending command if ``(v, w)`` is not allowed."""

@@ -65,6 +65,7 @@ from filters.calibration.self_calibration import PairCollector
 from filters.maps import OccupancyGrid
 from filters.navigation.planner import CostGrid, ShortestPaths, plan_route, thin_path
 from filters.navigation.pursuit import PurePursuit
+from filters.validation import plain, together, validated
 
 _SAMPLE_STEP = 0.05  # m, along a leg's line when clipping it to free space and the view
 _STALL_TICKS = 50  # approach: commands without 3 cm of progress: the robot is stuck, re-plan
@@ -85,6 +86,19 @@ _TRUST_RADIUS = 1.0  # m from a detection within which the homography's view is 
 
 
 @dataclass
+@validated(
+    plain(
+        "spacing", "min_leg_length", "clearance", "exit_distance", "speed", "max_angular_speed", "turn_rate",
+        "lookahead", "cell", "search_radius", "lost_distance",
+        expected="> 0",
+        ok=lambda v: math.isfinite(v) and v > 0,
+    ),
+    together(
+        "confirm_detections", "confirm_window",
+        expected="1 <= confirm_detections <= confirm_window",
+        ok=lambda config: 1 <= int(config.confirm_detections) <= int(config.confirm_window),
+    ),
+)
 class ZigZagConfig:
     """Geometry and speeds of the sweep (metres, m/s, rad/s; see the module docstring)."""
 
@@ -101,29 +115,6 @@ class ZigZagConfig:
     confirm_detections: int = 3
     confirm_window: int = 10
     lost_distance: float = 8.0
-
-    def __post_init__(self) -> None:
-        for name in (
-            "spacing",
-            "min_leg_length",
-            "clearance",
-            "exit_distance",
-            "speed",
-            "max_angular_speed",
-            "turn_rate",
-            "lookahead",
-            "cell",
-            "search_radius",
-            "lost_distance",
-        ):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"zig-zag: {name} must be > 0, got {value!r}")
-        if not 1 <= int(self.confirm_detections) <= int(self.confirm_window):
-            raise ValueError(
-                "zig-zag: need 1 <= confirm_detections <= confirm_window, got "
-                f"{self.confirm_detections!r}, {self.confirm_window!r}"
-            )
 
 
 @dataclass

@@ -43,12 +43,20 @@ import numpy as np
 from numpy.typing import NDArray
 
 from filters.perception.marker import MarkerDetection, check_image
-from filters.validation import check_positive
+from filters.validation import not_below, one_of, plain, positive, together, validated
 
 LIGHTING_MODES = ("plane", "global", "none")
 
 
 @dataclass(frozen=True)
+@validated(
+    positive("body_radius", "body_height", "marker_radius", "max_chroma", "max_value"),
+    together(
+        "marker_radius", "body_radius",
+        expected="marker_radius <= body_radius",
+        ok=lambda shape: shape.marker_radius <= shape.body_radius,
+    ),
+)
 class RobotShape:
     """The robot as its team knows it: an upright cylinder (dimensions in m) with a flat, round
     marker centred on its top, painted dark grey. Used to predict its silhouette around the marker
@@ -63,13 +71,17 @@ class RobotShape:
     max_chroma: float = 15.0
     max_value: float = 125.0
 
-    def __post_init__(self) -> None:
-        check_positive(self, ("body_radius", "body_height", "marker_radius", "max_chroma", "max_value"))
-        if self.marker_radius > self.body_radius:
-            raise ValueError("robot shape: marker_radius must not exceed body_radius")
-
 
 @dataclass(frozen=True)
+@validated(
+    one_of("method", choices=("MOG2", "KNN")),
+    one_of("lighting", choices=LIGHTING_MODES),
+    not_below("history", minimum=1),
+    plain("var_threshold", expected="> 0", ok=lambda v: v > 0),
+    plain("learning_rate_after", expected="in [0, 1]", ok=lambda v: 0.0 <= v <= 1.0),
+    not_below("min_blob_area_px", "open_kernel_px", "close_kernel_px", "silhouette_margin_px", minimum=0),
+    plain("silhouette_scale", expected=">= 1", ok=lambda v: v >= 1.0),
+)
 class BackgroundConfig:
     """``method`` MOG2 or KNN; ``history`` frames averaged while learning; ``var_threshold`` the
     MOG2 squared-Mahalanobis threshold; ``lighting`` how the gain is compensated
@@ -89,23 +101,6 @@ class BackgroundConfig:
     silhouette_margin_px: int = 2
     silhouette_scale: float = 1.12
     robot: RobotShape = field(default_factory=RobotShape)
-
-    def __post_init__(self) -> None:
-        if self.method not in ("MOG2", "KNN"):
-            raise ValueError(f"background: method must be 'MOG2' or 'KNN', got {self.method!r}")
-        if self.lighting not in LIGHTING_MODES:
-            raise ValueError(f"background: lighting must be one of {LIGHTING_MODES}, got {self.lighting!r}")
-        if self.history < 1:
-            raise ValueError(f"background: history must be >= 1, got {self.history}")
-        if not self.var_threshold > 0:
-            raise ValueError(f"background: var_threshold must be > 0, got {self.var_threshold}")
-        if not 0.0 <= self.learning_rate_after <= 1.0:
-            raise ValueError(f"background: learning_rate_after must be in [0, 1], got {self.learning_rate_after}")
-        for name in ("min_blob_area_px", "open_kernel_px", "close_kernel_px", "silhouette_margin_px"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"background: {name} must be >= 0, got {getattr(self, name)}")
-        if not self.silhouette_scale >= 1.0:
-            raise ValueError(f"background: silhouette_scale must be >= 1, got {self.silhouette_scale}")
 
 
 class BackgroundModel:

@@ -28,8 +28,26 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from filters.validation import not_below, plain, together, validated
+
 
 @dataclass(frozen=True)
+@validated(
+    plain("hue_center", expected="in [0, 180)", ok=lambda v: 0.0 <= v < 180.0),
+    plain("hue_tolerance", expected="in (0, 90)", ok=lambda v: 0.0 < v < 90.0),
+    plain("min_saturation", "min_value", expected="in [0, 255]", ok=lambda v: 0 <= v <= 255),
+    together(
+        "min_area_px", "max_area_px",
+        expected="1 <= min_area_px <= max_area_px",
+        ok=lambda config: 1 <= config.min_area_px <= config.max_area_px,
+    ),
+    together(
+        "min_ellipse_fill", "max_ellipse_fill",
+        expected="0 < min_ellipse_fill <= 1 <= max_ellipse_fill",
+        ok=lambda config: 0.0 < config.min_ellipse_fill <= 1.0 <= config.max_ellipse_fill,
+    ),
+    not_below("max_axis_ratio", minimum=1.0),
+)
 class MarkerDetectorConfig:
     """Colour thresholds (OpenCV HSV: hue 0..179, saturation and value 0..255) and blob checks.
 
@@ -47,26 +65,6 @@ class MarkerDetectorConfig:
     min_ellipse_fill: float = 0.6
     max_ellipse_fill: float = 1.4
     max_axis_ratio: float = 8.0
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.hue_center < 180.0:
-            raise ValueError(f"marker detector: hue_center must be in [0, 180), got {self.hue_center}")
-        if not 0.0 < self.hue_tolerance < 90.0:
-            raise ValueError(f"marker detector: hue_tolerance must be in (0, 90), got {self.hue_tolerance}")
-        for name in ("min_saturation", "min_value"):
-            if not 0 <= getattr(self, name) <= 255:
-                raise ValueError(f"marker detector: {name} must be in [0, 255], got {getattr(self, name)}")
-        if not 1 <= self.min_area_px <= self.max_area_px:
-            raise ValueError(
-                f"marker detector: need 1 <= min_area_px <= max_area_px, got {self.min_area_px}, {self.max_area_px}"
-            )
-        if not 0.0 < self.min_ellipse_fill <= 1.0 <= self.max_ellipse_fill:
-            raise ValueError(
-                "marker detector: need 0 < min_ellipse_fill <= 1 <= max_ellipse_fill, got "
-                f"{self.min_ellipse_fill}, {self.max_ellipse_fill}"
-            )
-        if self.max_axis_ratio < 1.0:
-            raise ValueError(f"marker detector: max_axis_ratio must be >= 1, got {self.max_axis_ratio}")
 
 
 @dataclass(frozen=True)
