@@ -3,28 +3,31 @@
 wrong config says what to fix instead of failing later inside a kernel.
 
 A settings class states its rules once, above its fields, with :func:`validated` placed *under*
-``@dataclass`` (so that the generated ``__init__`` calls the ``__post_init__`` it installs)::
+``@dataclass`` (so that the ``__init__`` the dataclass generates calls the ``__post_init__`` that
+:func:`validated` installs)::
 
     @dataclass(frozen=True)
     @validated(
-        integer_at_least("n_beams", 2),
+        integer_at_least("n_beams", minimum=2),
         positive("max_range", "rate_hz"),
         probability("p_short", "p_rand"),
         together("p_short", "p_rand", expected="p_short + p_rand <= 1",
-                 ok=lambda c: c.p_short + c.p_rand <= 1.0),
+                 ok=lambda laser: laser.p_short + laser.p_rand <= 1.0),
         owner="laser",
     )
-    class LaserConfig:
+    class SensorConfig:
         n_beams: int = 181
         ...
 
 The rules run in the order given, each over its fields in the order named; the first refused
 value raises. A field rule's message reads ``laser.n_beams must be an integer >= 2, got 1``; a
-:func:`together` rule's ``laser: need p_short + p_rand <= 1, got p_short=0.6, p_rand=0.5``.
+cross-field rule's (:func:`together`, :func:`at_most`) ``laser: need p_short + p_rand <= 1, got
+p_short=0.6, p_rand=0.5``.
 
 :func:`real` and the rules built on it (:func:`positive`, :func:`finite`, :func:`probability`)
 and :func:`integer_at_least` refuse bools and anything but finite real numbers before their test;
-:func:`plain`, :func:`not_below` and :func:`one_of` test the raw value as it comes.
+:func:`plain`, :func:`not_below` and :func:`one_of` test the value as it comes. :func:`check_real`
+and :func:`check_positive` are the same tests for a ``__post_init__`` written by hand.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from typing import Any, TypeGuard, TypeVar
 
 __all__ = [
     "Rule",
+    "at_most",
     "check_positive",
     "check_real",
     "finite",
@@ -145,6 +149,11 @@ def one_of(*names: str, choices: tuple[object, ...]) -> Rule:
 def together(*names: str, expected: str, ok: Callable[[Any], bool]) -> Rule:
     """A rule across fields: ``ok(settings)`` holds; the message shows the fields ``names``."""
     return Rule(names, expected, ok, across=True)
+
+
+def at_most(name: str, limit: str) -> Rule:
+    """A rule across fields: field ``name`` is not above field ``limit``."""
+    return together(name, limit, expected=f"{name} <= {limit}", ok=lambda s: getattr(s, name) <= getattr(s, limit))
 
 
 def validated(*rules: Rule, owner: str | None = None) -> Callable[[SettingsClass], SettingsClass]:

@@ -29,7 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from filters.geometry import all_finite, wrap_angle_compiled
 from filters.maps import OccupancyGrid
-from filters.validation import positive, together, validated
+from filters.validation import at_most, positive, validated
 
 __all__ = ["DiffDriveRobot", "RobotConfig", "StepResult"]
 
@@ -37,11 +37,7 @@ __all__ = ["DiffDriveRobot", "RobotConfig", "StepResult"]
 @dataclass(frozen=True)
 @validated(
     positive("radius", "default_speed", "max_linear_speed", "max_angular_speed", "dt"),
-    together(
-        "default_speed", "max_linear_speed",
-        expected="default_speed <= max_linear_speed",
-        ok=lambda robot: robot.default_speed <= robot.max_linear_speed,
-    ),
+    at_most("default_speed", "max_linear_speed"),
     owner="robot",
 )
 class RobotConfig:

@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from filters.perception.marker import MarkerDetection, check_image
-from filters.validation import not_below, one_of, plain, positive, together, validated
+from filters.validation import at_most, not_below, one_of, plain, positive, validated
 
 LIGHTING_MODES = ("plane", "global", "none")
 
@@ -51,11 +51,7 @@ LIGHTING_MODES = ("plane", "global", "none")
 @dataclass(frozen=True)
 @validated(
     positive("body_radius", "body_height", "marker_radius", "max_chroma", "max_value"),
-    together(
-        "marker_radius", "body_radius",
-        expected="marker_radius <= body_radius",
-        ok=lambda shape: shape.marker_radius <= shape.body_radius,
-    ),
+    at_most("marker_radius", "body_radius"),
 )
 class RobotShape:
     """The robot as its team knows it: an upright cylinder (dimensions in m) with a flat, round
