@@ -592,9 +592,8 @@ class EntropyGreedy(BeliefNavigator):
 class LookAheadPlanner(BeliefNavigator):
     """Target-point planning on the belief's hypotheses (Fox, Burgard and Thrun 1998's
     target points, with the paper's cameras as the strongest evidence) — the baseline the learned
-    policies are measured against. (On the office the path follower, which drives the paper's
-    A → B → C through both camera views, is level with it seed by seed and ahead in the restricted
-    mean time to localize: README, "Learned policies".)
+    policies are measured against, with the path follower (how the two compare:
+    ``docs/agents.md``).
 
     Every ``replan_s`` (or when the believed pose jumps, the robot stalls or the target is
     reached):

@@ -8,10 +8,9 @@ Defaults follow the paper where it says something (400 particles), otherwise ROS
 where they are sound (α = 0.2, σ_hit = 0.2 m, λ_short = 0.1 /m, KLD ε = 0.05, δ = 0.01, bins
 0.5 m × 0.5 m × 10°, α_slow = 0.001), and a normalised beam mixture otherwise (amcl's default
 weights sum to 1.1; ours must sum to 1). Recovery is tuned on the office's kidnapping test
-(tests/test_mcl_behaviour.py, 20 seeds): α_fast = 0.2 (amcl 0.1), the scan proposal with its
-search, at most 10 % injected per resampling and the foreground filter re-localize 20 of 20
-within 30 s (20 of 20 also on 20 other seeds within 45 s, 18 within 30 s), against 16 of 20
-(12 of 20 on the other seeds) with uniform injection of up to 30 % and every beam weighed.
+(tests/test_mcl_behaviour.py): α_fast = 0.2 (amcl 0.1), the scan proposal with its search, a cap
+on the share injected per resampling and the foreground filter re-localize where uniform
+injection and every beam weighed did not (the figures: ``docs/robot.md``).
 """
 
 from __future__ import annotations

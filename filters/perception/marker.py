@@ -16,7 +16,7 @@ The paper filters by colour, then thresholds for the marker's characteristic col
    the blob grown by one pixel, so that edge pixels blended with the robot's top (a real camera's
    blur) count by how magenta they are; and a confidence in (0, 1] from size, shape and colour.
 
-Cost: about 0.15 ms for a 320×240 frame on one core (``train/bench_perception.py`` measures it).
+Its cost per frame is measured by ``train/bench_perception.py`` (``coopmcl bench sensors``).
 """
 
 from __future__ import annotations
