@@ -99,10 +99,36 @@ def test_missing_file_and_missing_entry(tmp_path):
         load_hyperparams("CoopMCL-Localize-v0", path)
 
 
-def test_policy_kwargs_cannot_reach_builtins(tmp_path):
-    path = _write(tmp_path, {"CoopMCL-Localize-v0": {**TINY, "policy_kwargs": "__import__('os').getcwd()"}})
+@pytest.mark.parametrize(
+    "text",
+    [
+        "__import__('os').getcwd()",
+        "th.os.system('echo hacked')",
+        "dict(net_arch=[64], activation_fn=th.nn.modules.activation.ReLU.__init__)",
+        "dict(**{'net_arch': [64]})",
+        "dict(net_arch=[64], activation_fn=nn.Module)",
+        "[x for x in range(3)]",
+    ],
+)
+def test_policy_kwargs_are_parsed_never_run(tmp_path, text, capfd):
+    path = _write(tmp_path, {"CoopMCL-Localize-v0": {**TINY, "policy_kwargs": text}})
     with pytest.raises(HyperparameterError, match="does not evaluate"):
         load_hyperparams("CoopMCL-Localize-v0", path)
+    assert "hacked" not in capfd.readouterr().out
+
+
+def test_policy_kwargs_literals_dicts_and_activations(tmp_path):
+    from torch import nn
+
+    text = "dict(net_arch=dict(pi=[32, 32], vf=[-1, 2.5]), activation_fn=nn.Tanh, ortho_init=False, x={'a': (1, None)})"
+    path = _write(tmp_path, {"CoopMCL-Localize-v0": {**TINY, "policy_kwargs": text}})
+    kwargs = load_hyperparams("CoopMCL-Localize-v0", path).ppo_kwargs["policy_kwargs"]
+    assert kwargs == {
+        "net_arch": {"pi": [32, 32], "vf": [-1, 2.5]},
+        "activation_fn": nn.Tanh,
+        "ortho_init": False,
+        "x": {"a": (1, None)},
+    }
 
 
 # ---------------------------------------------------------------------- the shaping wrapper

@@ -5,8 +5,9 @@ Of an entry's keys, rl-zoo3's own are interpreted here as rl-zoo3 does —
 
 * ``n_envs``, ``n_timesteps``;
 * ``policy``: an SB3 alias (``MultiInputPolicy``) or an import path (``agents.features.BeliefPolicy``);
-* ``policy_kwargs``: a Python expression string (``"dict(net_arch=[64])"``), evaluated with only
-  ``dict``, ``nn`` (``torch.nn``) and ``th`` (``torch``) in scope;
+* ``policy_kwargs``: a Python expression string (``"dict(net_arch=[64])"``), *parsed*, never
+  run: literals (numbers, strings, booleans, ``None``, lists, tuples, dicts), ``dict(key=value,
+  …)`` and the activation classes ``nn.<Name>`` / ``th.nn.<Name>`` of :data:`ACTIVATIONS`;
 * ``env_wrapper``: an import path or a list of them, each optionally ``{path: kwargs}``;
 * ``learning_rate`` / ``clip_range`` as ``"lin_X"``: linear decay from X to 0;
 
@@ -151,14 +152,47 @@ def _interpret(env_id: str, source: Path, where: str, entry: dict[str, Any]) -> 
     return TrainingSpec(env_id, source, n_envs, int(n_timesteps), policy, entry, wrappers, raw)
 
 
+#: The torch activation classes a ``policy_kwargs`` string may name (``nn.ReLU``, ``th.nn.Tanh``).
+ACTIVATIONS = frozenset({"ReLU", "Tanh", "ELU", "LeakyReLU", "SiLU", "GELU", "Sigmoid", "Softplus", "Identity"})
+
+
 def _eval_policy_kwargs(text: str, where: str) -> Any:
-    import torch as th
-    from torch import nn
+    """The value of a ``policy_kwargs`` string, parsed from its syntax tree: a file of
+    hyper-parameters is data, so nothing in it is executed."""
+    import ast
 
     try:
-        return eval(text, {"__builtins__": {}}, {"dict": dict, "nn": nn, "th": th})
-    except Exception as exc:  # any error of the user's expression, reported with where it is
+        tree = ast.parse(text, mode="eval")
+        return _policy_kwargs_value(tree.body)
+    except (SyntaxError, ValueError) as exc:
         raise HyperparameterError(f"{where}: policy_kwargs {text!r} does not evaluate ({exc})") from exc
+
+
+def _policy_kwargs_value(node: Any) -> Any:
+    import ast
+
+    from torch import nn
+
+    if isinstance(node, ast.Constant) and isinstance(node.value, (int, float, str, bool, type(None))):
+        return node.value
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub) and isinstance(node.operand, ast.Constant):
+        return -_policy_kwargs_value(node.operand)
+    if isinstance(node, (ast.List, ast.Tuple)):
+        items = [_policy_kwargs_value(item) for item in node.elts]
+        return items if isinstance(node, ast.List) else tuple(items)
+    if isinstance(node, ast.Dict) and all(key is not None for key in node.keys):
+        return {_policy_kwargs_value(k): _policy_kwargs_value(v) for k, v in zip(node.keys, node.values, strict=True)}
+    if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" and not node.args:
+        if any(k.arg is None for k in node.keywords):
+            raise ValueError("dict(**...) is not allowed")
+        return {k.arg: _policy_kwargs_value(k.value) for k in node.keywords}
+    if isinstance(node, ast.Attribute) and ast.unparse(node.value) in ("nn", "th.nn", "torch.nn"):
+        if node.attr not in ACTIVATIONS:
+            raise ValueError(f"nn.{node.attr} is not one of the allowed activations {sorted(ACTIVATIONS)}")
+        return getattr(nn, node.attr)
+    raise ValueError(
+        f"{ast.unparse(node)!r} is not allowed: only literals, dict(...) and nn.<activation> (nothing is executed)"
+    )
 
 
 def _wrappers(value: Any, where: str) -> list[tuple[type, dict[str, Any]]]:
