@@ -183,7 +183,7 @@ def test_missing_scenario_file_is_a_clear_error():
 def test_discrete_action_outside_the_space_is_refused():
     env = LocalizeEnv(config=LASER_ONLY)
     env.reset(seed=0)
-    for bad in (5, -1, 2.5, "left", np.array([0, 1])):
+    for bad in (5, -1, 2.5, "left", np.array([0, 1]), True, np.bool_(False)):
         with pytest.raises(ValueError, match="action"):
             env.step(bad)
     env.step(np.int64(2))  # numpy integers are fine

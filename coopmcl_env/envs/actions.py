@@ -105,7 +105,9 @@ class DiscreteAction(ActionType):
             if value.size != 1:
                 raise ValueError(f"action must be one integer in [0, {self.n}), got an array of shape {value.shape}")
             value = value.reshape(()).item()
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+        if isinstance(value, (bool, np.bool_)):  # True is not action 1
+            raise ValueError(f"action must be an integer in [0, {self.n}), got the boolean {action!r}")
+        if not isinstance(value, numbers.Integral):
             if isinstance(value, numbers.Real) and math.isfinite(value) and float(value).is_integer():
                 value = int(value)
             else:
