@@ -50,6 +50,9 @@ FREE = 0
 OCCUPIED = 100
 TRINARY_UNKNOWN_PIXEL = 205
 
+KernelGrid = tuple[NDArray[np.bool_], float, float, float]
+"""The map as one argument of a compiled kernel: ``(blocked, origin_x, origin_y, resolution)``."""
+
 
 class MapFileError(ValueError):
     """A map file is missing or malformed; the message names the file and the field."""
@@ -121,6 +124,13 @@ class OccupancyGrid:
     def blocked(self) -> NDArray[np.bool_]:
         """Cells that stop a laser beam and the robot: everything not known to be free."""
         return _readonly(~self.free)
+
+    @cached_property
+    def kernel_grid(self) -> KernelGrid:
+        """``(blocked, origin_x, origin_y, resolution)``, built once: what the compiled kernels
+        that walk the map (ray casts, collisions, lines of sight) take as their one grid argument."""
+        blocked = np.ascontiguousarray(self.blocked, dtype=np.bool_)
+        return blocked, self.origin[0], self.origin[1], self.resolution
 
     @cached_property
     def distance(self) -> NDArray[np.float32]:

@@ -39,9 +39,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from filters.cache import load_array, save_array, user_cache_dir
+from filters.maps import KernelGrid
 
 __all__ = [
     "RANGE_LEVELS",
+    "KernelRangeTable",
     "RangeTable",
     "cast_ray_one",
     "cast_rays",
@@ -61,6 +63,10 @@ RANGE_TABLE_FORMAT = 1
 
 _TWO_PI = 2.0 * math.pi
 
+KernelRangeTable = tuple[NDArray[np.uint16], NDArray[np.int32], NDArray[np.float64], float, float, float, float]
+"""A :class:`RangeTable` as one argument of a compiled kernel (:attr:`RangeTable.kernel_table`):
+``(table, cell_index, inv_direction, origin_x, origin_y, resolution, max_range)``."""
+
 
 # ====================================================================== exact traversal
 @numba.njit(cache=True, inline="always")
@@ -76,19 +82,11 @@ def traversal_start(g: float, cell: int, d: float) -> tuple[int, float, float]:
 
 
 @numba.njit(cache=True, inline="always")
-def _cast_ray_with_face(
-    blocked: NDArray[np.bool_],
-    resolution: float,
-    origin_x: float,
-    origin_y: float,
-    x: float,
-    y: float,
-    angle: float,
-    max_range: float,
-) -> tuple[float, int]:
+def _cast_ray_with_face(grid: KernelGrid, x: float, y: float, angle: float, max_range: float) -> tuple[float, int]:
     """Amanatides–Woo traversal: (distance, face). ``face`` says which cell face the ray hit:
     0 a vertical one (constant x), 1 a horizontal one (constant y), -1 none (start blocked or off
     the map, max range, or non-finite input)."""
+    blocked, origin_x, origin_y, resolution = grid
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(angle)):
         return math.nan, -1
     height, width = blocked.shape
@@ -125,35 +123,27 @@ def _cast_ray_with_face(
 
 
 @numba.njit(cache=True, inline="always")
-def cast_ray_one(
-    blocked: NDArray[np.bool_],
-    resolution: float,
-    origin_x: float,
-    origin_y: float,
-    x: float,
-    y: float,
-    angle: float,
-    max_range: float,
-) -> float:
-    """Distance from (x, y) along ``angle`` to the first blocked cell's boundary (Amanatides–Woo).
+def cast_ray_one(grid: KernelGrid, x: float, y: float, angle: float, max_range: float) -> float:
+    """Distance from (x, y) along ``angle`` to the first blocked cell's boundary (Amanatides–Woo)
+    on ``grid`` (:attr:`filters.maps.OccupancyGrid.kernel_grid`).
 
     A numba function, callable from other compiled kernels. Returns 0 if the start is blocked or
     off the map, ``max_range`` if nothing is hit before it, NaN for a non-finite input. Where the
     ray passes exactly through a cell corner it steps in y first (a measure-zero case).
     """
-    return _cast_ray_with_face(blocked, resolution, origin_x, origin_y, x, y, angle, max_range)[0]
+    return _cast_ray_with_face(grid, x, y, angle, max_range)[0]
 
 
 @numba.njit(cache=True)
-def _cast_rays_serial(blocked, resolution, origin_x, origin_y, xs, ys, angles, max_range, out):
+def _cast_rays_serial(grid, xs, ys, angles, max_range, out):
     for i in range(xs.shape[0]):
-        out[i] = cast_ray_one(blocked, resolution, origin_x, origin_y, xs[i], ys[i], angles[i], max_range)
+        out[i] = cast_ray_one(grid, xs[i], ys[i], angles[i], max_range)
 
 
 @numba.njit(cache=True, parallel=True)
-def _cast_rays_parallel(blocked, resolution, origin_x, origin_y, xs, ys, angles, max_range, out):
+def _cast_rays_parallel(grid, xs, ys, angles, max_range, out):
     for i in numba.prange(xs.shape[0]):
-        out[i] = cast_ray_one(blocked, resolution, origin_x, origin_y, xs[i], ys[i], angles[i], max_range)
+        out[i] = cast_ray_one(grid, xs[i], ys[i], angles[i], max_range)
 
 
 def _check_grid_args(
@@ -200,7 +190,7 @@ def cast_rays(
     x, y, a = _ray_arrays(xs, ys, angles)
     out = np.empty(x.shape[0], dtype=np.float64)
     kernel = _cast_rays_parallel if parallel else _cast_rays_serial
-    kernel(grid, float(resolution), float(origin[0]), float(origin[1]), x, y, a, float(max_range), out)
+    kernel((grid, float(origin[0]), float(origin[1]), float(resolution)), x, y, a, float(max_range), out)
     return out
 
 
@@ -253,10 +243,7 @@ RANGE_LEVELS = 32767
 
 @numba.njit(cache=True, parallel=True)
 def _build_table(
-    blocked: NDArray[np.bool_],
-    resolution: float,
-    origin_x: float,
-    origin_y: float,
+    grid: KernelGrid,
     rows: NDArray[np.int64],
     cols: NDArray[np.int64],
     heading_angles: NDArray[np.float64],
@@ -265,12 +252,13 @@ def _build_table(
 ) -> None:
     """Fill ``table[i, k]`` with ``level << 1 | face`` for the ray from free cell i's centre at
     ``heading_angles[k]`` (level = range / quantum; face 1 = the ray hit a horizontal face)."""
+    _, origin_x, origin_y, resolution = grid
     inv_quantum = RANGE_LEVELS / max_range
     for i in numba.prange(rows.shape[0]):
         x = origin_x + (cols[i] + 0.5) * resolution
         y = origin_y + (rows[i] + 0.5) * resolution
         for k in range(heading_angles.shape[0]):
-            r, face = _cast_ray_with_face(blocked, resolution, origin_x, origin_y, x, y, heading_angles[k], max_range)
+            r, face = _cast_ray_with_face(grid, x, y, heading_angles[k], max_range)
             level = min(int(r * inv_quantum + 0.5), RANGE_LEVELS)
             table[i, k] = (level << 1) | (1 if face == 1 else 0)
 
@@ -304,31 +292,21 @@ def _decode(code: int, offset_x: float, offset_y: float, inv_direction: NDArray[
 
 
 @numba.njit(cache=True, inline="always")
-def lookup_range_one(
-    table: NDArray[np.uint16],
-    cell_index: NDArray[np.int32],
-    inv_direction: NDArray[np.float64],
-    origin_x: float,
-    origin_y: float,
-    resolution: float,
-    max_range: float,
-    x: float,
-    y: float,
-    heading: float,
-) -> float:
+def lookup_range_one(range_table: KernelRangeTable, x: float, y: float, heading: float) -> float:
     """Expected range (m) of one beam from (x, y) along world ``heading``, from the table.
 
     A numba function meant to be called inside the filter's own fused kernel (e.g. expected range
-    and beam-model likelihood in one loop, without an (N, B) intermediate). Arguments are
-    :meth:`RangeTable.kernel_args` followed by the beam. 0 for a blocked or off-map position,
-    NaN for a non-finite heading. (:func:`lookup_ranges_kernel` does the same, with the cell
-    lookup hoisted out of the beam loop.)
+    and beam-model likelihood in one loop, without an (N, B) intermediate). ``range_table`` is
+    :attr:`RangeTable.kernel_table`. 0 for a blocked or off-map position, NaN for a non-finite
+    heading. (:func:`lookup_ranges_kernel` does the same, with the cell lookup hoisted out of the
+    beam loop.)
 
     The stored ray starts at the cell centre; the ray from (x, y) is that ray shifted by the
     offset from the centre. The table records which axis-aligned face the stored ray hit, so the
     range is moved to where the shifted ray meets that face's line — exact while both rays hit
     the same face; it cuts the median error about tenfold (see the tests).
     """
+    table, cell_index, inv_direction, origin_x, origin_y, resolution, max_range = range_table
     index, offset_x, offset_y = lookup_cell(cell_index, origin_x, origin_y, resolution, x, y)
     if index < 0:
         return 0.0
@@ -394,13 +372,7 @@ def range_in_row(
 
 @numba.njit(cache=True)
 def lookup_ranges_kernel(
-    table: NDArray[np.uint16],
-    cell_index: NDArray[np.int32],
-    inv_direction: NDArray[np.float64],
-    origin_x: float,
-    origin_y: float,
-    resolution: float,
-    max_range: float,
+    range_table: KernelRangeTable,
     poses: NDArray[np.float64],
     beam_angles: NDArray[np.float64],
     out: NDArray[np.float64],
@@ -408,6 +380,7 @@ def lookup_ranges_kernel(
     """``out[n, b]`` = expected range for particle ``poses[n]`` (laser at the pose) and beam
     ``beam_angles[b]`` (robot frame); the compiled body of :meth:`RangeTable.ranges`. Same
     values as :func:`lookup_range_one`, the cell found once per particle."""
+    table, cell_index, inv_direction, origin_x, origin_y, resolution, max_range = range_table
     n_headings = table.shape[1]
     bins_per_radian = n_headings / (2.0 * math.pi)
     quantum = max_range / RANGE_LEVELS
@@ -523,7 +496,7 @@ class RangeTable:
         if table is None:
             table = np.empty(table_shape, dtype=np.uint16)
             _build_table(
-                grid, self.resolution, self.origin[0], self.origin[1],
+                (grid, self.origin[0], self.origin[1], self.resolution),
                 free_rows.astype(np.int64), free_cols.astype(np.int64),
                 heading_angles, self.max_range, table,
             )
@@ -535,6 +508,10 @@ class RangeTable:
         cell_index.flags.writeable = False
         self.table: NDArray[np.uint16] = table
         self.cell_index: NDArray[np.int32] = cell_index
+        #: The table as the one argument of :func:`lookup_range_one` and :func:`lookup_ranges_kernel`.
+        self.kernel_table: KernelRangeTable = (
+            table, cell_index, inv_direction, self.origin[0], self.origin[1], self.resolution, self.max_range,
+        )
 
     # ------------------------------------------------------------------ construction, cache
     @staticmethod
@@ -594,14 +571,6 @@ class RangeTable:
         """Memory held by the table and the cell index."""
         return int(self.table.nbytes + self.cell_index.nbytes + self.inv_direction.nbytes)
 
-    def kernel_args(self) -> tuple[Any, ...]:
-        """The leading arguments of :func:`lookup_range_one` and :func:`lookup_ranges_kernel`:
-        ``(table, cell_index, inv_direction, origin_x, origin_y, resolution, max_range)``."""
-        return (
-            self.table, self.cell_index, self.inv_direction,
-            self.origin[0], self.origin[1], self.resolution, self.max_range,
-        )
-
     def rows_of(self, xy: ArrayLike) -> NDArray[np.intp]:
         """(N,) table row of each (N, ≥2) position's cell, −1 for a blocked or off-map one: the
         vectorised :func:`lookup_cell`."""
@@ -631,7 +600,7 @@ class RangeTable:
             out = np.empty(shape, dtype=np.float64)
         elif out.shape != shape or out.dtype != np.float64 or not out.flags.c_contiguous:
             raise ValueError(f"out must be a C-contiguous float64 array of shape {shape}")
-        lookup_ranges_kernel(*self.kernel_args(), p, beams, out)
+        lookup_ranges_kernel(self.kernel_table, p, beams, out)
         return out
 
     def __repr__(self) -> str:

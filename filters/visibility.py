@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from filters.camera_model import TsaiCamera
-from filters.maps import OccupancyGrid
+from filters.maps import KernelGrid, OccupancyGrid
 from filters.raycast import traversal_start
 
 # Border samples per image side when bounding the floor footprint; the footprint's edges are
@@ -33,13 +33,7 @@ _BBOX_PAD_CELLS = 3
 
 @numba.njit(cache=True)
 def _segments_clear(
-    blocked: NDArray[np.bool_],
-    origin_x: float,
-    origin_y: float,
-    resolution: float,
-    from_xy: NDArray[np.float64],
-    to_xy: NDArray[np.float64],
-    mount_cells: int = 0,
+    grid: KernelGrid, from_xy: NDArray[np.float64], to_xy: NDArray[np.float64], mount_cells: int = 0
 ) -> NDArray[np.bool_]:
     """Amanatides–Woo traversal of every cell each segment crosses; cells outside the grid block.
 
@@ -47,6 +41,7 @@ def _segments_clear(
     are up to ``mount_cells`` blocked or off-map cells right after it (the rest of the wall the
     mount is in); the end cell is tested.
     """
+    blocked, origin_x, origin_y, resolution = grid
     rows, cols = blocked.shape
     n = to_xy.shape[0]
     out = np.ones(n, dtype=np.bool_)
@@ -114,10 +109,7 @@ def line_of_sight(
         return np.zeros(0, dtype=bool)
     if not (np.all(np.isfinite(targets)) and np.all(np.isfinite(starts))):
         raise ValueError("line_of_sight: points must be finite")
-    return _segments_clear(
-        np.ascontiguousarray(grid.blocked), grid.origin[0], grid.origin[1], grid.resolution, starts, targets,
-        math.floor(mount_depth / grid.resolution + 1e-9),
-    )
+    return _segments_clear(grid.kernel_grid, starts, targets, math.floor(mount_depth / grid.resolution + 1e-9))
 
 
 def _footprint_cell_box(camera: TsaiCamera, grid: OccupancyGrid, height: float) -> tuple[int, int, int, int]:

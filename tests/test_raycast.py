@@ -231,16 +231,16 @@ def test_range_table_special_poses():
 
 
 @numba.njit
-def _user_fused_kernel(args_table, cell_index, inv_direction, ox, oy, res, max_range, poses, beams, out):
+def _user_fused_kernel(range_table, poses, beams, out):
     for n in range(poses.shape[0]):
         for b in range(beams.shape[0]):
-            out[n, b] = lookup_range_one(args_table, cell_index, inv_direction, ox, oy, res, max_range,
-                                         poses[n, 0], poses[n, 1], poses[n, 2] + beams[b])
+            out[n, b] = lookup_range_one(range_table, poses[n, 0], poses[n, 1], poses[n, 2] + beams[b])
 
 
 @numba.njit
-def _user_cell_kernel(args_table, cell_index, inv_direction, ox, oy, res, max_range, poses, beams, by_cell, by_row):
+def _user_cell_kernel(range_table, poses, beams, by_cell, by_row):
     # the per-particle half (lookup_cell) once, then each beam — from the table or the cell's row
+    args_table, cell_index, inv_direction, ox, oy, res, max_range = range_table
     bins_per_radian = args_table.shape[1] / (2.0 * np.pi)
     quantum = max_range / RANGE_LEVELS
     for n in range(poses.shape[0]):
@@ -258,17 +258,17 @@ def test_kernel_pieces_compose_in_a_user_kernel():
     table = RangeTable.for_grid(grid, MAX_RANGE)
     poses = np.vstack([random_free_rays(grid, 300, seed=5), [[-1.0, -1.0, 0.0]]])
     fused = np.empty((poses.shape[0], BEAMS.size))
-    _user_fused_kernel(*table.kernel_args(), poses, BEAMS, fused)
+    _user_fused_kernel(table.kernel_table, poses, BEAMS, fused)
     direct = np.empty_like(fused)
-    lookup_ranges_kernel(*table.kernel_args(), poses, BEAMS, direct)
+    lookup_ranges_kernel(table.kernel_table, poses, BEAMS, direct)
     np.testing.assert_allclose(fused, direct, atol=1e-12)
     np.testing.assert_array_equal(direct, table.ranges(poses, BEAMS))
     inside = poses[:-1]  # lookup_cell's −1 (off the map) is for the caller to handle
     by_cell, by_row = np.empty((inside.shape[0], BEAMS.size)), np.empty((inside.shape[0], BEAMS.size))
-    _user_cell_kernel(*table.kernel_args(), inside, BEAMS, by_cell, by_row)
+    _user_cell_kernel(table.kernel_table, inside, BEAMS, by_cell, by_row)
     np.testing.assert_array_equal(by_cell, direct[:-1])
     np.testing.assert_array_equal(by_row, direct[:-1])
-    args = table.kernel_args()  # the vectorised lookup_cell agrees with it, off the map included
+    args = table.kernel_table  # the vectorised lookup_cell agrees with it, off the map included
     expected_rows = [lookup_cell(args[1], args[3], args[4], args[5], x, y)[0] for x, y, _ in poses]
     np.testing.assert_array_equal(table.rows_of(poses), expected_rows)
 

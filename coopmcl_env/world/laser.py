@@ -27,8 +27,9 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from coopmcl_env.world.people import KernelPeople
 from filters.geometry import all_finite
-from filters.maps import OccupancyGrid
+from filters.maps import KernelGrid, OccupancyGrid
 from filters.messages import LaserScan
 from filters.raycast import cast_ray_one
 from filters.validation import check_real
@@ -39,6 +40,10 @@ _EMPTY_XY = np.zeros((0, 2), dtype=np.float64)
 _EMPTY_R = np.zeros(0, dtype=np.float64)
 _EMPTY_XY.flags.writeable = False
 _EMPTY_R.flags.writeable = False
+
+KernelBeamNoise = tuple[float, float, float, float, float, float]
+"""The beam model's mixture as one argument of :func:`_beam_noise_kernel`:
+``(max_range, sigma_hit, p_short, lambda_short, p_max, p_rand)``."""
 
 
 @dataclass(frozen=True)
@@ -104,17 +109,13 @@ class LaserConfig:
 # ---------------------------------------------------------------------- compiled kernels
 @numba.njit(cache=True)
 def _true_ranges_kernel(
-    blocked: NDArray[np.bool_],
-    resolution: float,
-    origin_x: float,
-    origin_y: float,
+    grid: KernelGrid,
     x: float,
     y: float,
     theta: float,
     beam_angles: NDArray[np.float64],
     max_range: float,
-    people_xy: NDArray[np.float64],
-    people_radius: NDArray[np.float64],
+    people: KernelPeople,
     out: NDArray[np.float64],
 ) -> None:
     """Noise-free ranges: the map's ray cast, shortened by the nearest person the beam meets.
@@ -123,9 +124,10 @@ def _true_ranges_kernel(
     ``t = b ± sqrt(b² − |c − p|² + ρ²)`` with ``b = d·(c − p)``; the near root counts when
     positive. A laser inside a disc reads 0 (it is looking at the inside of an obstacle).
     """
+    people_xy, people_radius = people
     for i in range(beam_angles.shape[0]):
         angle = theta + beam_angles[i]
-        r = cast_ray_one(blocked, resolution, origin_x, origin_y, x, y, angle, max_range)
+        r = cast_ray_one(grid, x, y, angle, max_range)
         dx = math.cos(angle)
         dy = math.sin(angle)
         for j in range(people_xy.shape[0]):
@@ -153,17 +155,13 @@ def _beam_noise_kernel(
     true_ranges: NDArray[np.float64],
     uniforms: NDArray[np.float64],
     normals: NDArray[np.float64],
-    max_range: float,
-    sigma_hit: float,
-    p_short: float,
-    lambda_short: float,
-    p_max: float,
-    p_rand: float,
+    noise: KernelBeamNoise,
     out: NDArray[np.float64],
 ) -> None:
-    """One reading per beam from the mixture: ``uniforms[0]`` picks the component (max, random,
-    short, hit in that order of the unit interval), ``uniforms[1]`` draws the random or short
-    value, ``normals`` the hit noise."""
+    """One reading per beam from the mixture ``noise``: ``uniforms[0]`` picks the component (max,
+    random, short, hit in that order of the unit interval), ``uniforms[1]`` draws the random or
+    short value, ``normals`` the hit noise."""
+    max_range, sigma_hit, p_short, lambda_short, p_max, p_rand = noise
     edge_max = p_max
     edge_rand = edge_max + p_rand
     edge_short = edge_rand + p_short
@@ -198,9 +196,12 @@ class LaserSimulator:
         self.config = config if config is not None else LaserConfig()
         if not isinstance(self.config, LaserConfig):
             raise ValueError(f"laser config must be a LaserConfig, got {type(self.config).__name__}")
-        self._blocked = np.ascontiguousarray(grid.blocked, dtype=np.bool_)
-        self._resolution = float(grid.resolution)
-        self._origin = (float(grid.origin[0]), float(grid.origin[1]))
+        self._grid = grid.kernel_grid
+        cfg = self.config
+        self._beam_noise: KernelBeamNoise = (
+            float(cfg.max_range), float(cfg.sigma_hit), float(cfg.p_short), float(cfg.lambda_short),
+            float(cfg.p_max), float(cfg.p_rand),
+        )
         beam_angles = self.config.beam_angles
         beam_angles.flags.writeable = False
         self.beam_angles: NDArray[np.float64] = beam_angles
@@ -249,10 +250,7 @@ class LaserSimulator:
         uniforms = rng.random((2, cfg.n_beams))
         normals = rng.standard_normal(cfg.n_beams)
         ranges = np.empty(cfg.n_beams, dtype=np.float64)
-        _beam_noise_kernel(
-            truth, uniforms, normals, float(cfg.max_range), float(cfg.sigma_hit), float(cfg.p_short),
-            float(cfg.lambda_short), float(cfg.p_max), float(cfg.p_rand), ranges,
-        )
+        _beam_noise_kernel(truth, uniforms, normals, self._beam_noise, ranges)
         ranges.flags.writeable = False
         return LaserScan(
             stamp=stamp,
@@ -271,8 +269,7 @@ class LaserSimulator:
             x, y = x + mount * math.cos(theta), y + mount * math.sin(theta)
         out = np.empty(self.config.n_beams, dtype=np.float64)
         _true_ranges_kernel(
-            self._blocked, self._resolution, self._origin[0], self._origin[1], x, y, theta,
-            self.beam_angles, float(self.config.max_range), people_xy, people_radius, out,
+            self._grid, x, y, theta, self.beam_angles, float(self.config.max_range), (people_xy, people_radius), out
         )
         return out
 

@@ -37,6 +37,10 @@ from filters.maps import OccupancyGrid
 
 __all__ = ["MARKER_BGR", "MODES", "PALETTE_BGR", "People", "PersonSpec", "is_marker_like"]
 
+KernelPeople = tuple[NDArray[np.float64], NDArray[np.float64]]
+"""People as one argument of a compiled kernel (the laser's and the robot's): ``(positions (P, 2),
+radii (P,))``."""
+
 MARKER_BGR = (255, 0, 255)
 """The robot's marker colour (magenta), which no shirt may resemble."""
 

@@ -27,8 +27,9 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from coopmcl_env.world.people import KernelPeople
 from filters.geometry import all_finite, wrap_angle_compiled
-from filters.maps import OccupancyGrid
+from filters.maps import KernelGrid, OccupancyGrid
 from filters.validation import check_positive
 
 __all__ = ["DiffDriveRobot", "RobotConfig", "StepResult"]
@@ -89,10 +90,9 @@ class StepResult:
 
 # ---------------------------------------------------------------------- compiled kernels
 @njit(cache=True)
-def _disc_hits_grid(
-    x: float, y: float, radius: float, blocked: NDArray[np.bool_], ox: float, oy: float, res: float
-) -> bool:
+def _disc_hits_grid(x: float, y: float, radius: float, grid: KernelGrid) -> bool:
     """Exact test: does the open disc overlap a blocked cell square, or the outside of the map?"""
+    blocked, ox, oy, res = grid
     n_rows, n_cols = blocked.shape
     r2 = radius * radius
     col_lo = math.floor((x - radius - ox) / res)
@@ -115,9 +115,8 @@ def _disc_hits_grid(
 
 
 @njit(cache=True)
-def _disc_hits_people(
-    x: float, y: float, radius: float, people_xy: NDArray[np.float64], people_r: NDArray[np.float64]
-) -> bool:
+def _disc_hits_people(x: float, y: float, radius: float, people: KernelPeople) -> bool:
+    people_xy, people_r = people
     for i in range(people_xy.shape[0]):
         reach = radius + people_r[i]
         dx = x - people_xy[i, 0]
@@ -128,23 +127,12 @@ def _disc_hits_people(
 
 
 @njit(cache=True)
-def _discs_collide(
-    xy: NDArray[np.float64],
-    radius: float,
-    blocked: NDArray[np.bool_],
-    ox: float,
-    oy: float,
-    res: float,
-    people_xy: NDArray[np.float64],
-    people_r: NDArray[np.float64],
-) -> NDArray[np.bool_]:
+def _discs_collide(xy: NDArray[np.float64], radius: float, grid: KernelGrid, people: KernelPeople) -> NDArray[np.bool_]:
     out = np.empty(xy.shape[0], dtype=np.bool_)
     for i in range(xy.shape[0]):
         x = xy[i, 0]
         y = xy[i, 1]
-        out[i] = _disc_hits_people(x, y, radius, people_xy, people_r) or _disc_hits_grid(
-            x, y, radius, blocked, ox, oy, res
-        )
+        out[i] = _disc_hits_people(x, y, radius, people) or _disc_hits_grid(x, y, radius, grid)
     return out
 
 
@@ -172,12 +160,8 @@ def _integrate(
     dt: float,
     n_sub: int,
     radius: float,
-    blocked: NDArray[np.bool_],
-    ox: float,
-    oy: float,
-    res: float,
-    people_xy: NDArray[np.float64],
-    people_r: NDArray[np.float64],
+    grid: KernelGrid,
+    people: KernelPeople,
 ) -> tuple[float, float, float, int]:
     """Walk the arc sub-step by sub-step; return the last free pose and how many sub-steps it took.
 
@@ -186,6 +170,7 @@ def _integrate(
     disc (e.g. one placed there at reset) only block sub-steps that bring the robot closer to them,
     so the robot can always back away.
     """
+    people_xy, people_r = people
     n_people = people_xy.shape[0]
     start_gap = np.empty(n_people)
     for i in range(n_people):
@@ -195,7 +180,7 @@ def _integrate(
     for k in range(1, n_sub + 1):
         nx, ny, nth = _arc_pose(x, y, theta, v, w, dt * k / n_sub)
         if moves:
-            if _disc_hits_grid(nx, ny, radius, blocked, ox, oy, res):
+            if _disc_hits_grid(nx, ny, radius, grid):
                 return best_x, best_y, wrap_angle_compiled(best_theta), k - 1
             for i in range(n_people):
                 reach = radius + people_r[i]
@@ -226,10 +211,8 @@ class DiffDriveRobot:
     def __init__(self, grid: OccupancyGrid, config: RobotConfig | None = None) -> None:
         self.grid = grid
         self.config = config if config is not None else RobotConfig()
-        self._blocked = np.ascontiguousarray(grid.blocked, dtype=np.bool_)
-        self._ox, self._oy = float(grid.origin[0]), float(grid.origin[1])
-        self._res = float(grid.resolution)
-        self._max_substep = 0.5 * self._res
+        self._grid = grid.kernel_grid
+        self._max_substep = 0.5 * float(grid.resolution)
 
     # ------------------------------------------------------------------ commands
     def saturate(self, v: float, w: float) -> tuple[float, float]:
@@ -259,7 +242,7 @@ class DiffDriveRobot:
         v, w = float(v), float(w)
         self.config.check_command(v, w)
         pxy, pr = self._people_arrays(people_xy, people_radius)
-        if _disc_hits_grid(x, y, self.config.radius, self._blocked, self._ox, self._oy, self._res):
+        if _disc_hits_grid(x, y, self.config.radius, self._grid):
             raise ValueError(f"pose {[x, y, theta]} overlaps a blocked cell or the outside of the map")
         return self.step_checked(x, y, theta, v, w, pxy, pr)
 
@@ -273,8 +256,7 @@ class DiffDriveRobot:
         (P,) arrays of finite positions and radii >= 0."""
         n_sub = self.n_substeps(v)
         nx, ny, nth, done = _integrate(
-            x, y, theta, v, w, self.config.dt, n_sub, self.config.radius, self._blocked, self._ox, self._oy,
-            self._res, people_xy, people_radius,
+            x, y, theta, v, w, self.config.dt, n_sub, self.config.radius, self._grid, (people_xy, people_radius)
         )
         travelled = abs(v) * self.config.dt * done / n_sub
         return StepResult(pose=np.array([nx, ny, nth]), collided=done < n_sub, travelled=travelled)
@@ -303,7 +285,7 @@ class DiffDriveRobot:
         if pts.ndim != 2 or pts.shape[1] != 2:
             raise ValueError(f"xy must have shape (N, 2), got {pts.shape}")
         pxy, pr = self._people_arrays(people_xy, people_radius)
-        return _discs_collide(pts, self.config.radius, self._blocked, self._ox, self._oy, self._res, pxy, pr)
+        return _discs_collide(pts, self.config.radius, self._grid, (pxy, pr))
 
     # ------------------------------------------------------------------ helpers
     @staticmethod

@@ -324,8 +324,7 @@ def _beam_scan_from_expected(expected, rows, inv_spacing, tempering, out):
 
 
 @numba.njit(cache=True)
-def _beam_scan_fused(table, cell_index, inv_direction, origin_x, origin_y, resolution, max_range,
-                     poses, beam_angles, rows, inv_spacing, tempering, out):
+def _beam_scan_fused(range_table, poses, beam_angles, rows, inv_spacing, tempering, out):
     """τ·Σ_b log p(z_b | z*_b) per particle, the expected ranges read from the range table on
     the fly (one cell lookup per particle). A blocked or off-map particle, or a non-finite
     heading, sees every expected range as 0, as :meth:`RangeTable.ranges` reports it.
@@ -335,6 +334,7 @@ def _beam_scan_fused(table, cell_index, inv_direction, origin_x, origin_y, resol
     beam-major; then each beam's row is read for the whole block. Each particle's sum still runs
     over the beams in order. Returns the sum of the touched codes, which means nothing: it is
     returned so that the compiler keeps the touches."""
+    table, cell_index, inv_direction, origin_x, origin_y, resolution, max_range = range_table
     n_beams = beam_angles.shape[0]
     n_headings = table.shape[1]
     last = rows.shape[1] - 1
@@ -427,11 +427,11 @@ def beam_log_likelihoods(
     table = expected if isinstance(expected, RangeTable) else getattr(expected, "range_table", None)
     if isinstance(table, RangeTable):
         if n < SORT_MIN_PARTICLES:
-            _beam_scan_fused(*table.kernel_args(), p, angles, rows, inv_spacing, float(tempering), out)
+            _beam_scan_fused(table.kernel_table, p, angles, rows, inv_spacing, float(tempering), out)
             return out
         order = _table_order(table, p)
         in_order = np.empty(n)
-        _beam_scan_fused(*table.kernel_args(), p[order], angles, rows, inv_spacing, float(tempering), in_order)
+        _beam_scan_fused(table.kernel_table, p[order], angles, rows, inv_spacing, float(tempering), in_order)
         out[order] = in_order
         return out
     buffer = np.empty((min(n, CHUNK_PARTICLES), angles.shape[0]))
