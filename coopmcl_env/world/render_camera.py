@@ -47,6 +47,27 @@ STATIC_COLOURS = ("joint", "wall", "baseboard", "wall_top", "ceiling", "sky", "f
 # person geometry fractions: leg_top, leg_radius, head_radius, neck_gap, then ambient, light (3)
 PERSON_PARAMS_SIZE = 8
 
+StaticScene = tuple[
+    NDArray[np.uint8], NDArray[np.float64], NDArray[np.float64], NDArray[np.int64], NDArray[np.float64],
+    NDArray[np.float64], NDArray[np.float32],
+]
+"""The static scene as one kernel argument, built once per camera: ``(blocked, params, colours,
+tile_index, tile_colours, tile_offset, noise)`` — the grid (uint8), the static parameter vector
+(layout above), the ``STATIC_COLOURS`` rows, the floor tiles' palette index, palette and
+brightness offsets, and the texture noise."""
+
+CameraView = tuple[
+    NDArray[np.float64], NDArray[np.float64], NDArray[np.float32], NDArray[np.float32], NDArray[np.float64],
+    NDArray[np.float32],
+]
+"""What a camera fixes once for all its frames, as one kernel argument: ``(cam, rays,
+static_colour, static_depth, person_params, noise)`` — its parameter vector (layout above), the
+unit ray of each pixel centre, the static scene's colours and depths, the person geometry and
+lighting (layout above) and the sensor-noise sequence."""
+
+StaticHit = tuple[float, int, int, int, int, int]
+"""What :func:`march_static` found: ``(distance, kind, row, col, axis, step)``."""
+
 _EPS = 1e-9
 _INF = np.inf
 
@@ -162,28 +183,15 @@ def _noise_at(noise: NDArray[np.float32], a: float, b: float) -> float:
 
 @njit(cache=True)
 def _static_colour(
-    kind: int,
-    t: float,
-    row: int,
-    col: int,
-    axis: int,
-    step: int,
-    ox: float,
-    oy: float,
-    oz: float,
-    dx: float,
-    dy: float,
-    dz: float,
-    blocked: NDArray[np.uint8],
-    params: NDArray[np.float64],
-    colours: NDArray[np.float64],
-    tile_index: NDArray[np.int64],
-    tile_colours: NDArray[np.float64],
-    tile_offset: NDArray[np.float64],
-    noise: NDArray[np.float32],
+    hit: StaticHit,
+    ox: float, oy: float, oz: float, dx: float, dy: float, dz: float,
+    scene: StaticScene,
     out: NDArray[np.float64],
 ) -> None:
-    """Colour (BGR, 0..255, before lighting gain) of a static hit, written into ``out``."""
+    """Colour (BGR, 0..255, before lighting gain) of the static ``hit`` of the ray from (ox, oy,
+    oz) along (dx, dy, dz), written into ``out``."""
+    t, kind, row, col, axis, step = hit
+    blocked, params, colours, tile_index, tile_colours, tile_offset, noise = scene
     origin_x, origin_y, resolution = params[0], params[1], params[2]
     tile_size, joint_width, baseboard, frame_width = params[5], params[6], params[7], params[8]
     floor_amp, wall_amp, noise_cell, ambient = params[9], params[10], params[11], params[12]
@@ -259,19 +267,14 @@ def render_static(
     centre: NDArray[np.float64],
     rays: NDArray[np.float64],
     sub_rays: NDArray[np.float64],
-    blocked: NDArray[np.uint8],
-    params: NDArray[np.float64],
-    colours: NDArray[np.float64],
-    tile_index: NDArray[np.int64],
-    tile_colours: NDArray[np.float64],
-    tile_offset: NDArray[np.float64],
-    noise: NDArray[np.float32],
+    scene: StaticScene,
     colour: NDArray[np.float32],
     depth: NDArray[np.float32],
     kind: NDArray[np.int8],
 ) -> None:
     """Colour (averaged over the ``sub_rays`` samples of each pixel, to tame texture aliasing),
-    depth and surface kind (of the pixel-centre ray) of the static scene."""
+    depth and surface kind (of the pixel-centre ray) of the static ``scene``."""
+    blocked, params = scene[0], scene[1]
     height, width = rays.shape[0], rays.shape[1]
     origin_x, origin_y, resolution = params[0], params[1], params[2]
     wall_height = params[3]
@@ -292,13 +295,10 @@ def render_static(
             acc2 = 0.0
             for s in range(n_sub):
                 sx, sy, sz = sub_rays[s, v, u, 0], sub_rays[s, v, u, 1], sub_rays[s, v, u, 2]
-                ts, ks, row, col, axis, step = march_static(
+                hit = march_static(
                     ox, oy, oz, sx, sy, sz, blocked, origin_x, origin_y, resolution, wall_height, has_ceiling
                 )
-                _static_colour(
-                    ks, ts, row, col, axis, step, ox, oy, oz, sx, sy, sz, blocked, params,
-                    colours, tile_index, tile_colours, tile_offset, noise, sample,
-                )
+                _static_colour(hit, ox, oy, oz, sx, sy, sz, scene, sample)
                 acc0 += sample[0]
                 acc1 += sample[1]
                 acc2 += sample[2]
@@ -704,16 +704,11 @@ def _compose_static(
 
 @njit(cache=True)
 def render_frame(
-    cam: NDArray[np.float64],
-    rays: NDArray[np.float64],
-    static_colour: NDArray[np.float32],
-    static_depth: NDArray[np.float32],
+    view: CameraView,
     robot: NDArray[np.float64],
     people: NDArray[np.float64],
     people_bgr: NDArray[np.float64],
-    person_params: NDArray[np.float64],
     lighting: NDArray[np.float64],
-    noise: NDArray[np.float32],
     row_offsets: NDArray[np.int64],
     use_noise: bool,
     write_image: bool,
@@ -727,8 +722,9 @@ def render_frame(
 
     ``people`` rows: x, y, radius, height; ``people_bgr`` (N, 4, 3): shirt, trousers, skin, hair;
     ``lighting``: global gain, gradient across x and across y; ``row_offsets``: where each
-    image row's noise starts in the sequence ``noise``.
+    image row's noise starts in the view's noise sequence.
     """
+    cam, rays, static_colour, static_depth, person_params, noise = view
     height, width = rays.shape[0], rays.shape[1]
     ox, oy, oz = cam[12], cam[13], cam[14]
     if write_image:
@@ -778,12 +774,9 @@ def render_frame(
 
 @njit(cache=True)
 def truth_view(
-    cam: NDArray[np.float64],
-    rays: NDArray[np.float64],
-    static_depth: NDArray[np.float32],
+    view: CameraView,
     robot: NDArray[np.float64],
     people: NDArray[np.float64],
-    person_params: NDArray[np.float64],
     foreground: NDArray[np.bool_],
     marker_only: bool = False,
 ) -> tuple[int, int]:
@@ -796,6 +789,7 @@ def truth_view(
 
     ``marker_only``: visit the robot's box alone — the marker count, exactly, without the
     people pass (person pixels are then neither counted nor marked, ``foreground`` untouched)."""
+    cam, rays, _, static_depth, person_params, _ = view
     height, width = rays.shape[0], rays.shape[1]
     ox, oy, oz = cam[12], cam[13], cam[14]
     n_people = people.shape[0]
