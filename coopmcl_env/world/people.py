@@ -167,6 +167,18 @@ def _cycle_polyline(spec: PersonSpec) -> NDArray[np.float64]:
 
 
 # ---------------------------------------------------------------------- compiled walking kernel
+WalkRoutes = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]
+"""Every person's walking cycle, padded to the longest: ``(vertices (P, M, 2), cumulative arc
+length (P, M), vertex count (P,))``."""
+
+WalkerTraits = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]
+"""What stays fixed about each walker: ``(speeds, pauses, radii, turns_back)``, all (P,)."""
+
+WalkState = tuple[
+    NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]
+]
+"""What :func:`_walk` advances in place: ``(arc, pause_left, positions (P, 2), headings, waited)``."""
+
 @njit(cache=True)
 def _locate(
     vertices: NDArray[np.float64], cumulative: NDArray[np.float64], n_vertices: int, s: float
@@ -187,32 +199,26 @@ def _locate(
 
 @njit(cache=True)
 def _walk(
-    vertices: NDArray[np.float64],
-    cumulative: NDArray[np.float64],
-    n_vertices: NDArray[np.int64],
-    speeds: NDArray[np.float64],
-    pauses: NDArray[np.float64],
-    radii: NDArray[np.float64],
-    arc: NDArray[np.float64],
-    pause_left: NDArray[np.float64],
-    positions: NDArray[np.float64],
-    headings: NDArray[np.float64],
+    routes: WalkRoutes,
+    walkers: WalkerTraits,
+    state: WalkState,
     speed_factor: NDArray[np.float64],
-    turns_back: NDArray[np.bool_],
-    waited: NDArray[np.float64],
     patience: float,
     dt: float,
-    robot_x: float,
-    robot_y: float,
-    robot_reach: float,
+    robot: tuple[float, float, float],
 ) -> None:
-    """Advance every person by ``dt`` in place (arc, pause_left, positions, headings, waited).
+    """Advance every person by ``dt`` in place (``state``), their speeds scaled by ``speed_factor``.
 
-    ``robot_reach < 0`` means no robot. A person whose step would end with their disc within
-    ``radii + robot_reach`` of the robot centre, and not farther from it than now, waits; one
-    who ``turns_back`` (a back-and-forth cycle p0 … pK … p0, where arc s and cycle − s are the
-    same place) and has waited ``patience`` s goes on from cycle − s: back the way they came.
+    ``robot`` is ``(robot_x, robot_y, robot_reach)``, ``robot_reach < 0`` meaning no robot. A
+    person whose step would end with their disc within ``radii + robot_reach`` of the robot
+    centre, and not farther from it than now, waits; one who ``turns_back`` (a back-and-forth
+    cycle p0 … pK … p0, where arc s and cycle − s are the same place) and has waited
+    ``patience`` s goes on from cycle − s: back the way they came.
     """
+    vertices, cumulative, n_vertices = routes
+    speeds, pauses, radii, turns_back = walkers
+    arc, pause_left, positions, headings, waited = state
+    robot_x, robot_y, robot_reach = robot
     for i in range(arc.shape[0]):
         m = n_vertices[i]
         cycle = cumulative[i, m - 1]
@@ -332,6 +338,9 @@ class People:
             [s.start_offset % c if c > 0 else 0.0 for s, c in zip(self.specs, self._cycle, strict=True)]
         )
         self._place(self._start_arc)
+        self._routes: WalkRoutes = (self._vertices, self._cumulative, self._n_vertices)
+        self._walkers: WalkerTraits = (self._speeds, self._pauses, self.radii, self._turns_back)
+        self._state: WalkState = (self._arc, self._pause_left, self._positions, self._headings, self._waited)
 
     def __len__(self) -> int:
         return len(self.specs)
@@ -390,11 +399,7 @@ class People:
             rx, ry, reach = 0.0, 0.0, -1.0
         else:
             rx, ry, reach = robot_x, robot_y, robot_radius + self.yield_margin
-        _walk(
-            self._vertices, self._cumulative, self._n_vertices, self._speeds, self._pauses, self.radii,
-            self._arc, self._pause_left, self._positions, self._headings, factor, self._turns_back, self._waited,
-            self.patience_s, float(dt), rx, ry, reach,
-        )  # fmt: skip
+        _walk(self._routes, self._walkers, self._state, factor, self.patience_s, float(dt), (rx, ry, reach))
 
     def _place(self, arc: NDArray[np.float64]) -> None:
         self._arc[:] = arc
