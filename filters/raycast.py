@@ -336,19 +336,13 @@ def lookup_cell(
 
 
 @numba.njit(cache=True, inline="always")
-def lookup_range_in_cell(
-    table: NDArray[np.uint16],
-    inv_direction: NDArray[np.float64],
-    max_range: float,
-    index: int,
-    offset_x: float,
-    offset_y: float,
-    bin_position: float,
-) -> float:
-    """Expected range (m) of one beam from the cell found by :func:`lookup_cell` (``index`` ≥ 0),
-    the beam's world heading given in heading bins plus one half: ``heading · n_headings / 2π +
-    0.5`` (callers add the robot-frame beam offsets in bins). Same value as
+def lookup_range_in_cell(range_table: KernelRangeTable, cell: tuple[int, float, float], bin_position: float) -> float:
+    """Expected range (m) of one beam from ``cell``, what :func:`lookup_cell` found (its index
+    ≥ 0), the beam's world heading given in heading bins plus one half: ``heading · n_headings /
+    2π + 0.5`` (callers add the robot-frame beam offsets in bins). Same value as
     :func:`lookup_range_one`."""
+    table, _, inv_direction, _, _, _, max_range = range_table
+    index, offset_x, offset_y = cell
     return range_in_row(table[np.uint64(index)], inv_direction, max_range / RANGE_LEVELS, max_range, offset_x,
                         offset_y, bin_position)
 

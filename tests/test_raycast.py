@@ -244,11 +244,11 @@ def _user_cell_kernel(range_table, poses, beams, by_cell, by_row):
     bins_per_radian = args_table.shape[1] / (2.0 * np.pi)
     quantum = max_range / RANGE_LEVELS
     for n in range(poses.shape[0]):
-        index, offset_x, offset_y = lookup_cell(cell_index, ox, oy, res, poses[n, 0], poses[n, 1])
+        cell = lookup_cell(cell_index, ox, oy, res, poses[n, 0], poses[n, 1])
+        index, offset_x, offset_y = cell
         for b in range(beams.shape[0]):
             position = (poses[n, 2] + beams[b]) * bins_per_radian + 0.5
-            by_cell[n, b] = lookup_range_in_cell(args_table, inv_direction, max_range, index, offset_x, offset_y,
-                                                 position)
+            by_cell[n, b] = lookup_range_in_cell(range_table, cell, position)
             by_row[n, b] = range_in_row(args_table[index], inv_direction, quantum, max_range, offset_x, offset_y,
                                         position)
 
