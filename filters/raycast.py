@@ -244,15 +244,16 @@ RANGE_LEVELS = 32767
 @numba.njit(cache=True, parallel=True)
 def _build_table(
     grid: KernelGrid,
-    rows: NDArray[np.int64],
-    cols: NDArray[np.int64],
+    free_cells: tuple[NDArray[np.int64], NDArray[np.int64]],
     heading_angles: NDArray[np.float64],
     max_range: float,
     table: NDArray[np.uint16],
 ) -> None:
-    """Fill ``table[i, k]`` with ``level << 1 | face`` for the ray from free cell i's centre at
-    ``heading_angles[k]`` (level = range / quantum; face 1 = the ray hit a horizontal face)."""
+    """Fill ``table[i, k]`` with ``level << 1 | face`` for the ray from the centre of free cell i
+    (``free_cells``: their rows and columns) at ``heading_angles[k]`` (level = range / quantum;
+    face 1 = the ray hit a horizontal face)."""
     _, origin_x, origin_y, resolution = grid
+    rows, cols = free_cells
     inv_quantum = RANGE_LEVELS / max_range
     for i in numba.prange(rows.shape[0]):
         x = origin_x + (cols[i] + 0.5) * resolution
@@ -491,7 +492,7 @@ class RangeTable:
             table = np.empty(table_shape, dtype=np.uint16)
             _build_table(
                 (grid, self.origin[0], self.origin[1], self.resolution),
-                free_rows.astype(np.int64), free_cols.astype(np.int64),
+                (free_rows.astype(np.int64), free_cols.astype(np.int64)),
                 heading_angles, self.max_range, table,
             )
             if disk_path is not None:
