@@ -17,6 +17,10 @@ robot is the same robot everywhere. The runtime holds only what a real robot has
 latest reports. What a job does with a report beyond the belief (count it, collect calibration
 pairs, record a trace) it does in a :class:`RuntimeListener`.
 
+Beside the latest scan the runtime keeps the last few (:attr:`RobotRuntime.recent_scans`, what
+the laser shield looks at together) and the latest odometry increment, with which a driver
+carries a pose forward between estimates.
+
 Camera reports are kept by camera index (:attr:`RobotRuntime.camera_ids`, cameras the robot has
 no calibrated model of included): whether a frame came in since :meth:`RobotRuntime.new_step`,
 whether the latest saw the marker, and the stamp and pixel of the latest that did.
@@ -25,6 +29,7 @@ whether the latest saw the marker, and the stamp and pixel of the latest that di
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
@@ -71,6 +76,9 @@ class RuntimeListener:
 
 _NO_LISTENER = RuntimeListener()
 
+#: How many of the latest scans :attr:`RobotRuntime.recent_scans` keeps (the laser shield's memory).
+RECENT_SCANS = 3
+
 
 class RobotRuntime:
     """The robot's side of a run: its filter, its cameras' perception and its latest reports.
@@ -110,6 +118,8 @@ class RobotRuntime:
         """Forget every report (a new run; the filter is reset by its own ``reset_*``)."""
         n = len(self.camera_ids)
         self.last_scan: LaserScan | None = None
+        self.recent_scans: deque[LaserScan] = deque(maxlen=RECENT_SCANS)
+        self.last_odometry: OdometryIncrement | None = None
         self.last_frames: dict[str, NDArray[np.uint8]] = {}
         self.frame_now = np.zeros(n, dtype=bool)
         self.detected = np.zeros(n, dtype=bool)
@@ -128,9 +138,11 @@ class RobotRuntime:
         for message in messages:
             if isinstance(message, OdometryIncrement):
                 f.predict(message)
+                self.last_odometry = message
                 listener.on_odometry(message)
             elif isinstance(message, LaserScan):
                 self.last_scan = message
+                self.recent_scans.append(message)
                 listener.on_scan(message, f.update_laser(message))
             elif isinstance(message, CameraFrame):
                 self.last_frames[message.camera_id] = message.image

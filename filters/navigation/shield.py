@@ -54,8 +54,12 @@ class LaserShield:
 
     def safe(self, commands: ArrayLike, scan: LaserScan | Sequence[LaserScan | None] | None) -> NDArray[np.bool_]:
         """(K,) whether each (v, ω) of ``commands`` (K, 2) is safe against the scan(s)."""
+        return self.safe_among(commands, self.points(scan))
+
+    def safe_among(self, commands: ArrayLike, pts: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """(K,) whether each (v, ω) of ``commands`` (K, 2) is safe against the robot-frame points
+        ``pts`` (P, 2) of :meth:`points` (for a caller that keeps each scan's points)."""
         cmd = np.atleast_2d(np.asarray(commands, dtype=np.float64))
-        pts = self.points(scan)
         if pts.shape[0] == 0:
             return np.ones(cmd.shape[0], dtype=bool)
         t = np.arange(1, round(self.horizon / self.sample_s) + 1) * self.sample_s  # (T,)
