@@ -1,10 +1,13 @@
 """Action types (HighwayEnv's ``action.py`` pattern): chosen by ``config["action"]["type"]``,
-each with ``space()`` and ``command(action) -> (v, ω)``.
+each with ``space()`` and the ticks one action drives.
 
 * ``"discrete"`` (default): ``Discrete(n)`` over a list of (v, ω) pairs given as fractions of
   ``linear_speed`` and ``angular_speed`` — by default forward, forward-left, forward-right, turn
   left, turn right. A list is data (JSON), so a variant with "stop" or "reverse" is config only.
 * ``"continuous"``: ``Box(-1, 1, (2,), float32)``, (v, ω) scaled by the same two speeds.
+* ``"goal"``: ``Discrete(len(goals))`` over goals relative to the robot's estimated pose — a
+  (heading offset, distance) to drive to, or a turn in place — each driven by the robot's own
+  controller until it is reached, blocked or timed out (:class:`RelativeGoalAction`).
 
 An action outside the space, or a NaN, is a ``ValueError`` naming it — never a silent clip: a
 policy that emits garbage should fail loudly (SB3 clips its Box actions to the space itself).
@@ -13,7 +16,8 @@ A type is a subclass of :class:`ActionType` with a ``name`` (the ``action.type``
 it) and its own ``default_config()``; defining the class registers it. An action drives the robot
 for one env step through :meth:`ActionType.ticks`: the (v, ω) of each world tick of the step. A
 command-level type holds one command for ``action_repeat`` ticks; a type whose action is a goal
-may steer on the robot's own estimate and scans tick by tick, and end the step when it is done.
+steers on the robot's own estimate and scans tick by tick, and ends the step when it is done or
+when the env says the episode would end at that tick.
 """
 
 from __future__ import annotations
@@ -22,13 +26,16 @@ import itertools
 import math
 import numbers
 from abc import ABC, abstractmethod
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
 from coopmcl_env.world.robot import RobotConfig
+from filters.geometry import compose, relative
+from filters.navigation.goal import GoalDriver
+from filters.navigation.shield import LaserShield
 from filters.registry import Registered, Registry
 from filters.runtime import RobotRuntime
 
@@ -41,8 +48,9 @@ class ActionType(Registered, ABC):
 
     A subclass sets :attr:`name`, declares its keys of the ``action`` config section in
     :meth:`default_config` (a key two types share must have one default), and implements
-    :meth:`space` and :meth:`command`; a type whose action spans more than a held command
-    overrides :meth:`ticks`. Defining it registers it.
+    :meth:`space` and either :meth:`command` (a command held for the step) or, for an action
+    that spans more than a held command, :meth:`check` and :meth:`ticks`. Defining it registers
+    it.
     """
 
     registry = ACTION_TYPES
@@ -59,14 +67,47 @@ class ActionType(Registered, ABC):
     def space(self) -> spaces.Space:
         """The action space."""
 
-    @abstractmethod
     def command(self, action: Any) -> tuple[float, float]:
-        """The (v, ω) the action starts with; a ``ValueError`` for an action outside the space."""
+        """The (v, ω) the action holds; a ``ValueError`` for an action outside the space."""
+        raise TypeError(f"action type {self.name!r} has no single command: its actions are driven by ticks()")
 
-    def ticks(self, action: Any, robot: RobotRuntime, repeat: int) -> Iterator[tuple[float, float]]:
+    def check(self, action: Any) -> None:
+        """Refuse an action outside the space (``ValueError`` naming it), driving nothing."""
+        self.command(action)
+
+    def ticks(
+        self,
+        action: Any,
+        robot: RobotRuntime,
+        repeat: int,
+        episode_over: Callable[[], bool] | None = None,
+    ) -> Iterator[tuple[float, float]]:
         """The (v, ω) of each world tick of one env step (default: the command, held ``repeat``
-        ticks). The action is checked now, before any tick: a refused action changes nothing."""
+        ticks). The action is checked now, before any tick: a refused action changes nothing.
+        ``episode_over`` is the env's question, asked between ticks, whether the episode would
+        end at this tick; a type whose step lasts as long as its action needs stops there."""
         return itertools.repeat(self.command(action), repeat)
+
+    def step_info(self) -> dict[str, Any]:
+        """What the type adds to the info of the step it just drove (default: nothing)."""
+        return {}
+
+
+def _discrete_index(action: Any, n: int) -> int:
+    """``action`` as an index of ``Discrete(n)``; a ``ValueError`` naming it otherwise."""
+    value = action
+    if isinstance(value, np.ndarray):
+        if value.size != 1:
+            raise ValueError(f"action must be one integer in [0, {n}), got an array of shape {value.shape}")
+        value = value.reshape(()).item()
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+        if isinstance(value, numbers.Real) and math.isfinite(value) and float(value).is_integer():
+            value = int(value)
+        else:
+            raise ValueError(f"action must be an integer in [0, {n}), got {action!r}")
+    if not 0 <= int(value) < n:
+        raise ValueError(f"action {int(value)} is outside the action space Discrete({n})")
+    return int(value)
 
 
 class DiscreteAction(ActionType):
@@ -100,19 +141,7 @@ class DiscreteAction(ActionType):
         return spaces.Discrete(self.n)
 
     def command(self, action: Any) -> tuple[float, float]:
-        value = action
-        if isinstance(value, np.ndarray):
-            if value.size != 1:
-                raise ValueError(f"action must be one integer in [0, {self.n}), got an array of shape {value.shape}")
-            value = value.reshape(()).item()
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
-            if isinstance(value, numbers.Real) and math.isfinite(value) and float(value).is_integer():
-                value = int(value)
-            else:
-                raise ValueError(f"action must be an integer in [0, {self.n}), got {action!r}")
-        if not 0 <= int(value) < self.n:
-            raise ValueError(f"action {int(value)} is outside the action space Discrete({self.n})")
-        return self.commands[int(value)]
+        return self.commands[_discrete_index(action, self.n)]
 
 
 class ContinuousAction(ActionType):
@@ -141,6 +170,186 @@ class ContinuousAction(ActionType):
             raise ValueError(f"action {a.tolist()} is outside the action space Box(-1, 1, (2,))")
         v, w = np.clip(a, -1.0, 1.0) * self.scale
         return float(v), float(w)
+
+
+#: How a goal ended (``info["goal_outcome"]``): at the goal; the shield refused forward motion for
+#: ``goal_blocked_ticks`` ticks; after ``goal_timeout_s``; cut short because the episode ended.
+GOAL_OUTCOMES = ("reached", "blocked", "timeout", "episode_end")
+#: The poses a goal is steered from: the step's start estimate carried forward with the odometry,
+#: or the filter's estimate at every tick.
+GOAL_TRACKING = ("odometry", "estimate")
+
+
+class RelativeGoalAction(ActionType):
+    """``Discrete(len(goals))``: action ``k`` drives to ``goals[k]`` = [heading offset (degrees),
+    distance (m)] relative to the robot's estimated pose at the step's start, or, with distance
+    0, turns in place by the heading offset (360: a full circle, counter-clockwise).
+
+    The goal is fixed in the map frame from the filter's weighted mean when the step starts
+    (never the truth) and driven by the robot's own controller (:class:`GoalDriver`: pure
+    pursuit on the straight segment, or on a route planned on the robot's map when the segment
+    crosses a wall there; every command through the laser shield on the latest scans) at up to
+    ``linear_speed`` and ``angular_speed``. It steers from the start estimate carried forward
+    with the odometry (``goal_tracking = "odometry"``: the drive keeps its meaning while the
+    belief is still spread over several places) or from the filter's estimate at each tick
+    (``"estimate"``). A turn in place is timed: ``|offset| / angular_speed`` seconds.
+
+    The step ends when the goal is reached (within ``goal_tolerance`` m), when the shield has
+    refused forward motion for ``goal_blocked_ticks`` ticks, after ``goal_timeout_s``, or at the
+    tick the episode ends (the env's ``episode_over``); a step lasts at least one tick, and
+    ``action_repeat`` does not apply. :meth:`step_info` reports ``goal_outcome`` (one of
+    :data:`GOAL_OUTCOMES`; "reached" wins over an episode end at the same tick) and
+    ``goal_ticks``.
+    """
+
+    name = "goal"
+
+    @classmethod
+    def default_config(cls) -> dict[str, Any]:
+        return {
+            **super().default_config(),
+            "goals": [[float(h), 1.5] for h in (0, 45, 90, 135, 180, -135, -90, -45)] + [[360.0, 0.0]],
+            "goal_tolerance": 0.15,
+            "goal_timeout_s": 10.0,
+            "goal_blocked_ticks": 10,
+            "goal_tracking": "odometry",
+        }
+
+    def __init__(self, config: Mapping[str, Any], robot: RobotConfig) -> None:
+        super().__init__(config, robot)
+        tolerance = config["goal_tolerance"]
+        for key in ("goal_tolerance", "goal_timeout_s"):
+            if not (math.isfinite(config[key]) and config[key] > 0):
+                raise ValueError(f"config key 'action.{key}' must be > 0, got {config[key]!r}")
+        blocked = config["goal_blocked_ticks"]
+        if isinstance(blocked, bool) or not isinstance(blocked, numbers.Integral) or blocked < 1:
+            raise ValueError(f"config key 'action.goal_blocked_ticks' must be an integer >= 1, got {blocked!r}")
+        if config["goal_tracking"] not in GOAL_TRACKING:
+            raise ValueError(
+                f"config key 'action.goal_tracking' must be one of {GOAL_TRACKING}, got {config['goal_tracking']!r}"
+            )
+        try:
+            table = np.asarray(config["goals"], dtype=np.float64)
+        except (TypeError, ValueError):
+            table = np.zeros((0, 0))
+        if table.ndim != 2 or table.shape[1] != 2 or table.shape[0] < 1 or not np.all(np.isfinite(table)):
+            raise ValueError(
+                "config key 'action.goals' must be a non-empty list of [heading offset (deg), distance (m)] "
+                f"pairs, got {config['goals']!r}"
+            )
+        for k, (heading, distance) in enumerate(table.tolist()):
+            if distance < 0 or (distance == 0 and heading == 0) or 0 < distance <= tolerance:
+                raise ValueError(
+                    f"config key 'action.goals': goal {k} {[heading, distance]} must drive further than "
+                    f"goal_tolerance ({tolerance} m), or turn in place (distance 0, a heading offset other than 0)"
+                )
+        self.goals = [(math.radians(heading), distance) for heading, distance in table.tolist()]
+        self.n = len(self.goals)
+        self.dt = float(robot.dt)
+        self.speed = float(config["linear_speed"])
+        self.turn_rate = float(config["angular_speed"])
+        self.tolerance = float(tolerance)
+        self.max_ticks = max(1, math.ceil(config["goal_timeout_s"] / self.dt - 1e-9))
+        self.blocked_ticks = int(blocked)
+        self.tracking = str(config["goal_tracking"])
+        self.shield = LaserShield(radius=robot.radius)
+        #: Cells closer to a wall than this are impassable to the planner (as the scripted agents').
+        self.clearance = float(robot.radius) + 0.08
+        self._driver: GoalDriver | None = None
+        self._driver_map: Any = None
+        self.last_outcome: str | None = None
+        self.last_ticks = 0
+
+    def space(self) -> spaces.Discrete:
+        return spaces.Discrete(self.n)
+
+    def check(self, action: Any) -> None:
+        _discrete_index(action, self.n)
+
+    def ticks(
+        self,
+        action: Any,
+        robot: RobotRuntime,
+        repeat: int,
+        episode_over: Callable[[], bool] | None = None,
+    ) -> Iterator[tuple[float, float]]:
+        heading, distance = self.goals[_discrete_index(action, self.n)]
+        over = _never if episode_over is None else episode_over
+        self.last_outcome, self.last_ticks = None, 0
+        if distance == 0.0:
+            return self._turn(heading, over)
+        start = np.array(robot.filter.estimate().mean, dtype=np.float64)
+        bearing = start[2] + heading
+        goal = start[:2] + distance * np.array([math.cos(bearing), math.sin(bearing)])
+        driver = self._driver_on(robot)
+        driver.start(start, goal)
+        return self._drive(driver, start, robot, over)
+
+    def step_info(self) -> dict[str, Any]:
+        return {"goal_outcome": self.last_outcome, "goal_ticks": self.last_ticks}
+
+    def _driver_on(self, robot: RobotRuntime) -> GoalDriver:
+        """The controller on the robot's map (built once per map)."""
+        grid = robot.filter.grid
+        if self._driver is None or self._driver_map is not grid:
+            self._driver = GoalDriver(grid, self.shield, self.clearance, self.speed, self.turn_rate, self.tolerance)
+            self._driver_map = grid
+        return self._driver
+
+    def _outcome(self, ticks: int, reached: bool, blocked: bool, episode_over: Callable[[], bool]) -> str | None:
+        """How the goal ends after ``ticks`` ticks (None: it goes on); the env is asked last but
+        one, so that a goal reached at the episode's last tick counts as reached."""
+        if reached:
+            return "reached"
+        if episode_over():
+            return "episode_end"
+        if blocked:
+            return "blocked"
+        if ticks >= self.max_ticks:
+            return "timeout"
+        return None
+
+    def _turn(self, angle: float, episode_over: Callable[[], bool]) -> Iterator[tuple[float, float]]:
+        """Turn in place by ``angle`` (rad): whole ticks at up to ``angular_speed``."""
+        n = max(1, math.ceil(abs(angle) / (self.turn_rate * self.dt) - 1e-9))
+        w = angle / (n * self.dt)
+        ticks = 0
+        while True:
+            if ticks:
+                outcome = self._outcome(ticks, ticks >= n, False, episode_over)
+                if outcome is not None:
+                    self.last_outcome, self.last_ticks = outcome, ticks
+                    return
+            yield 0.0, w
+            ticks += 1
+
+    def _drive(
+        self, driver: GoalDriver, start: np.ndarray, robot: RobotRuntime, episode_over: Callable[[], bool]
+    ) -> Iterator[tuple[float, float]]:
+        """Steer ``driver`` tick by tick from the tracked pose (see the class docstring)."""
+        odometry_start = None if robot.last_odometry is None else robot.last_odometry.pose
+        ticks = 0
+        while True:
+            if self.tracking == "estimate":
+                pose = robot.filter.estimate().mean
+            elif robot.last_odometry is None:
+                pose = start
+            else:
+                if odometry_start is None:  # the episode's first step: its odometry starts here
+                    odometry_start = robot.last_odometry.pose_before
+                pose = compose(start, relative(odometry_start, robot.last_odometry.pose))
+            if ticks:
+                blocked = driver.refused >= self.blocked_ticks
+                outcome = self._outcome(ticks, driver.reached(pose), blocked, episode_over)
+                if outcome is not None:
+                    self.last_outcome, self.last_ticks = outcome, ticks
+                    return
+            yield driver.command(pose, robot.recent_scans)
+            ticks += 1
+
+
+def _never() -> bool:
+    return False
 
 
 def action_defaults() -> dict[str, Any]:

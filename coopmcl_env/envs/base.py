@@ -315,7 +315,7 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
-        ticks = self.action_type.ticks(action, self.robot, self.config["action_repeat"])
+        ticks = self.action_type.ticks(action, self.robot, self.config["action_repeat"], self._episode_ends_now)
         entropy_before = self.entropy
         self.collided = False
         self.robot.new_step()
@@ -338,9 +338,18 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         reward = float(sum(terms.values()))
         obs = self.observation_type.observe(self.belief_snapshot())
         info = self._info()
+        info.update(self.action_type.step_info())
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, truncated, info
+
+    def _episode_ends_now(self) -> bool:
+        """Whether the episode would end if the step ended at this tick: what an action that
+        spans many ticks (a goal) asks between them, so that its step ends where the episode
+        does. It brings the clock and the belief summary up to the tick, as the step's end does."""
+        self.time = self.world.time
+        self._refresh_belief()
+        return self._is_terminated() or self._is_truncated()
 
     def _refresh_belief(self) -> None:
         """Estimate, covariance, entropy and N_eff once per step, from one weight vector (the

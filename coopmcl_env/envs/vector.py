@@ -210,7 +210,7 @@ class CoopMCLVectorEnv(VectorEnv):
         singles = [batch[i] for i in range(self.num_envs)]
         for i, (env, action) in enumerate(zip(self.envs, singles, strict=True)):
             try:
-                env.action_type.command(action)
+                env.action_type.check(action)
             except ValueError as error:
                 raise ValueError(
                     f"actions[{i}] (env {i}): {error}; expected an element of {self.single_action_space}"
