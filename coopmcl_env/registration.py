@@ -49,6 +49,8 @@ ENV_SPECS: dict[str, tuple[str, dict[str, Any]]] = {
             "world": {"occluders": True},
         },
     ),
+    # Goal-level actions: one decision drives metres (coopmcl_env.envs.actions.RelativeGoalAction).
+    "CoopMCL-Localize-Goal-v0": (LOCALIZE, {"action": {"type": "goal"}}),
     "CoopMCL-Calibrate-v0": (CALIBRATE, {}),
 }
 
