@@ -46,6 +46,16 @@ class LocalizeEnv(CoopMCLEnv):
     ``action.type = "continuous"``: ``Box(-1, 1, (2,), float32)``, (v, ω) scaled by the same
     speeds (negative v reverses). An action outside the space or a NaN raises ``ValueError``.
 
+    ``action.type = "goal"`` (``CoopMCL-Localize-Goal-v0``): ``Discrete(9)`` — each action is a
+    goal relative to the robot's estimated pose, from ``action.goals`` ([heading offset °,
+    distance m]): 1.5 m at the headings 0, ±45, ±90, ±135 and 180°, and [360, 0], a full turn in
+    place. The goal is fixed in the map frame from the filter's estimate when the step starts and
+    driven by the robot's own controller (pure pursuit, routed on its map around walls, through
+    the laser shield); the step lasts until the goal is reached (``action.goal_tolerance``), the
+    shield blocks it (``action.goal_blocked_ticks``), ``action.goal_timeout_s`` passes, or the
+    episode ends. ``info["goal_outcome"]`` says which ("reached", "blocked", "timeout",
+    "episode_end"), ``info["goal_ticks"]`` how many ticks it took.
+
     ## Observation Space
 
     ``observation.type = "belief"`` (default): a flat ``Dict`` (SB3 ``MultiInputPolicy``):
@@ -124,7 +134,8 @@ class LocalizeEnv(CoopMCLEnv):
 
     Variants registered as data: ``CoopMCL-Localize-LaserOnly-v0`` (no cameras),
     ``-Positive-v0`` (positive detections only), ``-PositiveNegative-v0`` (both),
-    ``-Occluded-v0`` (both, with the scenario's occluding person in camera 1's view).
+    ``-Occluded-v0`` (both, with the scenario's occluding person in camera 1's view),
+    ``-Goal-v0`` (goal-level actions).
 
     ## Version History
 
