@@ -30,9 +30,15 @@ task       (T,)                         float32 only for tasks that have one (Ca
 ``"vector"`` — ``summary``, ``laser``, ``cameras`` and ``task`` concatenated into one
 ``Box`` (for MLP policies and scripted agents that do not need the raster).
 
+``"hypotheses"`` — one flat ``Box`` for a small network, robot-centred: the belief's strongest
+hypotheses (modes) and the cameras' calibrated views in the estimate's frame, the scan, the
+summary fields that need no map frame and the camera reports; with ``egocentric_size`` > 0 a
+``Dict`` of that vector and a belief raster in the estimate's frame. Its index table is
+:class:`HypothesesObservation`'s.
+
 Every value is clipped into its declared bounds, which are finite (Gymnasium's checker warns on
-infinite ones). Alternative views — e.g. a robot-centred crop — are wrappers
-(:mod:`coopmcl_env.wrappers`).
+infinite ones). Other views are wrappers (:mod:`coopmcl_env.wrappers`), e.g. a crop of the
+``belief`` raster around the estimate.
 
 A type is a subclass of :class:`ObservationType` with a ``name`` (the ``observation.type`` that
 selects it) and its own ``default_config()``; defining the class registers it. It is built once
@@ -49,6 +55,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
+import numba
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
@@ -56,6 +64,7 @@ from numpy.typing import NDArray
 from filters.maps import OccupancyGrid
 from filters.mcl.camera_interface import CameraModel
 from filters.mcl.estimates import belief_raster, belief_raster_uint8
+from filters.mcl.modes import MODE_HEADING_RAD, MODE_RADIUS_M, mode_estimates
 from filters.messages import LaserScan
 from filters.registry import Registered, Registry
 
@@ -364,6 +373,288 @@ class VectorObservation(ObservationType):
         if f.n_task:
             parts.append(f.task(belief))
         return np.concatenate(parts)
+
+
+#: Per hypothesis slot of the ``"hypotheses"`` type: (name, low, high).
+HYPOTHESIS_FIELDS: tuple[tuple[str, float, float], ...] = (
+    ("weight: the hypothesis' share of the belief mass (0: an empty slot)", 0.0, 1.0),
+    ("forward: its mean ahead of the estimate / relative_range_m", -1.0, 1.0),
+    ("left: its mean to the estimate's left / relative_range_m", -1.0, 1.0),
+    ("cos Δθ of its mean heading relative to the estimate's", -1.0, 1.0),
+    ("sin Δθ", -1.0, 1.0),
+    ("RMS distance of its particles from its mean / the mode radius", 0.0, 1.0),
+    ("RMS heading residual of its particles / the mode heading gate", 0.0, 1.0),
+)
+#: Per camera slot of the ``"hypotheses"`` type, from the robot's calibrated model: (name, low, high).
+CAMERA_VIEW_FIELDS: tuple[tuple[str, float, float], ...] = (
+    ("inside: the estimate's map cell is in the calibrated view (0/1)", 0.0, 1.0),
+    ("forward: the view's centroid ahead of the estimate / relative_range_m", -1.0, 1.0),
+    ("left: the view's centroid to the estimate's left / relative_range_m", -1.0, 1.0),
+    ("distance from the estimate's cell to the view's nearest cell / relative_range_m", 0.0, 1.0),
+)
+#: The summary fields that do not depend on the map frame (entropy … last angular command).
+FRAME_FREE_SUMMARY = slice(8, len(SUMMARY_FIELDS))
+
+
+class HypothesesObservation(ObservationType):
+    """Robot-centred features for a small network: the belief's strongest hypotheses and the
+    cameras' views relative to the estimate, the scan, and the frame-free summary.
+
+    One flat ``Box`` (float32), with K = ``hypotheses``, C = ``cameras.max_cameras``, B =
+    ``laser_beams``, R = ``relative_range_m``, L = 7K + 4C. "The estimate" is the belief's
+    weighted mean pose; a position relative to it is (forward, left) in its frame, divided by R
+    and clipped to [−1, 1] (a mode beyond R keeps its direction's signs):
+
+    ============================ =================================================================
+    index                        content
+    ============================ =================================================================
+    7k, k < K                    hypothesis k's weight, its share of the belief mass: the modes of
+                                 :func:`filters.mcl.modes.mode_estimates` heaviest first; the
+                                 slots beyond the modes found are all 0
+    7k + 1, 7k + 2               its mean's forward, left / R
+    7k + 3, 7k + 4               cos Δθ, sin Δθ of its mean heading relative to the estimate's
+    7k + 5                       RMS distance of its particles from its mean / the mode radius
+                                 (:data:`filters.mcl.modes.MODE_RADIUS_M`), in [0, 1]
+    7k + 6                       RMS heading residual of its particles / the heading gate
+                                 (:data:`filters.mcl.modes.MODE_HEADING_RAD`), in [0, 1]
+    7K + 4c, c < C               camera slot c: the estimate's map cell is in the camera's view
+                                 (0/1), the view being the free cells its calibrated model sees
+    7K + 4c + 1, 7K + 4c + 2     the view's centroid: forward, left / R
+    7K + 4c + 3                  distance from the estimate's cell to the view's nearest cell / R,
+                                 clipped to 1; a slot without a model or view reads [0, 0, 0, 1]
+    L … L + B − 1                the latest scan, as the ``belief`` type's ``laser``
+    L + B … L + B + 5            :data:`SUMMARY_FIELDS` 8 … 13: entropy, ESS / N, elapsed time,
+                                 collided, last linear and angular command
+    L + B + 6 + 4c … + 3         camera slot c's reports, as the ``belief`` type's ``cameras``
+    L + B + 6 + 4C …             the task's vector (T values), for tasks that have one (Calibrate)
+    ============================ =================================================================
+
+    With ``egocentric_size`` S > 0 the observation is a ``Dict``: ``vector`` (the box above)
+    and ``raster``, (H + 2, S, S) uint8 with H = ``headings``, in the estimate's frame (row 0
+    ahead, column 0 to the left, ``egocentric_cell_m`` per cell): channel k < H the belief mass
+    whose heading is within π/H of the estimate's turned by 2πk/H (channel 0: aligned), scaled
+    255·sqrt(m / max m) as the ``belief`` raster; channel H the map (255 = blocked or outside);
+    channel H + 1 the floor the cameras see as the robot's models say (or the task's view
+    channel). Map and views are sampled from the ``belief`` type's static channels at about the
+    cell size, nearest cell. S ≥ 36 lets SB3's NatureCNN apply.
+    """
+
+    name = "hypotheses"
+
+    @classmethod
+    def default_config(cls) -> dict[str, Any]:
+        return {
+            "hypotheses": 4,
+            "laser_beams": 32,
+            "relative_range_m": 10.0,
+            "egocentric_size": 0,
+            "egocentric_cell_m": 0.25,
+            "headings": 4,
+        }
+
+    def __init__(self, context: ObservationContext, config: Mapping[str, Any]) -> None:
+        super().__init__(context, config)
+        self.n_hypotheses = _positive(config, "hypotheses", integer=True)
+        self.range_m = _positive(config, "relative_range_m")
+        self.raster_size = int(config["egocentric_size"])
+        if self.raster_size != 0 and self.raster_size < 8:
+            raise ValueError(
+                f"config key 'observation.egocentric_size' must be 0 (off) or >= 8, got {self.raster_size}"
+            )
+        self.features = _Features(context, config)
+        self._init_views(context)
+        parts = self.features.spaces()
+        summary = parts["summary"]
+        bounds = [
+            np.tile([[f[1], f[2]] for f in HYPOTHESIS_FIELDS], (self.n_hypotheses, 1)),
+            np.tile([[f[1], f[2]] for f in CAMERA_VIEW_FIELDS], (context.max_cameras, 1)),
+            np.stack([parts["laser"].low, parts["laser"].high], axis=1),
+            np.stack([summary.low[FRAME_FREE_SUMMARY], summary.high[FRAME_FREE_SUMMARY]], axis=1),
+            np.stack([parts["cameras"].low, parts["cameras"].high], axis=1),
+        ]
+        if "task" in parts:
+            bounds.append(np.stack([parts["task"].low, parts["task"].high], axis=1))
+        low, high = np.concatenate(bounds).astype(np.float32).T
+        self.low, self.high = np.ascontiguousarray(low), np.ascontiguousarray(high)
+        self._hypotheses = np.zeros((self.n_hypotheses, len(HYPOTHESIS_FIELDS)))
+        if self.raster_size:
+            self._init_raster(context, config)
+
+    def _init_views(self, context: ObservationContext) -> None:
+        """Each calibrated camera's view on the map's free cells: its centroid, and per cell the
+        distance to its nearest seen cell in 255ths of R (uint8, rounded up: 0 only inside)."""
+        grid = context.grid
+        rows, cols = np.indices(grid.shape)
+        centres = grid.cell_to_world(np.stack([rows.ravel(), cols.ravel()], axis=1))
+        free = grid.free.ravel()
+        self._views = np.zeros((context.max_cameras, len(CAMERA_VIEW_FIELDS)))
+        self._views[:, 3] = 1.0
+        slots, centroids, distances = [], [], []
+        for slot, camera_id in enumerate(context.camera_ids):
+            model = context.cameras.get(camera_id)
+            if model is None:
+                continue
+            seen = np.zeros(free.size, dtype=bool)
+            seen[free] = np.asarray(model.sees(centres[free]), dtype=bool).reshape(-1)
+            if not seen.any():
+                continue
+            metres = grid.resolution * cv2.distanceTransform(
+                (~seen).reshape(grid.shape).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE
+            )
+            slots.append(slot)
+            centroids.append(centres[seen].mean(axis=0))
+            distances.append(np.ceil(255.0 * np.minimum(metres / self.range_m, 1.0)).astype(np.uint8))
+        self._view_slots = slots
+        self._view_centroids = [tuple(float(v) for v in centroid) for centroid in centroids]
+        self._view_distance = np.array(distances, dtype=np.uint8).reshape(-1, *grid.shape)
+
+    def _init_raster(self, context: ObservationContext, config: Mapping[str, Any]) -> None:
+        """The egocentric raster's fixed parts: its pixel centres in the estimate's frame and the
+        static map and view channels at about its cell size."""
+        cell = _positive(config, "egocentric_cell_m")
+        self.headings = int(config["headings"])
+        size = self.raster_size
+        self.raster_side = size * cell
+        offsets = self.raster_side / 2.0 - (np.arange(size) + 0.5) * cell
+        # each pixel centre's (forward, left): row 0 ahead, column 0 to the left
+        self._pixel_offsets = np.ascontiguousarray(np.stack(np.meshgrid(offsets, offsets, indexing="ij"), axis=-1))
+        self._window_origin, self._window_side = raster_window(context.grid)
+        self._static = static_channels(context, max(8, math.ceil(self._window_side / cell)))
+        self._raster = np.empty((self.headings + 2, size, size), dtype=np.uint8)
+        self._relative_poses = np.empty((0, 3))
+
+    def space(self) -> spaces.Space:
+        vector = spaces.Box(self.low, self.high, dtype=np.float32)
+        if not self.raster_size:
+            return vector
+        shape = (self.headings + 2, self.raster_size, self.raster_size)
+        return spaces.Dict({"vector": vector, "raster": spaces.Box(0, 255, shape=shape, dtype=np.uint8)})
+
+    def observe(self, belief: BeliefSnapshot) -> NDArray[np.float32] | dict[str, NDArray]:
+        f = self.features
+        parts = [
+            self.hypotheses(belief).reshape(-1),
+            self.camera_views(belief).reshape(-1),
+            f.laser(belief),
+            f.summary(belief)[FRAME_FREE_SUMMARY],
+            f.cameras(belief),
+        ]
+        if f.n_task:
+            parts.append(f.task(belief))
+        vector = np.concatenate(parts).astype(np.float32)
+        vector = np.minimum(np.maximum(vector, self.low, out=vector), self.high, out=vector)
+        if not self.raster_size:
+            return vector
+        return {"vector": vector, "raster": self.raster(belief)}
+
+    def hypotheses(self, belief: BeliefSnapshot) -> NDArray[np.float64]:
+        """(K, 7) the hypothesis slots (:data:`HYPOTHESIS_FIELDS`), unclipped."""
+        modes = mode_estimates(belief.poses, belief.weights, self.n_hypotheses)
+        mx, my, mt = belief.mean.tolist()
+        _hypothesis_slots(modes.poses, modes.mass, modes.spread, mx, my, mt, 1.0 / self.range_m,
+                          1.0 / MODE_RADIUS_M, 1.0 / MODE_HEADING_RAD, self._hypotheses)
+        return self._hypotheses
+
+    def camera_views(self, belief: BeliefSnapshot) -> NDArray[np.float64]:
+        """(C, 4) the camera view slots (:data:`CAMERA_VIEW_FIELDS`), unclipped."""
+        out = self._views
+        if not self._view_slots:
+            return out
+        mx, my, mt = belief.mean.tolist()
+        grid = self.context.grid
+        on_map = math.isfinite(mx) and math.isfinite(my)
+        if on_map:
+            row = math.floor((my - grid.origin[1]) / grid.resolution)
+            col = math.floor((mx - grid.origin[0]) / grid.resolution)
+            on_map = 0 <= row < grid.shape[0] and 0 <= col < grid.shape[1]
+        c, s = math.cos(mt), math.sin(mt)
+        to_range = 1.0 / self.range_m
+        for i, slot in enumerate(self._view_slots):  # a loop over the calibrated cameras
+            distance = int(self._view_distance[i, row, col]) if on_map else 255
+            dx, dy = self._view_centroids[i][0] - mx, self._view_centroids[i][1] - my
+            out[slot] = (distance == 0, (c * dx + s * dy) * to_range, (c * dy - s * dx) * to_range, distance / 255.0)
+        return out
+
+    def raster(self, belief: BeliefSnapshot) -> NDArray[np.uint8]:
+        """(H + 2, S, S) the egocentric raster of the class docstring."""
+        mx, my, mt = belief.mean.tolist()
+        if self._relative_poses.shape != belief.poses.shape:
+            self._relative_poses = np.empty(belief.poses.shape)
+        # raster x = −left, raster y = −forward (row 0 ahead, column 0 to the left); the heading
+        # shifted by π/H so that channel 0 is centred on the estimate's
+        _egocentric_poses(np.ascontiguousarray(belief.poses, dtype=np.float64), mx, my, mt,
+                          mt - math.pi / self.headings + math.pi, self._relative_poses)
+        half = 0.5 * self.raster_side
+        belief_raster_uint8(self._relative_poses, belief.weights, (-half, -half),
+                            (self.raster_side, self.raster_side), self._raster[: self.headings])
+        view = self._static[1] if belief.view is None else np.ascontiguousarray(belief.view)
+        window = (self._window_origin[0], self._window_origin[1], self._window_side)
+        _sample_egocentric(self._static[0], mx, my, mt, self._pixel_offsets, window, 255, self._raster[self.headings])
+        _sample_egocentric(view, mx, my, mt, self._pixel_offsets, window, 0, self._raster[self.headings + 1])
+        return self._raster.copy()
+
+
+@numba.njit(cache=True)
+def _hypothesis_slots(poses, mass, spread, mx, my, mt, to_range, to_radius, to_heading, out):  # pragma: no cover
+    """``out`` (K, 7): the modes (``poses``, ``mass``, ``spread`` of
+    :func:`filters.mcl.modes.mode_estimates`) heaviest first (equal masses in their order) in
+    the frame of the pose (mx, my, mt), scaled as :data:`HYPOTHESIS_FIELDS`; 0 past the modes."""
+    out[:] = 0.0
+    c = math.cos(mt)
+    s = math.sin(mt)
+    order = np.argsort(-mass, kind="mergesort")
+    for slot in range(min(order.shape[0], out.shape[0])):
+        k = order[slot]
+        dx = poses[k, 0] - mx
+        dy = poses[k, 1] - my
+        out[slot, 0] = mass[k]
+        out[slot, 1] = (c * dx + s * dy) * to_range
+        out[slot, 2] = (c * dy - s * dx) * to_range
+        out[slot, 3] = math.cos(poses[k, 2] - mt)
+        out[slot, 4] = math.sin(poses[k, 2] - mt)
+        out[slot, 5] = spread[k, 0] * to_radius
+        out[slot, 6] = spread[k, 1] * to_heading
+
+
+@numba.njit(cache=True)
+def _egocentric_poses(poses, mx, my, mt, heading_origin, out):  # pragma: no cover - compiled
+    """``out`` (N, 3): each particle as (−left, −forward, θ − ``heading_origin``) in the frame
+    of the pose (mx, my, mt)."""
+    c = math.cos(mt)
+    s = math.sin(mt)
+    for i in range(poses.shape[0]):
+        dx = poses[i, 0] - mx
+        dy = poses[i, 1] - my
+        out[i, 0] = s * dx - c * dy
+        out[i, 1] = -c * dx - s * dy
+        out[i, 2] = poses[i, 2] - heading_origin
+
+
+@numba.njit(cache=True)
+def _sample_egocentric(layer, mx, my, mt, offsets, window, fill, out):  # pragma: no cover - compiled
+    """``out`` (S, S): ``layer`` (a square raster over ``window`` = (x0, y0, side)) at the pixel
+    centres ``offsets`` (S, S, 2: forward, left in metres) of the pose (mx, my, mt), nearest
+    cell; ``fill`` outside the window."""
+    c = math.cos(mt)
+    s = math.sin(mt)
+    n = layer.shape[0]
+    scale = n / window[2]
+    for v in range(out.shape[0]):
+        for u in range(out.shape[1]):
+            forward = offsets[v, u, 0]
+            left = offsets[v, u, 1]
+            col = math.floor((mx + c * forward - s * left - window[0]) * scale)
+            row = math.floor((my + s * forward + c * left - window[1]) * scale)
+            out[v, u] = layer[row, col] if 0 <= row < n and 0 <= col < n else fill
+
+
+def _positive(config: Mapping[str, Any], key: str, integer: bool = False) -> Any:
+    """``config[key]``, refused unless it is > 0 (an observation type checks its own keys)."""
+    value = config[key]
+    if not value > 0:
+        raise ValueError(f"config key 'observation.{key}' must be {'an integer' if integer else 'a number'} > 0, "
+                         f"got {value!r}")
+    return int(value) if integer else float(value)
 
 
 def observation_defaults() -> dict[str, Any]:

@@ -5,7 +5,8 @@ Reads top to bottom like Probabilistic Robotics: :mod:`.motion` (sample_motion_m
 in :mod:`.laser_models`), :mod:`.detection`
 (positive and negative camera evidence), :mod:`.synchronisation` (late frames),
 :mod:`.resampling` (low_variance_sampler, kld_sampling, augmented_mcl), :mod:`.estimates`
-(mean, covariance, entropy, raster), and :mod:`.filter` (the :class:`CoopMCL` class).
+(mean, covariance, entropy, raster), :mod:`.modes` (the belief's modes, its hypotheses), and
+:mod:`.filter` (the :class:`CoopMCL` class).
 
 The package exports the filter, its configuration and the types of its interface; the
 algorithms are imported from their modules.
