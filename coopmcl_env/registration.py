@@ -49,6 +49,14 @@ ENV_SPECS: dict[str, tuple[str, dict[str, Any]]] = {
             "world": {"occluders": True},
         },
     ),
+    # A depth camera's range sensor instead of the 180° laser: a Kinect-class camera's image rows
+    # read as one scan (as ROS's depthimage_to_laserscan does): 60° wide, 5 m deep, 64 rays, of
+    # which the filter weighs 32. Narrow and short, so that the first scans settle the pose less
+    # often and where the robot drives and looks counts for more. Cameras as in the default.
+    "CoopMCL-Localize-Depth-v0": (
+        LOCALIZE,
+        {"range_sensor": {"fov_deg": 60.0, "range_m": 5.0, "rays": 64}, "laser_beams": 32},
+    ),
     "CoopMCL-Calibrate-v0": (CALIBRATE, {}),
 }
 

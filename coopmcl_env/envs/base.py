@@ -35,6 +35,7 @@ from coopmcl_env.envs.observations import (
     make_observation,
 )
 from coopmcl_env.envs.shared import SharedRangeTable, shared_camera_models, shared_perception, shared_scenario
+from coopmcl_env.world.laser import LaserConfig
 from coopmcl_env.world.robot import RobotConfig
 from coopmcl_env.world.simulator import CAMERA_MODES, World, WorldConfig
 from filters.geometry import wrap_angle
@@ -105,6 +106,7 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
             "success.heading_deg",
             "success.spread_m",
             "render.pixels_per_metre",
+            "range_sensor.range_m",
         ):
             require_positive(cfg, key)
         for key in (
@@ -117,6 +119,7 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
             "cameras.max_cameras",
         ):
             require_positive(cfg, key, integer=True)
+        cls._check_range_sensor(cfg)
         if cfg["observation"]["raster_size"] < 8:
             raise ValueError(
                 f"config key 'observation.raster_size' must be >= 8, got {cfg['observation']['raster_size']}"
@@ -145,6 +148,28 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
                 raise ValueError(f"config key 'reward.{key}' must be a number, got {value!r}")
         MCLConfig.from_dict({"n_particles": cfg["particles"], "laser_beams": cfg["laser_beams"], **cfg["filter"]})
 
+    @staticmethod
+    def _check_range_sensor(cfg: dict[str, Any]) -> None:
+        """The range sensor's field of view and ray count, and the beams read from its scans:
+        neither the filter nor the observation may ask for more beams than a scan has."""
+        require_positive(cfg, "range_sensor.rays", integer=True, minimum=1)
+        fov = cfg["range_sensor"]["fov_deg"]
+        if not 0.0 < fov <= 360.0:
+            raise ValueError(f"config key 'range_sensor.fov_deg' must be a number in (0, 360], got {fov!r}")
+        rays = cfg["range_sensor"]["rays"]
+        for key, beams in (("laser_beams", cfg["laser_beams"]), ("observation.laser_beams",
+                                                               cfg["observation"].get("laser_beams"))):
+            if beams is not None and beams > rays:
+                raise ValueError(
+                    f"config key {key!r} = {beams} exceeds the range sensor's rays: 'range_sensor.rays' = {rays}"
+                )
+
+    @staticmethod
+    def laser_config(cfg: Mapping[str, Any]) -> LaserConfig:
+        """The simulated range sensor of ``cfg["range_sensor"]``, with the laser's noise model."""
+        sensor = cfg["range_sensor"]
+        return LaserConfig(n_beams=sensor["rays"], fov=math.radians(sensor["fov_deg"]), max_range=sensor["range_m"])
+
     # ------------------------------------------------------------------ construction
     def _build(self) -> None:
         c = self.config
@@ -165,6 +190,7 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
             occluders=c["world"]["occluders"],
             cameras=None if cams["ids"] is None else tuple(cams["ids"]),
             lighting_sigma=c["world"]["lighting_sigma"],
+            laser=self.laser_config(c),
         )
         self.world = World(self.scenario, world_config)
         self.camera_ids: tuple[str, ...] = tuple(self.world.cameras)

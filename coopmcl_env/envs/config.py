@@ -47,6 +47,7 @@ def base_default_config() -> dict[str, Any]:
         "time_limit": 60.0,
         "particles": 400,
         "laser_beams": 60,
+        "range_sensor": {"fov_deg": 180.0, "range_m": 8.0, "rays": 181},
         "filter": {},
         "world": {"people": True, "occluders": False, "lighting_sigma": 0.08},
         "cameras": {

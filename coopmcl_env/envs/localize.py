@@ -23,6 +23,12 @@ class LocalizeEnv(CoopMCLEnv):
     truth as fast as possible — e.g. into a camera's view, or where the laser tells symmetric
     rooms apart.
 
+    The range sensor is ``range_sensor``: its field of view (``fov_deg``, 180), range
+    (``range_m``, 8) and rays per scan (``rays``, 181) — the laser's, by default. The world
+    simulates that sensor and the robot's filter models it from the scans themselves (beam angles,
+    ``range_max``) and builds its expected-range table for ``range_m``; it weighs ``laser_beams``
+    (60) of the rays, which may not exceed ``rays``.
+
     The filter folds in a scan, or a camera's "not seen" report, only once the odometry has
     moved 5 cm or turned 0.12 rad since the last one used (``filter.update_min_distance``,
     ``filter.update_min_angle``; detections always count): ten reports a second from a robot
@@ -124,7 +130,10 @@ class LocalizeEnv(CoopMCLEnv):
 
     Variants registered as data: ``CoopMCL-Localize-LaserOnly-v0`` (no cameras),
     ``-Positive-v0`` (positive detections only), ``-PositiveNegative-v0`` (both),
-    ``-Occluded-v0`` (both, with the scenario's occluding person in camera 1's view).
+    ``-Occluded-v0`` (both, with the scenario's occluding person in camera 1's view),
+    ``-Depth-v0`` (a depth camera's range sensor instead of the laser: a Kinect-class camera's
+    image rows read as one scan, 60° wide and 5 m deep, 64 rays of which the filter weighs 32;
+    cameras as in the default).
 
     ## Version History
 
