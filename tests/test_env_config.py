@@ -16,6 +16,7 @@ from coopmcl_env.assets import BUILTIN_MAPS, REAL_MAPS
 from coopmcl_env.envs.base import merge_config
 from coopmcl_env.envs.calibrate import CalibrateEnv
 from coopmcl_env.envs.localize import LocalizeEnv
+from coopmcl_env.world.laser import LaserConfig
 from filters.visibility import visible_floor_mask
 
 LASER_ONLY = {"cameras": {"enabled": False}, "filter": {"laser_model": "likelihood_field"}}
@@ -102,6 +103,70 @@ def test_merge_keeps_defaults_untouched():
     merged = merge_config(defaults, {"reward": {"step_cost": 0.01}})
     assert merged["reward"]["step_cost"] == 0.01 and defaults["reward"]["step_cost"] == 0.0
     assert merged["reward"]["entropy"] == 1.0
+
+
+# ---------------------------------------------------------------------- the range sensor
+def test_the_default_range_sensor_is_the_laser():
+    """``range_sensor``'s defaults build exactly the 180°, 8 m, 181-ray laser of ``LaserConfig()``."""
+    assert LocalizeEnv.laser_config(LocalizeEnv.configure(None)) == LaserConfig()
+
+
+@pytest.mark.parametrize(
+    ("config", "message"),
+    [
+        ({"range_sensor": {"fov_deg": 0.0}}, r"'range_sensor\.fov_deg' must be a number in \(0, 360\], got 0\.0"),
+        ({"range_sensor": {"fov_deg": 361}}, r"'range_sensor\.fov_deg' must be a number in \(0, 360\]"),
+        ({"range_sensor": {"fov_deg": "wide"}}, r"'range_sensor\.fov_deg' must be a finite number"),
+        ({"range_sensor": {"range_m": 0.0}}, r"'range_sensor\.range_m' must be a number > 0"),
+        ({"range_sensor": {"range_m": math.inf}}, r"'range_sensor\.range_m' must be a finite number"),
+        ({"range_sensor": {"rays": 1}}, r"'range_sensor\.rays' must be an integer > 1"),
+        ({"range_sensor": {"rays": 64.5}}, r"'range_sensor\.rays' must be an integer"),
+        ({"range_sensor": {"fov": 60.0}}, r"unknown config key 'range_sensor\.fov'.*did you mean 'fov_deg'"),
+        ({"range_sensor": {"rays": 40}}, r"'laser_beams' = 60 exceeds .*'range_sensor\.rays' = 40"),
+        (
+            {"range_sensor": {"rays": 24}, "laser_beams": 20},
+            r"'observation\.laser_beams' = 32 exceeds .*'range_sensor\.rays' = 24",
+        ),
+    ],
+)
+def test_bad_range_sensor_settings_are_refused(config, message):
+    with pytest.raises(ValueError, match=message):
+        LocalizeEnv.configure(config)
+
+
+def test_the_scan_and_the_filter_follow_the_range_sensor():
+    """The world scans with the configured field of view, range and rays; the filter weighs
+    ``laser_beams`` of them, all within the field of view, and its range table is built for the
+    sensor's range."""
+    sensor = {"fov_deg": 90.0, "range_m": 4.0, "rays": 46}
+    config = {**LASER_ONLY, "range_sensor": sensor, "laser_beams": 12, "observation": {"laser_beams": 8}}
+    env = gym.make("coopmcl_env:CoopMCL-Localize-v0", config=config)
+    obs, _ = env.reset(seed=0)
+    for _ in range(10):
+        obs, *_ = env.step(0)
+    base = env.unwrapped
+    scan = base.last_scan
+    half = math.radians(sensor["fov_deg"]) / 2
+    assert scan.ranges.size == sensor["rays"] and scan.range_max == sensor["range_m"]
+    assert scan.angle_min == pytest.approx(-half)
+    assert scan.angle_min + scan.angle_increment * (sensor["rays"] - 1) == pytest.approx(half)
+    assert scan.ranges.max() <= sensor["range_m"] and obs["laser"].shape == (8,)
+    ranges = np.asarray(scan.ranges, dtype=np.float64)
+    z, angles = base.filter._beams_used(scan, ranges, scan.range_max)
+    assert 0 < angles.size <= 12 and z.max() <= sensor["range_m"]
+    assert np.all(np.abs(angles) <= half + 1e-12)
+    env.close()
+
+
+def test_the_depth_variant_is_a_narrow_short_range_sensor():
+    env = gym.make("coopmcl_env:CoopMCL-Localize-Depth-v0")
+    env.reset(seed=0)
+    base = env.unwrapped
+    assert base.world.config.laser == LaserConfig(n_beams=64, fov=math.radians(60.0), max_range=5.0)
+    assert base.filter.config.laser_beams == 32 and base.robot_cameras  # cameras as in the default
+    assert base.last_scan.range_max == 5.0
+    assert base.filter._laser.expected_ranges.max_range == 5.0  # the range table is the sensor's
+    env.close()
 
 
 # ---------------------------------------------------------------------- maps
