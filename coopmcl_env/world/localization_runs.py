@@ -215,7 +215,7 @@ def drive_and_localize(
 ) -> LocalizationTrace:
     """Drive for ``duration`` s with ``steer(true_pose) -> (v, ω)`` (e.g. the ``command`` of an
     :class:`filters.navigation.pursuit.PurePursuit` on :func:`office_route`),
-    passing every message (stamps shifted by ``time_offset``) to ``mcl.process``; record each scan.
+    feeding every message (stamps shifted by ``time_offset``) to the robot; record each scan.
 
     ``mcl`` is a :class:`filters.mcl.CoopMCL`, already reset, fed through a
     :class:`filters.runtime.RobotRuntime`; ``initial_messages`` are those of the world's reset
@@ -223,19 +223,9 @@ def drive_and_localize(
     and waits 2 s (people yield to the robot, so pushing into one would deadlock), then steers
     again.
     """
-    times, truth, cluster, mean = [], [], [], []
     collisions = 0
-
-    class Trace(RuntimeListener):
-        def on_scan(self, scan: LaserScan, result: UpdateResult) -> None:
-            times.append(float(scan.stamp))
-            truth.append(world.true_pose)
-            cluster.append(mcl.estimate("cluster").mean)
-            mean.append(mcl.estimate().mean)
-            if on_scan is not None:
-                on_scan(world, mcl)
-
-    robot = RobotRuntime(mcl, tuple(world.cameras), listener=Trace())
+    trace = _ScanTrace(world, mcl, on_scan)
+    robot = RobotRuntime(mcl, tuple(world.cameras), listener=trace)
 
     def feed(messages: Sequence) -> None:
         robot.receive([_shift(m, time_offset) for m in messages] if time_offset else messages)
@@ -259,7 +249,28 @@ def drive_and_localize(
         if stuck >= 3:
             backing, waiting, stuck = 15, 20, 0
         feed(step.messages)
-    return LocalizationTrace(np.array(times), np.array(truth), np.array(cluster), np.array(mean), collisions)
+    return LocalizationTrace(
+        np.array(trace.times), np.array(trace.truth), np.array(trace.cluster), np.array(trace.mean), collisions
+    )
+
+
+class _ScanTrace(RuntimeListener):
+    """Per scan, after the filter weighed it: its time, the true pose and the filter's estimates."""
+
+    def __init__(self, world: World, mcl, on_scan: Callable[[World, object], None] | None) -> None:
+        self.world, self.mcl, self.on_scan = world, mcl, on_scan
+        self.times: list[float] = []
+        self.truth: list[NDArray[np.float64]] = []
+        self.cluster: list[NDArray[np.float64]] = []
+        self.mean: list[NDArray[np.float64]] = []
+
+    def on_scan(self, scan: LaserScan, result: UpdateResult) -> None:
+        self.times.append(float(scan.stamp))
+        self.truth.append(self.world.true_pose)
+        self.cluster.append(self.mcl.estimate("cluster").mean)
+        self.mean.append(self.mcl.estimate().mean)
+        if self.on_scan is not None:
+            self.on_scan(self.world, self.mcl)
 
 
 def _shift(message, offset: float):
