@@ -258,7 +258,7 @@ class _ScanTrace(RuntimeListener):
     """Per scan, after the filter weighed it: its time, the true pose and the filter's estimates."""
 
     def __init__(self, world: World, mcl, on_scan: Callable[[World, object], None] | None) -> None:
-        self.world, self.mcl, self.on_scan = world, mcl, on_scan
+        self.world, self.mcl, self.callback = world, mcl, on_scan
         self.times: list[float] = []
         self.truth: list[NDArray[np.float64]] = []
         self.cluster: list[NDArray[np.float64]] = []
@@ -269,8 +269,8 @@ class _ScanTrace(RuntimeListener):
         self.truth.append(self.world.true_pose)
         self.cluster.append(self.mcl.estimate("cluster").mean)
         self.mean.append(self.mcl.estimate().mean)
-        if self.on_scan is not None:
-            self.on_scan(self.world, self.mcl)
+        if self.callback is not None:
+            self.callback(self.world, self.mcl)
 
 
 def _shift(message, offset: float):
