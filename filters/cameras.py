@@ -42,7 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 from filters.calibration.tsai import TsaiCalibration
 from filters.camera_model import TsaiCamera
 from filters.json_values import strict_json
-from filters.maps import KernelGrid, OccupancyGrid
+from filters.maps import OccupancyGrid
 from filters.visibility import visible_floor_mask
 
 #: Written into every saved file so that a loader can refuse something else.
@@ -66,7 +66,8 @@ def floor_frame_camera(plane_camera: TsaiCamera, plane_height: float) -> TsaiCam
 @numba.njit(cache=True)
 def _marker_view_kernel(
     xy: NDArray[np.float64],
-    region: KernelGrid,
+    region: NDArray[np.bool_],
+    grid_frame: NDArray[np.float64],
     camera: NDArray[np.float64],
     foreground: NDArray[np.bool_],
     seen: NDArray[np.bool_],
@@ -76,9 +77,8 @@ def _marker_view_kernel(
     """:meth:`CalibratedCamera.sees` and, for the positions it sees, whether the marker's pixel
     (rounded to the nearest pixel centre) is set in ``foreground`` — one pass, no temporaries.
 
-    ``region``: the visible region's mask over the map, then the map's origin x, origin y and
-    resolution (laid out as :attr:`filters.maps.OccupancyGrid.kernel_grid`); ``camera``: R (9,
-    row-major), T (3), marker height, f, κ1, sx, dpx, dpy, cx, cy, width, height. The projection is
+    ``grid_frame``: origin x, origin y, resolution; ``camera``: R (9, row-major), T (3), marker
+    height, f, κ1, sx, dpx, dpy, cx, cy, width, height. The projection is
     :meth:`TsaiCamera.project`'s (the same formulas, Newton's method on the distortion cubic
     run per point to 1e-12 mm, the same no-root rule), so pixels agree with it to ~1e-12 px;
     only the comparisons against the image edges and the rounding to a pixel use them.
@@ -87,8 +87,8 @@ def _marker_view_kernel(
     entries after it are left unset), for :meth:`CalibratedCamera.sees_any`.
     """
     n_seen = 0
-    mask, ox, oy, res = region
-    rows, cols = mask.shape
+    ox, oy, res = grid_frame[0], grid_frame[1], grid_frame[2]
+    rows, cols = region.shape
     h = camera[12]
     f, kappa1, sx, dpx, dpy, cx, cy = camera[13], camera[14], camera[15], camera[16], camera[17], camera[18], camera[19]
     width, height = camera[20], camera[21]
@@ -101,7 +101,7 @@ def _marker_view_kernel(
             continue
         col = math.floor((x - ox) / res)
         row = math.floor((y - oy) / res)
-        if not (0 <= row < rows and 0 <= col < cols) or not mask[int(row), int(col)]:
+        if not (0 <= row < rows and 0 <= col < cols) or not region[int(row), int(col)]:
             continue
         xc = camera[0] * x + camera[1] * y + camera[2] * h + camera[9]
         yc = camera[3] * x + camera[4] * y + camera[5] * h + camera[10]
@@ -210,7 +210,7 @@ class CalibratedCamera:
         self._region = region
         cam = self._camera
         intr = cam.intrinsics
-        self._kernel_region: KernelGrid = (region, grid.origin[0], grid.origin[1], grid.resolution)
+        self._grid_frame = np.array([grid.origin[0], grid.origin[1], grid.resolution], dtype=np.float64)
         self._kernel_camera = np.array(
             [
                 *cam.rotation.ravel(),
@@ -284,8 +284,8 @@ class CalibratedCamera:
         particle set before a "not seen" report."""
         p = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
         scratch = np.empty(p.shape[0], dtype=bool)  # the per-position answers, unread: one array for both
-        return _marker_view_kernel(p, self._kernel_region, self._kernel_camera, self._no_foreground, scratch, scratch,
-                                   True) > 0
+        return _marker_view_kernel(p, self._region, self._grid_frame, self._kernel_camera, self._no_foreground,
+                                   scratch, scratch, True) > 0
 
     def marker_view(
         self, xy: ArrayLike, foreground: NDArray[np.bool_] | None = None
@@ -298,7 +298,7 @@ class CalibratedCamera:
         seen = np.empty(p.shape[0], dtype=bool)
         occluded = np.empty(p.shape[0], dtype=bool)
         mask = self._no_foreground if foreground is None else np.ascontiguousarray(foreground, dtype=bool)
-        _marker_view_kernel(p, self._kernel_region, self._kernel_camera, mask, seen, occluded)
+        _marker_view_kernel(p, self._region, self._grid_frame, self._kernel_camera, mask, seen, occluded)
         return seen, occluded
 
     # ------------------------------------------------------------------ more of the model

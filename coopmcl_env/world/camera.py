@@ -194,9 +194,6 @@ class SimCamera:
         self._absent_robot = _readonly(np.zeros(kernels.ROBOT_PARAMS_SIZE))
         self._empty_foreground = _readonly(np.zeros((self.height, self.width), dtype=bool))
         self._untouched_mask = np.zeros((self.height, self.width), dtype=bool)  # never written: marker-only pass
-        self._view: kernels.CameraView = (
-            self._camera_params, self._rays, self._static_colour, self._static_depth, self._person_params, self._noise,
-        )
 
     def _precompute(self, supersample: int, texture_seed: int) -> PrecomputeTimes:
         """The per-pixel rays, the static scene's image and the visible floor, made once."""
@@ -213,11 +210,11 @@ class SimCamera:
         colour = np.empty((self.height, self.width, 3), dtype=np.float32)
         depth = np.empty((self.height, self.width), dtype=np.float32)
         kind = np.empty((self.height, self.width), dtype=np.int8)
-        scene = (
-            self._blocked, self._static_params, self._static_colours, tile_index,
-            np.asarray(look.FLOOR_TILE_BGR, dtype=np.float64), tile_offset, texture,
+        kernels.render_static(
+            self.true_camera.centre, self._rays, sub_rays, self._blocked, self._static_params,
+            self._static_colours, tile_index, np.asarray(look.FLOOR_TILE_BGR, dtype=np.float64), tile_offset,
+            texture, colour, depth, kind,
         )
-        kernels.render_static(self.true_camera.centre, self._rays, sub_rays, scene, colour, depth, kind)
         self._static_colour = _readonly(colour)
         self._static_depth = _readonly(depth)
         self.static_kind = _readonly(kind)
@@ -264,7 +261,10 @@ class SimCamera:
         pick = self._row_offsets(rng) if use_noise else self._no_offsets
         out = np.empty((self.height, self.width, 3), dtype=np.uint8)
         self._label.fill(0)
-        kernels.render_frame(self._view, robot, people, people_bgr, light, pick, use_noise, True, out, self._label)
+        kernels.render_frame(
+            self._camera_params, self._rays, self._static_colour, self._static_depth, robot, people, people_bgr,
+            self._person_params, light, self._noise, pick, use_noise, True, out, self._label,
+        )
         return out
 
     def capture(
@@ -308,7 +308,8 @@ class SimCamera:
         label = np.zeros((self.height, self.width), dtype=np.int16)
         dummy_out = np.empty((1, 1, 3), dtype=np.uint8)
         kernels.render_frame(
-            self._view, robot, people, people_bgr, np.ones(3), self._no_offsets, False, False, dummy_out, label
+            self._camera_params, self._rays, self._static_colour, self._static_depth, robot, people, people_bgr,
+            self._person_params, np.ones(3), self._noise, self._no_offsets, False, False, dummy_out, label,
         )
         return label
 
@@ -373,7 +374,10 @@ class SimCamera:
         robot = self._robot_template.copy()
         robot[1:4] = robot_pose
         if defer_foreground:
-            n_marker, _ = kernels.truth_view(self._view, robot, people, self._untouched_mask, True)
+            n_marker, _ = kernels.truth_view(
+                self._camera_params, self._rays, self._static_depth, robot, people, self._person_params,
+                self._untouched_mask, True,
+            )
             foreground = functools.partial(self._people_mask, robot, people) if people.shape[0] else (
                 self._empty_foreground
             )
@@ -391,7 +395,9 @@ class SimCamera:
     def _truth_pass(self, robot: NDArray[np.float64], people: NDArray[np.float64]) -> tuple[int, NDArray[np.bool_]]:
         """(marker pixels, read-only people mask) from the full pass of :func:`kernels.truth_view`."""
         foreground = np.zeros((self.height, self.width), dtype=bool)
-        n_marker, n_person = kernels.truth_view(self._view, robot, people, foreground)
+        n_marker, n_person = kernels.truth_view(
+            self._camera_params, self._rays, self._static_depth, robot, people, self._person_params, foreground
+        )
         if n_person == 0:
             return n_marker, self._empty_foreground
         foreground.flags.writeable = False

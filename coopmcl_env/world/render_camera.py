@@ -47,27 +47,6 @@ STATIC_COLOURS = ("joint", "wall", "baseboard", "wall_top", "ceiling", "sky", "f
 # person geometry fractions: leg_top, leg_radius, head_radius, neck_gap, then ambient, light (3)
 PERSON_PARAMS_SIZE = 8
 
-StaticScene = tuple[
-    NDArray[np.uint8], NDArray[np.float64], NDArray[np.float64], NDArray[np.int64], NDArray[np.float64],
-    NDArray[np.float64], NDArray[np.float32],
-]
-"""The static scene as one kernel argument, built once per camera: ``(blocked, params, colours,
-tile_index, tile_colours, tile_offset, noise)`` — the grid (uint8), the static parameter vector
-(layout above), the ``STATIC_COLOURS`` rows, the floor tiles' palette index, palette and
-brightness offsets, and the texture noise."""
-
-CameraView = tuple[
-    NDArray[np.float64], NDArray[np.float64], NDArray[np.float32], NDArray[np.float32], NDArray[np.float64],
-    NDArray[np.float32],
-]
-"""What a camera fixes once for all its frames, as one kernel argument: ``(cam, rays,
-static_colour, static_depth, person_params, noise)`` — its parameter vector (layout above), the
-unit ray of each pixel centre, the static scene's colours and depths, the person geometry and
-lighting (layout above) and the sensor-noise sequence."""
-
-StaticHit = tuple[float, int, int, int, int, int]
-"""What :func:`march_static` found: ``(distance, kind, row, col, axis, step)``."""
-
 _EPS = 1e-9
 _INF = np.inf
 
@@ -183,15 +162,28 @@ def _noise_at(noise: NDArray[np.float32], a: float, b: float) -> float:
 
 @njit(cache=True)
 def _static_colour(
-    hit: StaticHit,
-    ox: float, oy: float, oz: float, dx: float, dy: float, dz: float,
-    scene: StaticScene,
+    kind: int,
+    t: float,
+    row: int,
+    col: int,
+    axis: int,
+    step: int,
+    ox: float,
+    oy: float,
+    oz: float,
+    dx: float,
+    dy: float,
+    dz: float,
+    blocked: NDArray[np.uint8],
+    params: NDArray[np.float64],
+    colours: NDArray[np.float64],
+    tile_index: NDArray[np.int64],
+    tile_colours: NDArray[np.float64],
+    tile_offset: NDArray[np.float64],
+    noise: NDArray[np.float32],
     out: NDArray[np.float64],
 ) -> None:
-    """Colour (BGR, 0..255, before lighting gain) of the static ``hit`` of the ray from (ox, oy,
-    oz) along (dx, dy, dz), written into ``out``."""
-    t, kind, row, col, axis, step = hit
-    blocked, params, colours, tile_index, tile_colours, tile_offset, noise = scene
+    """Colour (BGR, 0..255, before lighting gain) of a static hit, written into ``out``."""
     origin_x, origin_y, resolution = params[0], params[1], params[2]
     tile_size, joint_width, baseboard, frame_width = params[5], params[6], params[7], params[8]
     floor_amp, wall_amp, noise_cell, ambient = params[9], params[10], params[11], params[12]
@@ -267,14 +259,19 @@ def render_static(
     centre: NDArray[np.float64],
     rays: NDArray[np.float64],
     sub_rays: NDArray[np.float64],
-    scene: StaticScene,
+    blocked: NDArray[np.uint8],
+    params: NDArray[np.float64],
+    colours: NDArray[np.float64],
+    tile_index: NDArray[np.int64],
+    tile_colours: NDArray[np.float64],
+    tile_offset: NDArray[np.float64],
+    noise: NDArray[np.float32],
     colour: NDArray[np.float32],
     depth: NDArray[np.float32],
     kind: NDArray[np.int8],
 ) -> None:
     """Colour (averaged over the ``sub_rays`` samples of each pixel, to tame texture aliasing),
-    depth and surface kind (of the pixel-centre ray) of the static ``scene``."""
-    blocked, params = scene[0], scene[1]
+    depth and surface kind (of the pixel-centre ray) of the static scene."""
     height, width = rays.shape[0], rays.shape[1]
     origin_x, origin_y, resolution = params[0], params[1], params[2]
     wall_height = params[3]
@@ -295,10 +292,13 @@ def render_static(
             acc2 = 0.0
             for s in range(n_sub):
                 sx, sy, sz = sub_rays[s, v, u, 0], sub_rays[s, v, u, 1], sub_rays[s, v, u, 2]
-                hit = march_static(
+                ts, ks, row, col, axis, step = march_static(
                     ox, oy, oz, sx, sy, sz, blocked, origin_x, origin_y, resolution, wall_height, has_ceiling
                 )
-                _static_colour(hit, ox, oy, oz, sx, sy, sz, scene, sample)
+                _static_colour(
+                    ks, ts, row, col, axis, step, ox, oy, oz, sx, sy, sz, blocked, params,
+                    colours, tile_index, tile_colours, tile_offset, noise, sample,
+                )
                 acc0 += sample[0]
                 acc1 += sample[1]
                 acc2 += sample[2]
@@ -407,17 +407,6 @@ def _hit_robot(
 
 
 @njit(cache=True, inline="always")
-def _cylinder_normal(
-    part: int, t: float, px: float, py: float, dx: float, dy: float, radius: float
-) -> tuple[float, float, float]:
-    """Outward unit normal where a ray hit part ``part`` (1 side, 2 top, 3 bottom cap) of an
-    upright cylinder of ``radius`` at ``t`` (``px, py``: the ray's origin from the axis)."""
-    if part == 1:
-        return (px + t * dx) / radius, (py + t * dy) / radius, 0.0
-    return 0.0, 0.0, 1.0 if part == 2 else -1.0
-
-
-@njit(cache=True, inline="always")
 def _hit_person(
     ox: float, oy: float, oz: float, dx: float, dy: float, dz: float,
     x: float, y: float, radius: float, height: float,
@@ -467,14 +456,28 @@ def _hit_person(
     if part != 0:
         best = t
         slot = 0
-        nx, ny, nz = _cylinder_normal(part, t, px, py, dx, dy, radius)
+        if part == 1:
+            nx = (px + t * dx) / radius
+            ny = (py + t * dy) / radius
+            nz = 0.0
+        else:
+            nx = 0.0
+            ny = 0.0
+            nz = 1.0 if part == 2 else -1.0
         if from_above:
             return best, nx, ny, nz, slot
     t, part = _ray_upright_cylinder(oz, dz, inv_dz, a, inv_a, b, c0, leg_radius, 0.0, leg_top, best)
     if part != 0:
         best = t
         slot = 1
-        nx, ny, nz = _cylinder_normal(part, t, px, py, dx, dy, leg_radius)
+        if part == 1:
+            nx = (px + t * dx) / leg_radius
+            ny = (py + t * dy) / leg_radius
+            nz = 0.0
+        else:
+            nx = 0.0
+            ny = 0.0
+            nz = 1.0 if part == 2 else -1.0
     return best, nx, ny, nz, slot
 
 
@@ -562,76 +565,6 @@ def _cylinder_bbox(
 
 
 @njit(cache=True)
-def _body_boxes(
-    cam: NDArray[np.float64], robot: NDArray[np.float64], people: NDArray[np.float64], width: int, height: int
-) -> NDArray[np.int64]:
-    """(bodies, 4) pixel boxes (u0, u1, v0, v1) of the bodies: body b < n_people is person b,
-    body n_people the robot (when present)."""
-    n_people = people.shape[0]
-    n_bodies = n_people + (1 if robot[0] > 0.5 else 0)
-    boxes = np.empty((n_bodies, 4), dtype=np.int64)
-    for b in range(n_bodies):
-        if b < n_people:
-            u0, u1, v0, v1 = _cylinder_bbox(cam, people[b, 0], people[b, 1], people[b, 2], people[b, 3], width, height)
-        else:
-            u0, u1, v0, v1 = _cylinder_bbox(cam, robot[1], robot[2], robot[4], robot[5], width, height)
-        boxes[b, 0] = u0
-        boxes[b, 1] = u1
-        boxes[b, 2] = v0
-        boxes[b, 3] = v1
-    return boxes
-
-
-@njit(cache=True, inline="always")
-def _in_box(boxes: NDArray[np.int64], b: int, u: int, v: int) -> bool:
-    return boxes[b, 0] <= u <= boxes[b, 1] and boxes[b, 2] <= v <= boxes[b, 3]
-
-
-@njit(cache=True, inline="always")
-def _in_earlier_box(boxes: NDArray[np.int64], first: int, b: int, u: int, v: int) -> bool:
-    """Whether one of the boxes ``first … b−1`` holds pixel (u, v): the pixel was visited there."""
-    for e in range(first, b):  # noqa: SIM110 - a plain loop: numba compiles no any() over a generator
-        if _in_box(boxes, e, u, v):
-            return True
-    return False
-
-
-@njit(cache=True, inline="always")
-def _nearest_body(
-    ox: float, oy: float, oz: float, dx: float, dy: float, dz: float, best: float,
-    robot: NDArray[np.float64], people: NDArray[np.float64], person_params: NDArray[np.float64],
-    boxes: NDArray[np.int64], near: NDArray[np.float64], u: int, v: int, first: int,
-) -> tuple[float, int, float, float, float, int]:
-    """The nearest hit of pixel (u, v)'s ray with the bodies ``first …`` whose box holds the
-    pixel, nearer than ``best`` (the static depth): (t, label, nx, ny, nz, colour slot), label
-    ``LABEL_STATIC`` when no body is nearer."""
-    n_people = people.shape[0]
-    best_label = LABEL_STATIC
-    nx = 0.0
-    ny = 0.0
-    nz = 0.0
-    slot = 0
-    for i in range(first, boxes.shape[0]):
-        if best <= near[i] or not _in_box(boxes, i, u, v):
-            continue
-        if i == n_people:
-            t, lab, hit_nx, hit_ny, hit_nz, hit_slot = _hit_robot(ox, oy, oz, dx, dy, dz, robot, best)
-            if lab != LABEL_STATIC:
-                best = t
-                best_label = lab
-                nx, ny, nz, slot = hit_nx, hit_ny, hit_nz, hit_slot
-        else:
-            t, hit_nx, hit_ny, hit_nz, hit_slot = _hit_person(
-                ox, oy, oz, dx, dy, dz, people[i, 0], people[i, 1], people[i, 2], people[i, 3], person_params, best,
-            )
-            if hit_slot >= 0:
-                best = t
-                best_label = LABEL_PERSON0 + i
-                nx, ny, nz, slot = hit_nx, hit_ny, hit_nz, hit_slot
-    return best, best_label, nx, ny, nz, slot
-
-
-@njit(cache=True)
 def _body_near_bounds(
     ox: float, oy: float, oz: float, robot: NDArray[np.float64], people: NDArray[np.float64],
     geometry: NDArray[np.float64], n_bodies: int,
@@ -704,11 +637,16 @@ def _compose_static(
 
 @njit(cache=True)
 def render_frame(
-    view: CameraView,
+    cam: NDArray[np.float64],
+    rays: NDArray[np.float64],
+    static_colour: NDArray[np.float32],
+    static_depth: NDArray[np.float32],
     robot: NDArray[np.float64],
     people: NDArray[np.float64],
     people_bgr: NDArray[np.float64],
+    person_params: NDArray[np.float64],
     lighting: NDArray[np.float64],
+    noise: NDArray[np.float32],
     row_offsets: NDArray[np.int64],
     use_noise: bool,
     write_image: bool,
@@ -722,9 +660,8 @@ def render_frame(
 
     ``people`` rows: x, y, radius, height; ``people_bgr`` (N, 4, 3): shirt, trousers, skin, hair;
     ``lighting``: global gain, gradient across x and across y; ``row_offsets``: where each
-    image row's noise starts in the view's noise sequence.
+    image row's noise starts in the sequence ``noise``.
     """
-    cam, rays, static_colour, static_depth, person_params, noise = view
     height, width = rays.shape[0], rays.shape[1]
     ox, oy, oz = cam[12], cam[13], cam[14]
     if write_image:
@@ -732,34 +669,66 @@ def render_frame(
     g0, gx, gy = lighting[0], lighting[1], lighting[2]
     ambient = person_params[4]
     light = person_params[5:8]
-    boxes = _body_boxes(cam, robot, people, width, height)
-    n_bodies = boxes.shape[0]
+    n_people = people.shape[0]
+    has_robot = robot[0] > 0.5
+    n_bodies = n_people + (1 if has_robot else 0)
+    # Body b < n_people is person b; body n_people is the robot.
+    boxes = np.empty((n_bodies, 4), dtype=np.int64)
+    for b in range(n_bodies):
+        if b < n_people:
+            u0, u1, v0, v1 = _cylinder_bbox(cam, people[b, 0], people[b, 1], people[b, 2], people[b, 3], width, height)
+        else:
+            u0, u1, v0, v1 = _cylinder_bbox(cam, robot[1], robot[2], robot[4], robot[5], width, height)
+        boxes[b, 0] = u0
+        boxes[b, 1] = u1
+        boxes[b, 2] = v0
+        boxes[b, 3] = v1
     near = _body_near_bounds(ox, oy, oz, robot, people, person_params, n_bodies)
     for b in range(n_bodies):
         for v in range(boxes[b, 2], boxes[b, 3] + 1):
             for u in range(boxes[b, 0], boxes[b, 1] + 1):
-                if _in_earlier_box(boxes, 0, b, u, v):
+                seen_before = False
+                for e in range(b):
+                    if boxes[e, 0] <= u <= boxes[e, 1] and boxes[e, 2] <= v <= boxes[e, 3]:
+                        seen_before = True
+                        break
+                if seen_before:
                     continue
                 dx, dy, dz = rays[v, u, 0], rays[v, u, 1], rays[v, u, 2]
-                _, best_label, nx, ny, nz, slot = _nearest_body(
-                    ox, oy, oz, dx, dy, dz, float(static_depth[v, u]), robot, people, person_params, boxes, near,
-                    u, v, b,
-                )
+                best = float(static_depth[v, u])
+                best_label = LABEL_STATIC
+                cb = 0.0
+                cg = 0.0
+                cr = 0.0
+                for i in range(b, n_bodies):
+                    if best <= near[i] or not (boxes[i, 0] <= u <= boxes[i, 1] and boxes[i, 2] <= v <= boxes[i, 3]):
+                        continue
+                    if i == n_people:
+                        t, lab, nx, ny, nz, slot = _hit_robot(ox, oy, oz, dx, dy, dz, robot, best)
+                        if lab != LABEL_STATIC:
+                            best = t
+                            best_label = lab
+                            shade = _half_lambert(nx, ny, nz, light, ambient)
+                            base = 7 + 3 * slot
+                            cb = robot[base] * shade
+                            cg = robot[base + 1] * shade
+                            cr = robot[base + 2] * shade
+                    else:
+                        t, nx, ny, nz, slot = _hit_person(
+                            ox, oy, oz, dx, dy, dz, people[i, 0], people[i, 1], people[i, 2], people[i, 3],
+                            person_params, best,
+                        )
+                        if slot >= 0:
+                            best = t
+                            best_label = LABEL_PERSON0 + i
+                            shade = _half_lambert(nx, ny, nz, light, ambient)
+                            cb = people_bgr[i, slot, 0] * shade
+                            cg = people_bgr[i, slot, 1] * shade
+                            cr = people_bgr[i, slot, 2] * shade
                 if best_label == LABEL_STATIC:
                     continue
                 label[v, u] = best_label
                 if write_image:
-                    shade = _half_lambert(nx, ny, nz, light, ambient)
-                    if best_label >= LABEL_PERSON0:
-                        person = best_label - LABEL_PERSON0
-                        cb = people_bgr[person, slot, 0] * shade
-                        cg = people_bgr[person, slot, 1] * shade
-                        cr = people_bgr[person, slot, 2] * shade
-                    else:
-                        base = 7 + 3 * slot
-                        cb = robot[base] * shade
-                        cg = robot[base + 1] * shade
-                        cr = robot[base + 2] * shade
                     gain = g0 * (1.0 + gx * (u / (width - 1.0) - 0.5) + gy * (v / (height - 1.0) - 0.5))
                     if use_noise:
                         at = row_offsets[v] + 3 * u
@@ -774,9 +743,12 @@ def render_frame(
 
 @njit(cache=True)
 def truth_view(
-    view: CameraView,
+    cam: NDArray[np.float64],
+    rays: NDArray[np.float64],
+    static_depth: NDArray[np.float32],
     robot: NDArray[np.float64],
     people: NDArray[np.float64],
+    person_params: NDArray[np.float64],
     foreground: NDArray[np.bool_],
     marker_only: bool = False,
 ) -> tuple[int, int]:
@@ -789,12 +761,21 @@ def truth_view(
 
     ``marker_only``: visit the robot's box alone — the marker count, exactly, without the
     people pass (person pixels are then neither counted nor marked, ``foreground`` untouched)."""
-    cam, rays, _, static_depth, person_params, _ = view
     height, width = rays.shape[0], rays.shape[1]
     ox, oy, oz = cam[12], cam[13], cam[14]
     n_people = people.shape[0]
-    boxes = _body_boxes(cam, robot, people, width, height)
-    n_bodies = boxes.shape[0]
+    has_robot = robot[0] > 0.5
+    n_bodies = n_people + (1 if has_robot else 0)
+    boxes = np.empty((n_bodies, 4), dtype=np.int64)
+    for b in range(n_bodies):
+        if b < n_people:
+            u0, u1, v0, v1 = _cylinder_bbox(cam, people[b, 0], people[b, 1], people[b, 2], people[b, 3], width, height)
+        else:
+            u0, u1, v0, v1 = _cylinder_bbox(cam, robot[1], robot[2], robot[4], robot[5], width, height)
+        boxes[b, 0] = u0
+        boxes[b, 1] = u1
+        boxes[b, 2] = v0
+        boxes[b, 3] = v1
     near = _body_near_bounds(ox, oy, oz, robot, people, person_params, n_bodies)
     n_marker = 0
     n_person = 0
@@ -802,15 +783,34 @@ def truth_view(
     for b in range(first, n_bodies):
         for v in range(boxes[b, 2], boxes[b, 3] + 1):
             for u in range(boxes[b, 0], boxes[b, 1] + 1):
-                if _in_earlier_box(boxes, first, b, u, v):
+                seen_before = False
+                for e in range(first, b):
+                    if boxes[e, 0] <= u <= boxes[e, 1] and boxes[e, 2] <= v <= boxes[e, 3]:
+                        seen_before = True
+                        break
+                if seen_before:
                     continue
                 dx, dy, dz = rays[v, u, 0], rays[v, u, 1], rays[v, u, 2]
+                best = float(static_depth[v, u])
+                best_label = LABEL_STATIC
                 # Bodies before b cannot contain this pixel in the full pass (it would have been
                 # seen in their box); in the robot's pass alone they may, and are tested.
-                _, best_label, _, _, _, _ = _nearest_body(
-                    ox, oy, oz, dx, dy, dz, float(static_depth[v, u]), robot, people, person_params, boxes, near,
-                    u, v, 0 if marker_only else b,
-                )
+                for i in range(0 if marker_only else b, n_bodies):
+                    if best <= near[i] or not (boxes[i, 0] <= u <= boxes[i, 1] and boxes[i, 2] <= v <= boxes[i, 3]):
+                        continue
+                    if i == n_people:
+                        t, lab, _, _, _, _ = _hit_robot(ox, oy, oz, dx, dy, dz, robot, best)
+                        if lab != LABEL_STATIC:
+                            best = t
+                            best_label = lab
+                    else:
+                        t, _, _, _, slot = _hit_person(
+                            ox, oy, oz, dx, dy, dz, people[i, 0], people[i, 1], people[i, 2], people[i, 3],
+                            person_params, best,
+                        )
+                        if slot >= 0:
+                            best = t
+                            best_label = LABEL_PERSON0 + i
                 if best_label >= LABEL_PERSON0:
                     if not marker_only:
                         foreground[v, u] = True
