@@ -32,7 +32,6 @@ import math
 import sys
 import time
 import zlib
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,7 +58,7 @@ from filters.calibration.self_calibration import (
 from filters.cameras import CalibratedCamera
 from filters.mcl import CoopMCL, MCLConfig
 from filters.mcl.filter import UpdateResult
-from filters.messages import CameraDetection, LaserScan, OdometryIncrement
+from filters.messages import CameraDetection, OdometryIncrement
 from filters.navigation.shield import LaserShield
 from filters.navigation.zigzag import ZigZagCalibrator, ZigZagConfig
 from filters.perception import CameraPerception
@@ -207,7 +206,7 @@ class _CalibrationRun:
         detected or not) with the robot's estimated pose at each frame's stamp. The command
         passes the laser shield first: one the last scans show would touch a wall is replaced
         by a turn toward the open side."""
-        scans = self.tick.recent_scans
+        scans = self.robot.recent_scans  # the laser shield's memory
         if scans and not bool(self.shield.safe([[v, w]], list(scans))[0]):
             v, w = 0.0, math.copysign(0.6, self.shield.open_side(scans[-1]))
         step = self.world.step(v, w)
@@ -381,19 +380,14 @@ class _CalibrationRun:
 
 class _CalibrationTick(RuntimeListener):
     """What a calibration run keeps of the robot's messages: the odometry (to carry a frame's
-    estimate back to its stamp), the last three scans (the laser shield's) and the camera
-    reports of the current tick."""
+    estimate back to its stamp) and the camera reports of the current tick."""
 
     def __init__(self, sync: PoseSynchroniser) -> None:
         self.sync = sync
-        self.recent_scans: deque[LaserScan] = deque(maxlen=3)
         self.reports: list[CameraDetection] = []
 
     def on_odometry(self, increment: OdometryIncrement) -> None:
         self.sync.add_odometry(increment)
-
-    def on_scan(self, scan: LaserScan, result: UpdateResult) -> None:
-        self.recent_scans.append(scan)
 
     def on_detection(self, detection: CameraDetection, result: UpdateResult | None) -> None:
         self.reports.append(detection)
