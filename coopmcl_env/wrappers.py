@@ -103,6 +103,9 @@ class ShapedReward(gym.Wrapper):
         env: a coopmcl env.
         step_cost: subtracted every step (≥ 0): the pressure to localize *soon*, which the pure
             entropy-drop reward gives only through the discount.
+        time_cost: subtracted per second of simulated time the step took (≥ 0, from
+            ``info["time_s"]``): the same pressure where steps last unequally long (goal actions),
+            so that the return measures the time to localize, as the restricted mean does.
         success_bonus: added on the step that ends the episode with ``info["is_success"]`` (≥ 0).
         sample_error: weight (≥ 0, per metre) of the drop of ``info["sample_error_m"]`` — the
             paper's average distance of the particles from the true position — over the step.
@@ -113,24 +116,33 @@ class ShapedReward(gym.Wrapper):
             which behaviour is best (Ng, Harada and Russell 1999).
 
     The terms are added to ``info["reward_terms"]`` as ``shaping_step_cost``,
-    ``shaping_success`` and ``shaping_sample_error``, so that the sum of the terms stays the reward.
+    ``shaping_time_cost``, ``shaping_success`` and ``shaping_sample_error``, so that the sum of the terms stays the reward.
     """
 
     def __init__(
-        self, env: gym.Env, step_cost: float = 0.0, success_bonus: float = 0.0, sample_error: float = 0.0
+        self,
+        env: gym.Env,
+        step_cost: float = 0.0,
+        success_bonus: float = 0.0,
+        sample_error: float = 0.0,
+        time_cost: float = 0.0,
     ) -> None:
         super().__init__(env)
-        for name, value in (("step_cost", step_cost), ("success_bonus", success_bonus), ("sample_error", sample_error)):
+        named = (("step_cost", step_cost), ("success_bonus", success_bonus), ("sample_error", sample_error), ("time_cost", time_cost))
+        for name, value in named:
             if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"ShapedReward: {name} must be a finite number >= 0, got {value!r}")
         self.step_cost = float(step_cost)
         self.success_bonus = float(success_bonus)
         self.sample_error = float(sample_error)
+        self.time_cost = float(time_cost)
         self._last_error = 0.0
+        self._last_time = 0.0
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         observation, info = self.env.reset(**kwargs)
         self._last_error = float(info.get("sample_error_m", 0.0))
+        self._last_time = float(info.get("time_s", 0.0))
         return observation, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
@@ -139,12 +151,17 @@ class ShapedReward(gym.Wrapper):
         error = float(info.get("sample_error_m", self._last_error))
         progress = self.sample_error * (self._last_error - error)
         self._last_error = error
+        now = float(info.get("time_s", self._last_time))
+        time_cost = self.time_cost * (now - self._last_time)
+        self._last_time = now
         terms = dict(info.get("reward_terms", {}))
         terms["shaping_step_cost"] = -self.step_cost
+        terms["shaping_time_cost"] = -time_cost
         terms["shaping_success"] = bonus
         terms["shaping_sample_error"] = progress
         info = {**info, "reward_terms": terms}
-        return observation, float(reward) - self.step_cost + bonus + progress, terminated, truncated, info
+        shaped = float(reward) - self.step_cost - time_cost + bonus + progress
+        return observation, shaped, terminated, truncated, info
 
 
 class HoldAction(gym.Wrapper):

@@ -155,6 +155,24 @@ def test_shaped_reward_adds_its_terms():
         ShapedReward(env, step_cost=-1.0)
 
 
+def test_shaped_reward_time_cost_is_per_simulated_second():
+    # Goal actions last unequally long: the time cost follows the clock, not the step count.
+    env = ShapedReward(gym.make("coopmcl_env:CoopMCL-Localize-Goal-v0"), time_cost=0.5)
+    _, info = env.reset(seed=1001)
+    clock = [info["time_s"]]
+    for action in (8, 0, 4, 2, 8, 6):
+        _, reward, terminated, truncated, info = env.step(action)
+        clock.append(info["time_s"])
+        assert info["reward_terms"]["shaping_time_cost"] == pytest.approx(-0.5 * (clock[-1] - clock[-2]))
+        assert reward == pytest.approx(sum(info["reward_terms"].values()))
+        if terminated or truncated:
+            break
+    durations = np.diff(clock)
+    assert durations.min() > 0 and len(set(np.round(durations, 6))) > 1
+    with pytest.raises(ValueError, match="time_cost must be a finite number >= 0"):
+        ShapedReward(env, time_cost=float("nan"))
+
+
 def test_hold_action_is_k_steps_of_the_same_action():
     held = HoldAction(gym.make("coopmcl_env:CoopMCL-Localize-v0"), steps=3)
     plain = gym.make("coopmcl_env:CoopMCL-Localize-v0")
