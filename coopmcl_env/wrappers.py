@@ -116,7 +116,8 @@ class ShapedReward(gym.Wrapper):
             which behaviour is best (Ng, Harada and Russell 1999).
 
     The terms are added to ``info["reward_terms"]`` as ``shaping_step_cost``,
-    ``shaping_time_cost``, ``shaping_success`` and ``shaping_sample_error``, so that the sum of the terms stays the reward.
+    ``shaping_time_cost``, ``shaping_success`` and ``shaping_sample_error``, so that the sum of the
+    terms stays the reward.
     """
 
     def __init__(
@@ -128,8 +129,9 @@ class ShapedReward(gym.Wrapper):
         time_cost: float = 0.0,
     ) -> None:
         super().__init__(env)
-        named = (("step_cost", step_cost), ("success_bonus", success_bonus), ("sample_error", sample_error), ("time_cost", time_cost))
-        for name, value in named:
+        weights = {"step_cost": step_cost, "success_bonus": success_bonus, "sample_error": sample_error,
+                   "time_cost": time_cost}
+        for name, value in weights.items():
             if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"ShapedReward: {name} must be a finite number >= 0, got {value!r}")
         self.step_cost = float(step_cost)

@@ -134,6 +134,35 @@ def test_bad_range_sensor_settings_are_refused(config, message):
         LocalizeEnv.configure(config)
 
 
+@pytest.mark.parametrize(
+    ("config", "message"),
+    [
+        ({"observation": {"raster_size": 100_000}}, r"'observation\.raster_size' must be in \[8, 512\], got 100000"),
+        ({"observation": {"raster_size": 4}}, r"'observation\.raster_size' must be in \[8, 512\]"),
+        ({"action_repeat": 1_000_000}, r"'action_repeat' = 1000000: one step .* would outlast the episode"),
+        ({"dt": 1e-9}, r"'time_limit' / 'dt' = 60\.0 / 1e-09 give 6e\+10 ticks per episode; at most 1,000,000"),
+        ({"time_limit": 1e9}, r"ticks per episode; at most 1,000,000"),
+        ({"dt": 5.0}, r"'dt' must be <= 1\.0 s, got 5\.0"),
+        ({"particles": 10**9}, r"'particles' must be <= 1,000,000, got 1,000,000,000"),
+        ({"observation": {"type": "hypotheses", "egocentric_size": 4096}}, None),
+    ],
+)
+def test_values_that_would_exhaust_the_machine_are_refused(config, message):
+    """Each of these once ran out of memory or made one step (or episode) run for ever."""
+    if message is None:  # checked when the observation type is built
+        with pytest.raises(ValueError, match=r"'observation\.egocentric_size' must be 0 \(off\) or in \[8, 512\]"):
+            gym.make("coopmcl_env:CoopMCL-Localize-v0", config=config)
+        return
+    with pytest.raises(ValueError, match=message):
+        LocalizeEnv.configure(config)
+
+
+def test_n_cameras_on_a_map_with_its_own_scenario_is_refused():
+    # The office ships its cameras: n_cameras would be ignored, so it is refused instead.
+    with pytest.raises(ValueError, match=r"'n_cameras' = 8: map 'office' ships its own scenario with 2 cameras"):
+        gym.make("coopmcl_env:CoopMCL-Localize-v0", config={"n_cameras": 8})
+
+
 def test_the_scan_and_the_filter_follow_the_range_sensor():
     """The world scans with the configured field of view, range and rays; the filter weighs
     ``laser_beams`` of them, all within the field of view, and its range table is built for the

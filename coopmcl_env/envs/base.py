@@ -26,6 +26,7 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
+from coopmcl_env.assets import map_path
 from coopmcl_env.envs.actions import make_action
 from coopmcl_env.envs.config import base_default_config, merge_config, require_positive
 from coopmcl_env.envs.observations import (
@@ -37,6 +38,7 @@ from coopmcl_env.envs.observations import (
 from coopmcl_env.envs.shared import SharedRangeTable, shared_camera_models, shared_perception, shared_scenario
 from coopmcl_env.world.laser import LaserConfig
 from coopmcl_env.world.robot import RobotConfig
+from coopmcl_env.world.scenario import scenario_path_for_map
 from coopmcl_env.world.simulator import CAMERA_MODES, World, WorldConfig
 from filters.geometry import wrap_angle
 from filters.mcl import CoopMCL, MCLConfig
@@ -47,6 +49,16 @@ from filters.messages import LaserScan
 from filters.perception import CameraPerception
 from filters.robot_state import RobotState, readonly_copy
 from filters.runtime import EvidenceSwitches, RobotRuntime, RuntimeListener
+
+#: Bounds of the belief raster's side (cells): below, the CNN has nothing to see; above, one
+#: observation takes gigabytes.
+MIN_RASTER_SIZE, MAX_RASTER_SIZE = 8, 512
+#: The longest tick (s) the motion and sensor models are meant for, and the most ticks an
+#: episode may have (both keep one step and one episode finite).
+MAX_DT_S = 1.0
+MAX_EPISODE_TICKS = 1_000_000
+#: The most particles a filter may hold (its arrays then take a few hundred megabytes).
+MAX_PARTICLES = 1_000_000
 
 
 # ---------------------------------------------------------------------- the env
@@ -120,10 +132,14 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         ):
             require_positive(cfg, key, integer=True)
         cls._check_range_sensor(cfg)
-        if cfg["observation"]["raster_size"] < 8:
+        raster = cfg["observation"]["raster_size"]
+        if not MIN_RASTER_SIZE <= raster <= MAX_RASTER_SIZE:
             raise ValueError(
-                f"config key 'observation.raster_size' must be >= 8, got {cfg['observation']['raster_size']}"
+                f"config key 'observation.raster_size' must be in [{MIN_RASTER_SIZE}, {MAX_RASTER_SIZE}], got {raster}"
             )
+        cls._check_clock(cfg)
+        if cfg["particles"] > MAX_PARTICLES:
+            raise ValueError(f"config key 'particles' must be <= {MAX_PARTICLES:,}, got {cfg['particles']:,}")
         if cfg["cameras"]["mode"] not in CAMERA_MODES:
             raise ValueError(f"config key 'cameras.mode' must be one of {CAMERA_MODES}, got {cfg['cameras']['mode']!r}")
         if cfg["observation"]["type"] not in OBSERVATION_TYPES:
@@ -147,6 +163,25 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
             if not isinstance(value, (int, float)) or isinstance(value, bool):
                 raise ValueError(f"config key 'reward.{key}' must be a number, got {value!r}")
         MCLConfig.from_dict({"n_particles": cfg["particles"], "laser_beams": cfg["laser_beams"], **cfg["filter"]})
+
+    @staticmethod
+    def _check_clock(cfg: Mapping[str, Any]) -> None:
+        """A tick no longer than the motion model's step, an episode of a bounded number of ticks,
+        and a step (``action_repeat`` ticks) no longer than the episode: otherwise one step or one
+        episode runs for ever."""
+        dt, limit, repeat = cfg["dt"], cfg["time_limit"], cfg["action_repeat"]
+        if dt > MAX_DT_S:
+            raise ValueError(f"config key 'dt' must be <= {MAX_DT_S} s, got {dt!r}")
+        if limit / dt > MAX_EPISODE_TICKS:
+            raise ValueError(
+                f"config keys 'time_limit' / 'dt' = {limit!r} / {dt!r} give {limit / dt:.3g} ticks per episode; "
+                f"at most {MAX_EPISODE_TICKS:,} are allowed"
+            )
+        if repeat * dt > limit + 1e-9:
+            raise ValueError(
+                f"config key 'action_repeat' = {repeat}: one step ({repeat} x dt = {repeat * dt:g} s) "
+                f"would outlast the episode ('time_limit' = {limit!r} s)"
+            )
 
     @staticmethod
     def _check_range_sensor(cfg: dict[str, Any]) -> None:
@@ -175,6 +210,13 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         c = self.config
         cams = c["cameras"]
         self.scenario, self._scenario_key = shared_scenario(c["map"], c["scenario"], c["scenario_seed"], c["n_cameras"])
+        own_scenario = c["scenario"] is None and scenario_path_for_map(map_path(c["map"])).is_file()
+        if own_scenario and c["n_cameras"] != len(self.scenario.cameras):
+            raise ValueError(
+                f"config key 'n_cameras' = {c['n_cameras']}: map {c['map']!r} ships its own scenario with "
+                f"{len(self.scenario.cameras)} cameras ({scenario_path_for_map(map_path(c['map'])).name}); "
+                "n_cameras applies to generated scenarios only"
+            )
         robot = RobotConfig(dt=c["dt"])
         for name, value, limit in (
             ("action.linear_speed", c["action"]["linear_speed"], robot.max_linear_speed),

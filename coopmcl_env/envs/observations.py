@@ -457,9 +457,9 @@ class HypothesesObservation(ObservationType):
         self.n_hypotheses = _positive(config, "hypotheses", integer=True)
         self.range_m = _positive(config, "relative_range_m")
         self.raster_size = int(config["egocentric_size"])
-        if self.raster_size != 0 and self.raster_size < 8:
+        if self.raster_size != 0 and not 8 <= self.raster_size <= 512:
             raise ValueError(
-                f"config key 'observation.egocentric_size' must be 0 (off) or >= 8, got {self.raster_size}"
+                f"config key 'observation.egocentric_size' must be 0 (off) or in [8, 512], got {self.raster_size}"
             )
         self.features = _Features(context, config)
         self._init_views(context)
