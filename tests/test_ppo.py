@@ -203,6 +203,12 @@ def test_short_training_checkpoints_and_resumes(tmp_path):
     assert latest_checkpoint(out).name == "ppo_512_steps.zip"
     assert (out / "model.zip").is_file() and (out / "eval" / "evaluations.npz").is_file()
     evaluations = np.load(out / "eval" / "evaluations.npz")
+    # Each held-out episode's end time (the time to localize, or the limit): the restricted mean.
+    times = np.load(out / "eval" / "episode_times.npz")
+    assert times["timesteps"].tolist() == evaluations["timesteps"].tolist()
+    assert times["times"].shape == evaluations["ep_lengths"].shape
+    assert np.all((times["times"] > 0) & (times["times"] <= 5.0 + 1e-9))
+    assert np.all(times["times"][~times["successes"].astype(bool)] >= 5.0 - 1e-9)
     assert "successes" in evaluations.files, "EvalCallback must log the success rate from info['is_success']"
     assert any((out / "tb").rglob("events.out.tfevents.*"))
 

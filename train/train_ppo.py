@@ -33,6 +33,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from train.ppo_config import DEFAULT_HYPERPARAMS, HyperparameterError, TrainingSpec, load_hyperparams
 
 TRAIN_SEED_BASE = 100_000
@@ -425,12 +427,33 @@ def _held_out_eval(eval_env: Any, seed: int, every: int, episodes: int, folder: 
     warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
 
     class HeldOutEvalCallback(EvalCallback):
-        """EvalCallback on the same held-out episodes each time (re-seeded), so the curve is comparable."""
+        """EvalCallback on the same held-out episodes each time (re-seeded), so the curve is
+        comparable; it also keeps each episode's simulated end time (``info["time_s"]``: the time to
+        localize, or the time limit for a failure), from which the restricted mean follows, in
+        ``eval/episode_times.npz`` and as ``eval/restricted_mean_s`` in TensorBoard."""
+
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            self._episode_times: list[float] = []
+            self.evaluations_times: list[list[float]] = []
+
+        def _log_success_callback(self, locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
+            super()._log_success_callback(locals_, globals_)
+            if locals_["done"] and "time_s" in locals_["info"]:
+                self._episode_times.append(float(locals_["info"]["time_s"]))
 
         def _on_step(self) -> bool:
-            if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+            evaluating = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
+            if evaluating:
                 self.eval_env.seed(seed)
-            return super()._on_step()
+                self._episode_times = []
+            result = super()._on_step()
+            if evaluating and self._episode_times:
+                self.evaluations_times.append(self._episode_times)
+                self.logger.record("eval/restricted_mean_s", float(np.mean(self._episode_times)))
+                np.savez(folder / "episode_times.npz", timesteps=np.asarray(self.evaluations_timesteps),
+                         times=np.asarray(self.evaluations_times), successes=np.asarray(self.evaluations_successes))
+            return result
 
     return HeldOutEvalCallback(
         eval_env, n_eval_episodes=episodes, eval_freq=max(every, 1), log_path=str(folder),
