@@ -276,6 +276,28 @@ def test_reset_with_a_given_pose_and_bad_options():
         env.reset(seed=0, options={"pose": [0.0, 0.0, 0.0]})
 
 
+def test_filter_seed_gives_the_filter_its_own_stream_and_leaves_the_world_alone():
+    def run(filter_seed, seed=3):
+        env = LocalizeEnv(config={**LASER_ONLY, "filter_seed": filter_seed})
+        env.reset(seed=seed)
+        start = env.world.true_pose.copy()
+        for _ in range(4):
+            env.step(3)  # turning in place: the same commands whatever the belief
+        return start, env.world.true_pose.copy(), env.last_scan.ranges.copy(), env.filter.poses.copy()
+
+    first, second, again, shared = run(1), run(2), run(1), run(None)
+    for a, b in zip(first[:3], second[:3], strict=True):  # the world: start, motion, scans
+        np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(first[3], second[3])  # the filter: another draw
+    for a, b in zip(first, again, strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(first[0], shared[0])  # the start is drawn before the filter
+    with pytest.raises(ValueError, match="'filter_seed' must be None or an integer >= 0"):
+        LocalizeEnv(config={**LASER_ONLY, "filter_seed": -1})
+    with pytest.raises(ValueError, match="'filter_seed' must be None or int"):
+        LocalizeEnv(config={**LASER_ONLY, "filter_seed": 1.5})
+
+
 # ---------------------------------------------------------------------- spaces and info
 def test_observation_spaces_suit_sb3_multi_input_policy():
     from stable_baselines3.common.preprocessing import is_image_space

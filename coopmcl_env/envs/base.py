@@ -78,6 +78,7 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         self.render_mode = render_mode
         self.config = self.configure(config, variant)
         self._given_camera_models = None if camera_models is None else dict(camera_models)
+        self._own_filter_rng: np.random.Generator | None = None
         self._build()
 
     # ------------------------------------------------------------------ configuration
@@ -140,6 +141,9 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         ids = cfg["cameras"]["ids"]
         if ids is not None and not all(isinstance(i, str) for i in ids):
             raise ValueError(f"config key 'cameras.ids' must be None or a list of camera ids, got {ids!r}")
+        filter_seed = cfg["filter_seed"]
+        if filter_seed is not None and (isinstance(filter_seed, bool) or filter_seed < 0):
+            raise ValueError(f"config key 'filter_seed' must be None or an integer >= 0, got {filter_seed!r}")
         pose = cfg["start"]["pose"]
         if pose is not None and (len(pose) != 3 or not all(isinstance(v, numbers.Real) for v in pose)):
             raise ValueError(f"config key 'start.pose' must be None or [x, y, theta], got {pose!r}")
@@ -323,6 +327,7 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
         super().reset(seed=seed)
+        self._seed_filter_stream(seed)
         options = {} if options is None else dict(options)
         unknown = set(options) - {"pose"}
         if unknown:
@@ -368,6 +373,22 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, truncated, info
+
+    def _seed_filter_stream(self, seed: int | None) -> None:
+        """Give the filter its own Generator when ``filter_seed`` is set, seeded by the episode's
+        seed and ``filter_seed`` (a reset without a seed continues it, as ``np_random`` does)."""
+        offset = self.config["filter_seed"]
+        if offset is None:
+            self._own_filter_rng = None
+        elif seed is not None or self._own_filter_rng is None:
+            entropy = None if seed is None else [int(seed), int(offset)]
+            self._own_filter_rng = np.random.default_rng(np.random.SeedSequence(entropy))
+
+    @property
+    def filter_rng(self) -> np.random.Generator:
+        """The Generator the filter draws from: the env's ``np_random`` (one stream with the
+        world) unless ``filter_seed`` gives the filter a stream of its own."""
+        return self.np_random if self._own_filter_rng is None else self._own_filter_rng
 
     def _episode_ends_now(self) -> bool:
         """Whether the episode would end if the step ended at this tick: what an action that
@@ -492,7 +513,7 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
     # ------------------------------------------------------------------ hooks
     def _reset_task(self, options: dict[str, Any]) -> None:
         """Initialise the belief for the task (default: global localization)."""
-        self.filter.reset_global(self.np_random)
+        self.filter.reset_global(self.filter_rng)
 
     def view_channel(self, size: int) -> NDArray[np.uint8] | None:
         """A task's replacement for the raster's camera-view channel (None: keep the static one)."""

@@ -215,6 +215,7 @@ class CalibrateEnv(CoopMCLEnv):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
         # The camera and the start are chosen before the world is reset, from the same np_random.
         super(CoopMCLEnv, self).reset(seed=seed)
+        self._seed_filter_stream(seed)
         options = {} if options is None else dict(options)
         cal = self.config["calibration"]
         if cal["camera"] is None:
@@ -247,7 +248,7 @@ class CalibrateEnv(CoopMCLEnv):
 
     def _reset_task(self, options: dict[str, Any]) -> None:
         std = np.asarray(self.config["calibration"]["start_std"], dtype=np.float64)
-        self.filter.reset_tracking(self.world.true_pose, np.square(std), self.np_random)
+        self.filter.reset_tracking(self.world.true_pose, np.square(std), self.filter_rng)
         self.collector = self._new_collector(self.target)
         self.sync.clear()
         self._pair_view[:] = 0

@@ -31,6 +31,7 @@ _NULLABLE: dict[str, tuple[type, ...]] = {
     "cameras.calibration_dir": (str,),
     "start.pose": (list, tuple),
     "calibration.camera": (str,),
+    "filter_seed": (int,),
 }
 
 
@@ -49,6 +50,7 @@ def base_default_config() -> dict[str, Any]:
         "laser_beams": 60,
         "range_sensor": {"fov_deg": 180.0, "range_m": 8.0, "rays": 181},
         "filter": {},
+        "filter_seed": None,
         "world": {"people": True, "occluders": False, "lighting_sigma": 0.08},
         "cameras": {
             "enabled": True,

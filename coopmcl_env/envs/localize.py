@@ -114,6 +114,11 @@ class LocalizeEnv(CoopMCLEnv):
     their routes (``world.people``); the occluding person of the paper's experiment 4.3 stands in
     camera 1's view when ``world.occluders`` is set.
 
+    The world (start, people, sensor noise) and the filter draw from the env's ``np_random``, one
+    stream. ``filter_seed`` (an integer ≥ 0; default None) gives the filter a stream of its own,
+    seeded at ``reset(seed=s)`` from ``(s, filter_seed)``: two values give the same start and the
+    same world with two independent draws of the filter (until the robot's paths part).
+
     ## Episode End
 
     * Termination — the robot is localized: the estimate (weighted mean) is within
