@@ -35,6 +35,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -420,28 +421,7 @@ def evaluate(
     tasks = [
         (p, e, s, config, options.get(p)) for s in range(seed, seed + episodes) for e in envs for p in policies
     ]
-    records: list[dict[str, Any]] = []
-    log = log_path.open("w") if log_path is not None else None
-    bar = progress_bar(len(tasks), "episodes", "ep")
-
-    def keep(record: dict[str, Any]) -> None:
-        records.append(record)
-        if log is not None:
-            log.write(json.dumps(strict_json(record)) + "\n")
-            log.flush()
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix_str(f"{record['policy']} seed {record['seed']}: {'ok' if record['success'] else 'fail'}")
-
-    try:
-        interrupted = run_tasks(_task, tasks, jobs, keep)
-        if interrupted:
-            print(f"\ninterrupted: reporting the {len(records)} finished episodes", file=sys.stderr)
-    finally:
-        if log is not None:
-            log.close()
-        if bar is not None:
-            bar.close()
+    records, interrupted = run_episodes(_task, tasks, jobs, log_path)
     records.sort(key=lambda r: (r["policy"], r["env"], r["seed"]))
     return {
         "policies": policies,
@@ -457,6 +437,37 @@ def evaluate(
         "paired": paired_comparisons(records),
         "episodes": records,
     }
+
+
+def run_episodes(
+    function: Callable[[Any], dict[str, Any]], tasks: Sequence[Any], jobs: int, log_path: Path | None = None
+) -> tuple[list[dict[str, Any]], bool]:
+    """``function`` (one task → one episode record) on every task in ``jobs`` processes, with a
+    progress bar; each record is appended to ``log_path`` (JSONL) as it finishes. Returns the
+    records in the order they finished and whether Ctrl-C stopped the run."""
+    records: list[dict[str, Any]] = []
+    log = log_path.open("w") if log_path is not None else None
+    bar = progress_bar(len(tasks), "episodes", "ep")
+
+    def keep(record: dict[str, Any]) -> None:
+        records.append(record)
+        if log is not None:
+            log.write(json.dumps(strict_json(record)) + "\n")
+            log.flush()
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix_str(f"{record['policy']} seed {record['seed']}: {'ok' if record['success'] else 'fail'}")
+
+    try:
+        interrupted = run_tasks(function, tasks, jobs, keep)
+        if interrupted:
+            print(f"\ninterrupted: reporting the {len(records)} finished episodes", file=sys.stderr)
+    finally:
+        if log is not None:
+            log.close()
+        if bar is not None:
+            bar.close()
+    return records, interrupted
 
 
 def draw_curves(report: dict[str, Any], out: Path) -> list[Path]:
