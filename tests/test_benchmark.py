@@ -193,3 +193,24 @@ def test_the_policies_default_to_the_suites_and_plus_adds_to_them(tmp_path):
     assert benchmark.parse_request(_args()).policies == list(suite.policies)
     assert benchmark.parse_request(_args("--policy", "+ppo")).policies == [*suite.policies, "ppo"]
     assert benchmark.parse_request(_args("--policy", "ppo,lookahead")).policies == ["ppo", "lookahead"]
+
+
+def test_ctrl_c_keeps_the_finished_episodes_in_the_log_and_the_report(monkeypatch, tmp_path):
+    calls = {"n": 0}
+
+    def fake(task):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise KeyboardInterrupt
+        floor, draw, (policy, _env, seed, _config, _options) = task
+        return {**_record(policy, seed, draw, 2.0), "floor": floor}
+
+    monkeypatch.setattr(benchmark, "_benchmark_task", fake)
+    log = tmp_path / "log.jsonl"
+    args = _args("--floors", "office", "--episodes", "3", "--policy", "lookahead,oracle-lookahead", "--log", str(log))
+    report = benchmark.benchmark(benchmark.parse_request(args), jobs=1, log_path=log)
+    assert report["interrupted"] and report["episodes_finished"] == 3 and report["episodes_planned"] == 12
+    assert len(log.read_text().splitlines()) == 3
+    # finished: start 0's two draws of the look-ahead and one of the oracle's (a start counts with both)
+    assert report["floors"]["office"]["policies"]["lookahead"]["starts"] == 1
+    assert report["floors"]["office"]["policies"]["oracle-lookahead"]["starts"] == 0

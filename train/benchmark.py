@@ -377,7 +377,7 @@ def floor_table(name: str, floor: dict[str, Any]) -> str:
             note += f"; the oracle ({floor['oracle']}) is {gap:.1f} s faster in restricted mean"
             note += f" ({share:.0%})" if share is not None else ""
         elif gap is not None:
-            note += f"; the oracle ({floor['oracle']}) is no faster ({-gap:+.1f} s): no gap to close"
+            note += f"; the oracle ({floor['oracle']}) is no faster (gap {gap:.1f} s): no gap to close"
         lines.append(note)
     return "\n".join(lines)
 
