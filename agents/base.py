@@ -49,7 +49,7 @@ if TYPE_CHECKING:
     from filters.robot_state import RobotState
 
 #: Modules that register policies when imported (missing optional ones are skipped).
-PROVIDERS: tuple[str, ...] = ("agents.scripted", "agents.ppo", "agents.skills")
+PROVIDERS: tuple[str, ...] = ("agents.scripted", "agents.goal_agents", "agents.ppo", "agents.skills")
 
 
 class Policy(ABC):

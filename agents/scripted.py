@@ -288,32 +288,44 @@ class PathFollower(BeliefNavigator):
 
     def __init__(self, env: gym.Env, path: str | None = None, replan_s: float = 4.0) -> None:
         super().__init__(env)
-        state = env.unwrapped.robot_state()
-        if not state.paths:
-            raise ValueError("path-follower: the scenario has no named path")
-        if path is not None and path not in state.paths:
-            raise ValueError(f"path-follower: no path {path!r}; the scenario has {sorted(state.paths)}")
-        self.path = np.asarray(state.paths[path or next(iter(state.paths))], dtype=np.float64)
+        self.plan = NamedPathRoute(env.unwrapped.robot_state(), self.costs, path, self.name)
         self.replan_s = replan_s
-        self._forward = True
 
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
-        self._forward = True
+        self.plan.reset()
 
     def command(self, observation: Any, state: RobotState) -> tuple[float, float]:
         pose = self.believed_pose(state)
         if self.needs_plan(state, pose, self.replan_s):
-            self.follow(self._route(pose), state)
+            self.follow(self.plan.route(pose), state)
         return self.pursue(pose)
 
-    def _route(self, pose: NDArray[np.float64]) -> NDArray[np.float64]:
+
+class NamedPathRoute:
+    """The path follower's route: a scenario's named path (default its first), driven there and
+    back again and again, joined from wherever the believed pose is."""
+
+    def __init__(self, state: RobotState, costs: CostGrid, path: str | None, who: str) -> None:
+        if not state.paths:
+            raise ValueError(f"{who}: the scenario has no named path")
+        if path is not None and path not in state.paths:
+            raise ValueError(f"{who}: no path {path!r}; the scenario has {sorted(state.paths)}")
+        self.path = np.asarray(state.paths[path or next(iter(state.paths))], dtype=np.float64)
+        self.costs = costs
+        self._forward = True
+
+    def reset(self) -> None:
+        self._forward = True
+
+    def route(self, pose: NDArray[np.float64]) -> NDArray[np.float64]:
+        """From ``pose`` to the nearest path point ahead of this direction's progress (routed on
+        the map), then along the rest of the path; at its end the direction turns back."""
         path = self.path if self._forward else self.path[::-1]
         dense = _densify(path, 0.2)
-        # The nearest path point, ahead of where this direction's run has got to.
         d = np.hypot(*(dense[:, :2] - pose[:2]).T)
         i = int(np.argmin(d))
-        if i >= len(dense) - 2:  # at the end: turn back
+        if i >= len(dense) - 2:
             self._forward = not self._forward
             path = path[::-1]
             dense = _densify(path, 0.2)

@@ -49,8 +49,9 @@ ENV_SPECS: dict[str, tuple[str, dict[str, Any]]] = {
             "world": {"occluders": True},
         },
     ),
-    # Goal-level actions: one decision drives metres (coopmcl_env.envs.actions.RelativeGoalAction).
-    "CoopMCL-Localize-Goal-v0": (LOCALIZE, {"action": {"type": "goal"}}),
+    # Goal-level actions: one decision drives a metre (coopmcl_env.envs.actions.RelativeGoalAction),
+    # seen through the compact robot-centred observation a small network learns from.
+    "CoopMCL-Localize-Goal-v0": (LOCALIZE, {"action": {"type": "goal"}, "observation": {"type": "hypotheses"}}),
     # A depth camera's range sensor instead of the 180° laser: a Kinect-class camera's image rows
     # read as one scan (as ROS's depthimage_to_laserscan does): 60° wide, 5 m deep, 64 rays, of
     # which the filter weighs 32. Narrow and short, so that the first scans settle the pose less

@@ -22,7 +22,9 @@ from coopmcl_env.envs.shared import shared_scenario
 from filters.navigation.goal import GoalDriver
 from filters.navigation.shield import LaserShield
 
-FAST = {"filter": {"laser_model": "likelihood_field"}}
+#: The tests' goal table: eight headings of 1.5 m and a turn in place (their geometry is set for it).
+GOALS = [[float(h), 1.5] for h in (0, 45, 90, 135, 180, -135, -90, -45)] + [[360.0, 0.0]]
+FAST = {"filter": {"laser_model": "likelihood_field"}, "action": {"goals": GOALS}}
 #: No people in the way, and an episode that does not end by localizing.
 OPEN = {"world": {"people": False}, "success": {"spread_m": 1e-6}}
 DEFAULT_GOALS = RelativeGoalAction.default_config()["goals"]
@@ -50,12 +52,16 @@ def start_localized(env: gym.Env, pose: list[float], seed: int = 0) -> None:
 
 # ---------------------------------------------------------------------- space and config
 def test_space_and_config_keys():
+    default = gym.make("coopmcl_env:CoopMCL-Localize-Goal-v0")
+    assert default.action_space == spaces.Discrete(len(DEFAULT_GOALS)) == spaces.Discrete(17)
+    assert default.unwrapped.config["action"]["goals"] == DEFAULT_GOALS and DEFAULT_GOALS[-1] == [360.0, 0.0]
+    assert sorted(h for h, d in DEFAULT_GOALS if d > 0) == [22.5 * k for k in range(-7, 9)]
+    assert {d for h, d in DEFAULT_GOALS if d > 0} == {1.0}
+    assert default.unwrapped.config["observation"]["type"] == "hypotheses"
     env = make()
-    assert env.action_space == spaces.Discrete(len(DEFAULT_GOALS)) == spaces.Discrete(9)
+    assert env.action_space == spaces.Discrete(len(GOALS))
     section = env.unwrapped.config["action"]
     assert section["type"] == "goal"
-    assert section["goals"] == DEFAULT_GOALS and DEFAULT_GOALS[-1] == [360.0, 0.0]
-    assert {h for h, d in DEFAULT_GOALS if d > 0} == {0.0, 45.0, 90.0, 135.0, 180.0, -135.0, -90.0, -45.0}
     for key, value in (("goal_tolerance", 0.15), ("goal_timeout_s", 10.0), ("goal_blocked_ticks", 10)):
         assert section[key] == value
     assert section["goal_tracking"] == "odometry"
@@ -118,7 +124,7 @@ def test_a_goal_straight_ahead_in_the_open_is_reached(tracking):
 def test_a_turn_in_place_is_a_full_circle():
     env = make(OPEN)
     start_localized(env, [8.0, 6.0, 0.3])
-    *_, info = env.step(len(DEFAULT_GOALS) - 1)  # [360, 0]
+    *_, info = env.step(len(GOALS) - 1)  # [360, 0]
     true = env.unwrapped.world.true_pose
     assert info["goal_outcome"] == "reached"
     assert info["goal_ticks"] == math.ceil(2 * math.pi / (0.8 * 0.1))
@@ -216,7 +222,7 @@ def test_same_seed_same_goals_bit_for_bit():
     _assert_same(a, b)
     assert all(step[4]["goal_outcome"] in GOAL_OUTCOMES for step in a[1:])
     c = _rollout(5, 2)
-    assert not np.array_equal(a[1][0]["summary"], c[1][0]["summary"])
+    assert not np.array_equal(a[1][0], c[1][0])
 
 
 @pytest.mark.parametrize(
@@ -245,7 +251,7 @@ def test_a_short_ppo_run_works_with_goals():
     from stable_baselines3 import PPO
 
     env = make({"time_limit": 20.0})
-    model = PPO("MultiInputPolicy", env, n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu", verbose=0)
+    model = PPO("MlpPolicy", env, n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu", verbose=0)
     model.learn(64)
     assert model.num_timesteps >= 64
     obs, _ = env.reset(seed=0)

@@ -39,14 +39,14 @@ def _episode(args: tuple[str, str, dict[str, Any] | None, list, int, float]) -> 
     policy = make_policy(expert, base)
     obs, _ = env.reset(seed=seed)
     policy.reset(seed)
-    observations: dict[str, list] = {k: [] for k in obs}
+    observations: dict[str, list] = {k: [] for k in _parts(obs)}
     actions, rewards = [], []
     done = False
     info: dict[str, Any] = {}
     while not done:
         state = base.unwrapped.robot_state() if policy.uses_robot_state else None
         action = policy.act(obs, state)
-        for key, value in obs.items():
+        for key, value in _parts(obs).items():
             observations[key].append(value)
         actions.append(action)
         obs, reward, terminated, truncated, info = env.step(action)
@@ -65,6 +65,15 @@ def _episode(args: tuple[str, str, dict[str, Any] | None, list, int, float]) -> 
         "success": bool(info.get("is_success", False)),
         "time_s": float(info.get("time_s", 0.0)),
     }
+
+
+#: The one key an array observation (not a ``Dict`` space's) is kept under.
+ARRAY_KEY = ""
+
+
+def _parts(observation: Any) -> dict[str, Any]:
+    """A ``Dict`` observation as it is; an array observation under :data:`ARRAY_KEY`."""
+    return dict(observation) if isinstance(observation, dict) else {ARRAY_KEY: observation}
 
 
 def collect_demonstrations(
@@ -113,7 +122,8 @@ def clone(model: Any, demos: dict[str, Any], epochs: int = 8, batch_size: int = 
         nll_sum = value_sum = correct = 0.0
         for start in range(0, n, batch_size):
             idx = th.as_tensor(order[start : start + batch_size])
-            batch = {k: v[idx] for k, v in observations.items()}
+            batch = observations[ARRAY_KEY][idx] if ARRAY_KEY in observations else {
+                k: v[idx] for k, v in observations.items()}
             values, log_prob, _ = policy.evaluate_actions(batch, actions[idx])
             nll = -log_prob.mean()
             value_loss = th.nn.functional.mse_loss(values.flatten(), returns[idx])

@@ -182,6 +182,10 @@ GOAL_OUTCOMES = ("reached", "blocked", "timeout", "episode_end")
 GOAL_TRACKING = ("odometry", "estimate")
 
 
+#: The default goal table's headings (degrees, counter-clockwise from the robot's heading).
+DEFAULT_GOAL_HEADINGS_DEG: tuple[float, ...] = tuple(22.5 * k if k <= 8 else 22.5 * (k - 16) for k in range(16))
+
+
 class RelativeGoalAction(ActionType):
     """``Discrete(len(goals))``: action ``k`` drives to ``goals[k]`` = [heading offset (degrees),
     distance (m)] relative to the robot's estimated pose at the step's start, or, with distance
@@ -210,7 +214,10 @@ class RelativeGoalAction(ActionType):
     def default_config(cls) -> dict[str, Any]:
         return {
             **super().default_config(),
-            "goals": [[float(h), 1.5] for h in (0, 45, 90, 135, 180, -135, -90, -45)] + [[360.0, 0.0]],
+            # Sixteen headings 22.5 degrees apart, 1 m each, and a full turn in place: the path
+            # follower driven through this table keeps up with its own command-level drive, where
+            # eight headings of 1.5 m fall behind it (docs/learning.md).
+            "goals": [[float(h), 1.0] for h in DEFAULT_GOAL_HEADINGS_DEG] + [[360.0, 0.0]],
             "goal_tolerance": 0.15,
             "goal_timeout_s": 10.0,
             "goal_blocked_ticks": 10,
