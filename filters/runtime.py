@@ -181,6 +181,50 @@ class RobotRuntime:
         self.listener.on_detection(detection, result)
 
 
+def receive_batch(robots: Sequence[RobotRuntime], messages: Sequence[Sequence[object]]) -> None:
+    """:meth:`RobotRuntime.receive` of each robot with its messages, the filters' work over the
+    particles batched (:mod:`filters.mcl.batch`). The usual tick — an odometry increment, then
+    at most one scan, then camera reports — goes in three passes over the robots (all
+    predictions, all scans, then each robot's camera reports in its order); each robot sees its
+    own messages in its own order, with its listener called as :meth:`RobotRuntime.receive`
+    calls it. A robot whose messages are ordered otherwise receives them by itself."""
+    from filters.mcl.batch import predict_batch, update_laser_batch
+
+    usual: list[tuple[RobotRuntime, OdometryIncrement, LaserScan | None, Sequence[object]]] = []
+    for robot, batch in zip(robots, messages, strict=True):
+        split = _usual_tick(batch)
+        if split is None:
+            robot.receive(batch)
+        else:
+            usual.append((robot, *split))
+    predict_batch([robot.filter for robot, *_ in usual], [odom for _, odom, _, _ in usual])
+    for robot, odom, _, _ in usual:
+        robot.last_odometry = odom
+        robot.listener.on_odometry(odom)
+    scanning = [(robot, scan) for robot, _, scan, _ in usual if scan is not None]
+    for robot, scan in scanning:
+        robot.last_scan = scan
+        robot.recent_scans.append(scan)
+    results = update_laser_batch([robot.filter for robot, _ in scanning], [scan for _, scan in scanning])
+    for (robot, scan), result in zip(scanning, results, strict=True):
+        robot.listener.on_scan(scan, result)
+    for robot, _, _, rest in usual:
+        if rest:
+            robot.receive(rest)
+
+
+def _usual_tick(messages: Sequence[object]) -> tuple[OdometryIncrement, LaserScan | None, Sequence[object]] | None:
+    """(odometry, scan or None, the camera messages after them) of a tick's messages in the usual
+    order, or None for any other sequence."""
+    if not messages or not isinstance(messages[0], OdometryIncrement):
+        return None
+    scan = messages[1] if len(messages) > 1 and isinstance(messages[1], LaserScan) else None
+    rest = messages[1 if scan is None else 2:]
+    if any(isinstance(m, (OdometryIncrement, LaserScan)) for m in rest):
+        return None
+    return messages[0], scan, rest
+
+
 @dataclass(frozen=True)
 class LogStep:
     """The belief after one message of a replayed log: the message's arrival time, the message,

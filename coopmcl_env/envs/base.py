@@ -19,7 +19,7 @@ from __future__ import annotations
 import copy
 import math
 import numbers
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -37,11 +37,11 @@ from coopmcl_env.envs.observations import (
 from coopmcl_env.envs.shared import SharedRangeTable, shared_camera_models, shared_perception, shared_scenario
 from coopmcl_env.world.laser import LaserConfig
 from coopmcl_env.world.robot import RobotConfig
-from coopmcl_env.world.simulator import CAMERA_MODES, World, WorldConfig
+from coopmcl_env.world.simulator import CAMERA_MODES, World, WorldConfig, WorldStep
 from filters.geometry import wrap_angle
 from filters.mcl import CoopMCL, MCLConfig
 from filters.mcl.camera_interface import CameraModel
-from filters.mcl.estimates import belief_summary, sample_error
+from filters.mcl.estimates import BeliefSummary, belief_summary, sample_error
 from filters.mcl.laser_models import LaserBackend, laser_model_class
 from filters.messages import LaserScan
 from filters.perception import CameraPerception
@@ -341,25 +341,41 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
-        ticks = self.action_type.ticks(action, self.robot, self.config["action_repeat"], self._episode_ends_now)
-        entropy_before = self.entropy
-        self.collided = False
-        self.robot.new_step()
-        travelled = 0.0
-        for v, w in ticks:
+        for v, w in self.begin_step(action):
             result = self.world.step(v, w)
-            self.collided |= bool(result.collided)
-            travelled += result.travelled
+            self.note_tick(result)
             self.robot.receive(result.messages)
             self.last_command = (v, w)
+        return self.end_step()
+
+    # The parts of step(), for a caller that steps many envs tick by tick together
+    # (coopmcl_env.envs.batched): begin_step, then per tick the world's step, note_tick, the
+    # robot's receive and last_command, then end_step.
+    def begin_step(self, action: Any) -> Iterator[tuple[float, float]]:
+        """Start a step: the (v, ω) of each of its ticks (checked now, driving nothing yet)."""
+        ticks = self.action_type.ticks(action, self.robot, self.config["action_repeat"], self._episode_ends_now)
+        self._entropy_before = self.entropy
+        self.collided = False
+        self.robot.new_step()
+        self._travelled_in_step = 0.0
+        return ticks
+
+    def note_tick(self, result: WorldStep) -> None:
+        """Count one tick's motion of the step: whether it collided, how far it went."""
+        self.collided |= bool(result.collided)
+        self._travelled_in_step += result.travelled
+
+    def end_step(self, belief: BeliefSummary | None = None) -> tuple[Any, float, bool, bool, dict]:
+        """End the step after its ticks: the belief read-out (``belief``: its summary, computed
+        already), reward, flags, observation and info."""
         self.time = self.world.time
         self.steps += 1
         self.collisions += int(self.collided)
-        self.travelled = travelled
-        self._refresh_belief()
+        self.travelled = self._travelled_in_step
+        self._refresh_belief(belief)
         terminated = self._is_terminated()
         truncated = (not terminated) and self._is_truncated()
-        terms = self._reward_terms(entropy_before, terminated)
+        terms = self._reward_terms(self._entropy_before, terminated)
         self.last_reward_terms = terms
         reward = float(sum(terms.values()))
         obs = self.observation_type.observe(self.belief_snapshot())
@@ -377,13 +393,15 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         self._refresh_belief()
         return self._is_terminated() or self._is_truncated()
 
-    def _refresh_belief(self) -> None:
+    def _refresh_belief(self, summary: BeliefSummary | None = None) -> None:
         """Estimate, covariance, entropy and N_eff once per step, from one weight vector (the
-        filter's estimators fused into one compiled pass: :func:`filters.mcl.estimates.belief_summary`)."""
+        filter's estimators fused into one compiled pass: :func:`filters.mcl.estimates.belief_summary`;
+        ``summary``: that pass's result for the filter's weights now, made already)."""
         f = self.filter
         w = f.weights
         self.weights = w
-        summary = belief_summary(f.poses, w, f.config.entropy_bin_xy, f.config.entropy_bin_theta)
+        if summary is None:
+            summary = belief_summary(f.poses, w, f.config.entropy_bin_xy, f.config.entropy_bin_theta)
         self.estimate_mean, self.estimate_cov = summary.mean, summary.cov
         self._pose_errors = None
         self.entropy, self.ess = summary.entropy, summary.ess

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from typing import Any
 
 import numpy as np
@@ -24,6 +24,7 @@ from filters.calibration.self_calibration import (
 )
 from filters.calibration.tsai import CalibrationInputError
 from filters.mcl.camera_interface import CameraModel
+from filters.mcl.estimates import BeliefSummary
 from filters.mcl.filter import UpdateResult
 from filters.messages import CameraDetection, OdometryIncrement
 
@@ -259,10 +260,10 @@ class CalibrateEnv(CoopMCLEnv):
         self.reprojection_rms_px: float | None = None
         self.lost = False
 
-    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+    def begin_step(self, action: Any) -> Iterator[tuple[float, float]]:
         self._new_pairs = 0
         self._coverage_before = self.collector.coverage
-        return super().step(action)
+        return super().begin_step(action)
 
     # ------------------------------------------------------------------ messages
     def on_odometry(self, increment: OdometryIncrement) -> None:
@@ -285,8 +286,8 @@ class CalibrateEnv(CoopMCLEnv):
             row = int(np.clip((then[1] - oy) * size / side, 0, size - 1))
             self._pair_view[row, col] = 255
 
-    def _refresh_belief(self) -> None:
-        super()._refresh_belief()
+    def _refresh_belief(self, summary: BeliefSummary | None = None) -> None:
+        super()._refresh_belief(summary)
         if self.collector.full and not self.calibrated and self.calibration_failed is None:
             self._calibrate()
 

@@ -25,6 +25,7 @@ from gymnasium.vector.utils import batch_space, create_empty_array
 from numpy.typing import NDArray
 
 from coopmcl_env.envs.base import CoopMCLEnv
+from coopmcl_env.envs.batched import step_envs
 from coopmcl_env.envs.calibrate import CalibrateEnv
 from coopmcl_env.envs.localize import LocalizeEnv
 from coopmcl_env.registration import ENV_SPECS
@@ -170,8 +171,8 @@ class CoopMCLVectorEnv(VectorEnv):
         """Step the envs ``indices`` with their checked ``actions``; write their observations,
         rewards and flags into the batch arrays in place and return their infos, in order."""
         infos = []
-        for i, action in zip(indices, actions, strict=True):
-            obs, reward, terminated, truncated, info = self.envs[i].step(action)
+        results = step_envs([self.envs[i] for i in indices], actions)
+        for i, (obs, reward, terminated, truncated, info) in zip(indices, results, strict=True):
             self._write_observation(i, obs)
             self._rewards[i] = reward
             self._terminations[i] = terminated

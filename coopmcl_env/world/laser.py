@@ -180,6 +180,57 @@ def _beam_noise_kernel(
         out[i] = min(max(reading, 0.0), max_range)
 
 
+@numba.njit(cache=True)
+def _true_ranges_batch_kernel(
+    grid: KernelGrid,
+    poses: NDArray[np.float64],
+    beam_angles: NDArray[np.float64],
+    max_range: float,
+    people_xy: NDArray[np.float64],
+    people_radius: NDArray[np.float64],
+    people_offsets: NDArray[np.int64],
+    out: NDArray[np.float64],
+) -> None:  # pragma: no cover - compiled
+    """:func:`_true_ranges_kernel` for many lasers in one call: laser ``e`` at ``poses[e]`` among
+    the people ``people_offsets[e]:people_offsets[e + 1]``, its ranges into ``out[e]``."""
+    for e in range(poses.shape[0]):
+        a = people_offsets[e]
+        b = people_offsets[e + 1]
+        _true_ranges_kernel(grid, poses[e, 0], poses[e, 1], poses[e, 2], beam_angles, max_range,
+                            (people_xy[a:b], people_radius[a:b]), out[e])
+
+
+def true_ranges_batch(
+    lasers: list[LaserSimulator],
+    poses: list[tuple[float, float, float]],
+    people: list[tuple[NDArray[np.float64], NDArray[np.float64]]],
+) -> NDArray[np.float64]:
+    """Noise-free ranges (E, n_beams) of many lasers of one configuration and map, laser ``e``
+    on a robot at ``poses[e]`` among ``people[e]`` ((P, 2) positions, (P,) radii, checked as
+    :meth:`LaserSimulator.scan_checked` takes them), in one compiled pass: row ``e`` is
+    exactly ``lasers[e]``'s own true ranges."""
+    first = lasers[0]
+    count = len(lasers)
+    laser_poses = np.empty((count, 3))
+    mount = first.config.mount_x
+    for e, (x, y, theta) in enumerate(poses):
+        if mount:
+            x, y = x + mount * math.cos(theta), y + mount * math.sin(theta)
+        laser_poses[e] = (x, y, theta)
+    offsets = np.zeros(count + 1, dtype=np.int64)
+    for e, (xy, _) in enumerate(people):
+        offsets[e + 1] = offsets[e] + xy.shape[0]
+    if offsets[-1]:
+        people_xy = np.concatenate([xy for xy, _ in people])
+        people_radius = np.concatenate([r for _, r in people])
+    else:
+        people_xy, people_radius = _EMPTY_XY, _EMPTY_R
+    out = np.empty((count, first.config.n_beams))
+    _true_ranges_batch_kernel(first._grid, laser_poses, first.beam_angles, float(first.config.max_range), people_xy,
+                              people_radius, offsets, out)
+    return out
+
+
 # ---------------------------------------------------------------------- the simulator
 class LaserSimulator:
     """Scans of a laser on a robot in ``grid``, with people in the way.
@@ -243,7 +294,11 @@ class LaserSimulator:
         """:meth:`scan` with its arguments already checked — the simulator's tick: a finite
         pose as three floats, a finite float stamp, the episode's generator, and people as
         C-contiguous float64 (P, 2) and (P,) arrays of finite positions and radii > 0."""
-        truth = self._true_ranges(x, y, theta, people_xy, people_radius)
+        return self.scan_from_truth(self._true_ranges(x, y, theta, people_xy, people_radius), stamp, rng)
+
+    def scan_from_truth(self, truth: NDArray[np.float64], stamp: float, rng: np.random.Generator) -> LaserScan:
+        """The noisy scan of :meth:`scan_checked` from its true ranges (n_beams,), computed
+        already (:func:`true_ranges_batch`): the same draws from ``rng``."""
         cfg = self.config
         uniforms = rng.random((2, cfg.n_beams))
         normals = rng.standard_normal(cfg.n_beams)

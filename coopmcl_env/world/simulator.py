@@ -129,6 +129,20 @@ class WorldStep:
     travelled: float
 
 
+@dataclass(frozen=True)
+class TickInProgress:
+    """A tick between :meth:`World.begin_tick` and :meth:`World.finish_tick`: its interval
+    ``[t0, t1)``, the messages so far (the odometry's), the people as they stand now, and the
+    robot's motion (collided, metres travelled)."""
+
+    t0: float
+    t1: float
+    messages: list[Message]
+    people: PeopleState
+    collided: bool
+    travelled: float
+
+
 class World:
     """A scenario brought to life. Build once (cameras precompute their static scene), then
     ``reset(rng)`` per episode and ``step(v, w)`` per tick."""
@@ -197,6 +211,13 @@ class World:
 
     def step(self, v: float, w: float) -> WorldStep:
         """Advance one tick under the command ``(v, ω)``."""
+        return self.finish_tick(self.begin_tick(v, w))
+
+    def begin_tick(self, v: float, w: float) -> TickInProgress:
+        """The first part of :meth:`step`: the robot drives, the people walk, the odometry
+        reports. :meth:`finish_tick` takes the sensors' part from there; between the two, a
+        caller stepping many worlds may ray-cast all their lasers at once (:meth:`laser_due`,
+        :func:`coopmcl_env.world.laser.true_ranges_batch`)."""
         if self._rng is None:
             raise RuntimeError("World.step() called before reset()")
         rng = self._rng
@@ -217,11 +238,21 @@ class World:
             self.people.step_checked(dt, rng, nx, ny, self.config.robot.radius)
         self._time = t1
         messages: list[Message] = [self.odometry.update_checked(before, self._pose, t1, rng)]
-        people_now = self.people_state()
-        self._scan_if_due(messages, people_now)
-        self._capture_cameras(t0 + _EPS, t1 + _EPS, messages, people_now)
+        return TickInProgress(t0, t1, messages, self.people_state(), result.collided, result.travelled)
+
+    def laser_due(self) -> bool:
+        """Whether the laser scans at this tick (between :meth:`begin_tick` and :meth:`finish_tick`)."""
+        return not self._time + _EPS < self._next_laser
+
+    def finish_tick(self, tick: TickInProgress, true_ranges: NDArray[np.float64] | None = None) -> WorldStep:
+        """The rest of :meth:`step` after :meth:`begin_tick`: the laser scans when it is due (from
+        ``true_ranges``, the noise-free ranges of this tick's pose, when the caller has them),
+        the cameras take their frames, the messages due are delivered."""
+        messages = tick.messages
+        self._scan_if_due(messages, tick.people, true_ranges)
+        self._capture_cameras(tick.t0 + _EPS, tick.t1 + _EPS, messages, tick.people)
         self._deliver(messages)
-        return WorldStep(t1, tuple(messages), result.collided, result.travelled)
+        return WorldStep(tick.t1, tuple(messages), tick.collided, tick.travelled)
 
     # ------------------------------------------------------------------ truth (scoring only)
     @property
@@ -282,12 +313,20 @@ class World:
                 return pose
         raise RuntimeError(f"no free pose for the robot found on map {self.grid.name!r}")
 
-    def _scan_if_due(self, messages: list[Message], people_now: PeopleState | None = None) -> None:
+    def _scan_if_due(
+        self,
+        messages: list[Message],
+        people_now: PeopleState | None = None,
+        true_ranges: NDArray[np.float64] | None = None,
+    ) -> None:
         if self._time + _EPS < self._next_laser:
             return
-        xy, radii, _, _ = self.people_state() if people_now is None else people_now
-        x, y, theta = self._pose.tolist()
-        messages.append(self.laser.scan_checked(x, y, theta, self._time, self._rng, xy, radii))
+        if true_ranges is None:
+            xy, radii, _, _ = self.people_state() if people_now is None else people_now
+            x, y, theta = self._pose.tolist()
+            messages.append(self.laser.scan_checked(x, y, theta, self._time, self._rng, xy, radii))
+        else:
+            messages.append(self.laser.scan_from_truth(true_ranges, self._time, self._rng))
         period = 1.0 / self.config.laser.rate_hz
         # Scans fall on the tick grid: a laser slower than the tick skips ticks.
         self._next_laser = self._next_laser + period * max(1, math.floor((self._time - self._next_laser) / period + 1))

@@ -440,3 +440,54 @@ def beam_log_likelihoods(
         ranges = expected.ranges(p[start:stop], angles, out=buffer[: stop - start])
         _beam_scan_from_expected(ranges, rows, inv_spacing, float(tempering), out[start:stop])
     return out
+
+
+# ---------------------------------------------------------------------- many scans at once
+@numba.njit(cache=True)
+def _beam_scan_fused_batch(range_table, poses, offsets, beam_angles, beam_offsets, rows, inv_spacing, tempering,
+                           out):  # pragma: no cover - compiled
+    """:func:`_beam_scan_fused` of many (particle set, scan) pairs in one call: pair ``e`` is the
+    particles ``offsets[e]:offsets[e + 1]`` of ``poses`` and ``out`` and the beams
+    ``beam_offsets[e]:beam_offsets[e + 1]`` of ``beam_angles`` and ``rows``, tempered by
+    ``tempering[e]``; each pair goes through the single call's kernel itself."""
+    touched = 0
+    for e in range(offsets.shape[0] - 1):
+        a = offsets[e]
+        b = offsets[e + 1]
+        c = beam_offsets[e]
+        d = beam_offsets[e + 1]
+        touched += _beam_scan_fused(range_table, poses[a:b], beam_angles[c:d], rows[c:d], inv_spacing, tempering[e],
+                                    out[a:b])
+    return touched
+
+
+def beam_log_likelihoods_batch(
+    table: RangeTable,
+    poses: list[NDArray[np.float64]],
+    scans: list[tuple[NDArray[np.float64], NDArray[np.float64]]],
+    params: BeamModelParams,
+    tempering: float = 1.0,
+    laser_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    quantum: float = 0.02,
+) -> list[NDArray[np.float64]]:
+    """:func:`beam_log_likelihoods` on a :class:`~filters.raycast.RangeTable` for many particle
+    sets, set ``e`` weighed by scan ``scans[e]`` (its beams' ranges and robot-frame angles),
+    in one compiled pass over all of them: the same numbers, set by set, as one call each."""
+    sensor = sensor_model_table(params, float(quantum))
+    count = len(poses)
+    offsets = np.zeros(count + 1, dtype=np.int64)
+    beam_offsets = np.zeros(count + 1, dtype=np.int64)
+    for e in range(count):
+        offsets[e + 1] = offsets[e] + poses[e].shape[0]
+        beam_offsets[e + 1] = beam_offsets[e] + scans[e][0].shape[0]
+    rows = np.empty((int(beam_offsets[-1]), sensor.z_exp.shape[0]))
+    angles = np.empty(int(beam_offsets[-1]))
+    for e, (z, beam_angles) in enumerate(scans):
+        c, d = beam_offsets[e], beam_offsets[e + 1]
+        rows[c:d] = sensor.scan_rows(z)
+        angles[c:d] = beam_angles
+    stacked = np.concatenate([laser_poses(np.asarray(p, dtype=np.float64), laser_pose) for p in poses])
+    out = np.empty(int(offsets[-1]))
+    _beam_scan_fused_batch(table.kernel_table, stacked, offsets, angles, beam_offsets, rows, sensor.inv_spacing,
+                           np.full(count, float(tempering)), out)
+    return [out[offsets[e]:offsets[e + 1]] for e in range(count)]

@@ -403,3 +403,49 @@ def cluster_estimate(
     sub_poses, sub_w = poses[members], w[members]
     mean = weighted_mean(sub_poses, sub_w)
     return ClusterEstimate(mean, weighted_covariance(sub_poses, sub_w, mean), float(mass[best]), int(count))
+
+
+@numba.njit(cache=True)
+def _belief_summary_batch(poses, w, offsets, bin_xy, n_theta, means, covs, sums):  # pragma: no cover - compiled
+    """:func:`_belief_summary` of many beliefs in one call: belief ``e`` is the rows
+    ``offsets[e]:offsets[e + 1]`` of ``poses`` and ``w``; its mean, covariance and the two sums
+    go to ``means[e]``, ``covs[e]`` and ``sums[e]``."""
+    for e in range(offsets.shape[0] - 1):
+        a = offsets[e]
+        b = offsets[e + 1]
+        neg_p_log_p, squares = _belief_summary(poses[a:b], w[a:b], bin_xy, n_theta, means[e], covs[e])
+        sums[e, 0] = neg_p_log_p
+        sums[e, 1] = squares
+
+
+def belief_summaries(
+    poses: list[NDArray[np.float64]],
+    weights: list[NDArray[np.float64]],
+    bin_xy: float = 0.25,
+    bin_theta: float = math.radians(15.0),
+) -> list[BeliefSummary]:
+    """:func:`belief_summary` of many beliefs, the ordinary ones (finite poses, at least one
+    particle) in one compiled call: the same numbers, belief by belief."""
+    out: list[BeliefSummary | None] = [None] * len(poses)
+    batch = []
+    for e, (p, w) in enumerate(zip(poses, weights, strict=True)):
+        if p.shape[0] == 0 or not np.isfinite(p).all():
+            out[e] = belief_summary(p, w, bin_xy, bin_theta)
+        else:
+            batch.append(e)
+    if batch:
+        offsets = np.zeros(len(batch) + 1, dtype=np.int64)
+        for k, e in enumerate(batch):
+            offsets[k + 1] = offsets[k] + poses[e].shape[0]
+        stacked = np.concatenate([poses[e] for e in batch])
+        w = np.concatenate([weights[e] / weights[e].sum() for e in batch])
+        n_theta = _theta_bins(bin_theta)
+        means = np.empty((len(batch), 3))
+        covs = np.empty((len(batch), 3, 3))
+        sums = np.empty((len(batch), 2))
+        _belief_summary_batch(np.ascontiguousarray(stacked, dtype=np.float64), w, offsets, float(bin_xy), n_theta,
+                              means, covs, sums)
+        log_volume = math.log(bin_xy * bin_xy * (2.0 * math.pi / n_theta))
+        for k, e in enumerate(batch):
+            out[e] = BeliefSummary(means[k], covs[k], float(sums[k, 0] + log_volume), float(1.0 / sums[k, 1]))
+    return out  # type: ignore[return-value]

@@ -50,7 +50,7 @@ from filters.mcl.estimates import (
 )
 from filters.mcl.foreground import foreground_blobs
 from filters.mcl.laser_models import LaserModel, laser_model_from_config
-from filters.mcl.motion import sample_motion_model_odometry
+from filters.mcl.motion import motion_parameters, move_particles, sample_motion_model_odometry
 from filters.mcl.particles import (
     adaptive_tempering,
     gaussian_around,
@@ -89,6 +89,18 @@ class UpdateResult:
     recovered: bool
     n_particles: int
     affected: int
+
+
+@dataclass(frozen=True)
+class LaserWork:
+    """A laser update between :meth:`CoopMCL.begin_laser` and :meth:`CoopMCL.finish_laser`: the
+    ranges ``z`` and robot-frame ``angles`` of the beams weighed, the scan's ``range_max``, and
+    the particles the uniform recovery proposal ``injected`` at its start."""
+
+    z: NDArray[np.float64]
+    angles: NDArray[np.float64]
+    range_max: float
+    injected: int
 
 
 @dataclass(frozen=True)
@@ -242,6 +254,17 @@ class CoopMCL:
     # ------------------------------------------------------------------ motion
     def predict(self, odom: OdometryIncrement) -> None:
         """Move the particles by an odometry increment (sample_motion_model_odometry)."""
+        motion, noise = self.begin_predict(odom)
+        self._poses = move_particles(self._poses, motion, noise)
+
+    def begin_predict(
+        self, odom: OdometryIncrement, noise_out: NDArray[np.float64] | None = None
+    ) -> tuple[tuple[float, float, float, float, float, float], NDArray[np.float64]]:
+        """Everything of :meth:`predict` but moving the particles: check the increment, draw the
+        particles' noise (into ``noise_out``, (N, 3), if given), move the recovery's pool, note
+        the odometry. Returns the motion (:func:`motion_parameters`) and the noise, for the
+        caller to move the particles with (:func:`move_particles`, or many filters' at once);
+        the draws are made in :meth:`predict`'s order."""
         rng = self._require_reset()
         before = np.asarray(odom.pose_before, dtype=np.float64)
         after = np.asarray(odom.pose, dtype=np.float64)
@@ -253,7 +276,11 @@ class CoopMCL:
                 raise ValueError(f"OdometryIncrement.{name} must be finite, got {getattr(odom, name)!r}")
         c = self.config
         alphas = (c.alpha1, c.alpha2, c.alpha3, c.alpha4)
-        self._poses = sample_motion_model_odometry(self._poses, before, after, alphas, rng)
+        motion = motion_parameters(before, after, alphas)
+        if noise_out is None:
+            noise = rng.standard_normal((self._poses.shape[0], 3))
+        else:
+            noise = rng.standard_normal(out=noise_out)
         if self._pool.shape[0]:
             self._pool = sample_motion_model_odometry(self._pool, before, after, alphas, rng)
         first = self._history.latest_pose is None
@@ -261,6 +288,15 @@ class CoopMCL:
         if first:  # reports used before the first odometry were used where it starts
             start = self._history.pose_at(float(odom.stamp_before))
             self._odometry_at_use = dict.fromkeys(self._odometry_at_use, start)
+        return motion, noise
+
+    def set_moved_poses(self, poses: NDArray[np.float64]) -> None:
+        """Take ``poses`` (N, 3), C-contiguous float64, not written to afterwards) as the particles
+        moved by the motion :meth:`begin_predict` returned: the end of a prediction made by the
+        caller."""
+        if poses.shape != self._poses.shape:
+            raise ValueError(f"moved poses have shape {poses.shape}, the particles {self._poses.shape}")
+        self._poses = poses
 
     def _too_little_motion(self, source: str) -> bool:
         """amcl's ``update_min_d``/``update_min_a`` gate for one source of reports (the laser, or
@@ -285,28 +321,46 @@ class CoopMCL:
     # ------------------------------------------------------------------ laser
     def update_laser(self, scan: LaserScan) -> UpdateResult:
         """Weight the particles by the scan (the config's laser model, subsampled beams)."""
+        work = self.begin_laser(scan)
+        if isinstance(work, UpdateResult):
+            return work
+        return self.finish_laser(work, self._scan_log_likelihood(self._poses, work.z, work.angles, work.range_max))
+
+    def begin_laser(self, scan: LaserScan) -> UpdateResult | LaserWork:
+        """The part of :meth:`update_laser` before the particles' scan likelihood: the update's
+        result when it ends there (gated, or the first scan of a global localization), else
+        the beams to weigh the particles with (:class:`LaserWork`), for :meth:`finish_laser`
+        with their log-likelihoods (of this filter's laser model, by the caller: many filters'
+        at once)."""
         self._require_reset()
         ranges, range_max = self._check_scan(scan)
         c = self.config
         if self._too_little_motion("laser"):
             return self._no_change()
         z, angles = self._beams_used(scan, ranges, range_max)
-
-        def scan_loglik(poses: NDArray[np.float64]) -> NDArray[np.float64]:
-            return self._scan_log_likelihood(poses, z, angles, range_max)
-
         if self._initialise_at_first_scan:
-            return self._initialise_from_scan(scan_loglik)
+            return self._initialise_from_scan(self._scan_loglik_of(z, angles, range_max))
+        injected = 0 if c.recovery_proposal == "scan" else self._inject()
+        return LaserWork(z, angles, range_max, injected)
+
+    def finish_laser(self, work: LaserWork, loglik: NDArray[np.float64]) -> UpdateResult:
+        """The rest of :meth:`update_laser`, given the particles' log-likelihoods of the scan."""
+        c = self.config
+        injected = work.injected
         if c.recovery_proposal == "scan":
-            loglik = scan_loglik(self._poses)
-            injected, loglik = self._inject_from_scan(scan_loglik, loglik)
-        else:
-            injected = self._inject()
-            loglik = scan_loglik(self._poses)
+            injected, loglik = self._inject_from_scan(self._scan_loglik_of(work.z, work.angles, work.range_max), loglik)
         min_ess = self.config.laser_min_ess_fraction * self.n_particles
         if min_ess > 0.0:
             loglik = adaptive_tempering(self._logw, loglik, min_ess) * loglik
         return self._weigh(loglik, "laser scan", feeds_recovery=True, injected=injected)
+
+    def _scan_loglik_of(
+        self, z: NDArray[np.float64], angles: NDArray[np.float64], range_max: float
+    ) -> Callable[[NDArray[np.float64]], NDArray[np.float64]]:
+        def scan_loglik(poses: NDArray[np.float64]) -> NDArray[np.float64]:
+            return self._scan_log_likelihood(poses, z, angles, range_max)
+
+        return scan_loglik
 
     def _initialise_from_scan(
         self, scan_loglik: Callable[[NDArray[np.float64]], NDArray[np.float64]]

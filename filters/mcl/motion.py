@@ -65,6 +65,28 @@ def motion_noise_variances(
     return var_rot1, var_trans, var_rot2
 
 
+def motion_parameters(
+    odom_before: ArrayLike, odom_after: ArrayLike, alphas: tuple[float, float, float, float]
+) -> tuple[float, float, float, float, float, float]:
+    """(δrot1, δtrans, δrot2) of an odometry increment and the standard deviations of their
+    noise: the six numbers :func:`move_particles` moves every particle by."""
+    rot1, trans, rot2 = decompose_odometry(odom_before, odom_after)
+    var_rot1, var_trans, var_rot2 = motion_noise_variances(rot1, trans, rot2, alphas)
+    return rot1, trans, rot2, math.sqrt(var_rot1), math.sqrt(var_trans), math.sqrt(var_rot2)
+
+
+def move_particles(
+    poses: NDArray[np.float64],
+    motion: tuple[float, float, float, float, float, float],
+    noise: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """The particles ``poses`` (N, 3) moved by ``motion`` (:func:`motion_parameters`) with the
+    (N, 3) standard normal ``noise`` drawn for them; a new array."""
+    moved = np.empty((poses.shape[0], 3))
+    _move(np.ascontiguousarray(poses, dtype=np.float64), *motion, noise, moved)
+    return moved
+
+
 def sample_motion_model_odometry(
     poses: NDArray[np.float64],
     odom_before: ArrayLike,
@@ -76,14 +98,9 @@ def sample_motion_model_odometry(
 
     ``poses`` (N, 3) is not modified; the moved poses are returned (heading wrapped).
     """
-    rot1, trans, rot2 = decompose_odometry(odom_before, odom_after)
-    var_rot1, var_trans, var_rot2 = motion_noise_variances(rot1, trans, rot2, alphas)
-    n = poses.shape[0]
-    noise = rng.standard_normal((n, 3))
-    moved = np.empty((n, 3))
-    _move(np.ascontiguousarray(poses, dtype=np.float64), rot1, trans, rot2, math.sqrt(var_rot1),
-          math.sqrt(var_trans), math.sqrt(var_rot2), noise, moved)
-    return moved
+    motion = motion_parameters(odom_before, odom_after, alphas)
+    noise = rng.standard_normal((poses.shape[0], 3))
+    return move_particles(poses, motion, noise)
 
 
 @numba.njit(cache=True)
@@ -98,3 +115,15 @@ def _move(poses, rot1, trans, rot2, sd_rot1, sd_trans, sd_rot2, noise, out):
         out[i, 1] = poses[i, 1] + trans_hat * math.sin(heading)
         theta = heading + (rot2 - sd_rot2 * noise[i, 2])
         out[i, 2] = math.pi - ((math.pi - theta) % two_pi)  # wrap to (-π, π], as geometry.wrap_angle
+
+
+@numba.njit(cache=True)
+def move_particles_batch(poses, offsets, motions, noise, out):  # pragma: no cover - compiled
+    """:func:`move_particles` of many particle sets in one call: set ``e`` is the rows
+    ``offsets[e]:offsets[e + 1]`` of ``poses``, ``noise`` and ``out``, moved by the six
+    numbers ``motions[e]`` (the same per-particle operations as the single call)."""
+    for e in range(offsets.shape[0] - 1):
+        a = offsets[e]
+        b = offsets[e + 1]
+        m = motions[e]
+        _move(poses[a:b], m[0], m[1], m[2], m[3], m[4], m[5], noise[a:b], out[a:b])
