@@ -25,3 +25,18 @@ def test_breakdown_accounts_for_the_whole_step(mode):
     }
     text = format_report(report)
     assert "µs per step, of it:" in text and "simulator" in text and "%" in text
+
+
+def test_vector_rows_and_their_targets():
+    from train.bench_env import VECTOR_TARGETS, measure_vector_rows, vector_targets
+
+    m = measure_vector_rows((1, 2), env_steps=8, repeats=1, warm_up=2, single_envs=2)
+    assert [r["num_envs"] for r in m["rows"]] == [1, 2] and m["memory_num_envs"] == 2
+    for r in m["rows"]:
+        assert r["native_steps_per_s"] > 0 and r["sync_steps_per_s"] > 0 and r["single_steps_per_s"] > 0
+        assert 0 < r["kernels_us_per_step"] < r["timed_us_per_step"]
+    assert vector_targets(m) == {}  # N = 32 not measured
+    m["rows"].append({**m["rows"][-1], "num_envs": 32})
+    targets = vector_targets(m)
+    assert set(targets) == set(VECTOR_TARGETS)
+    assert all(set(t) == {"measured", "target", "met"} for t in targets.values())

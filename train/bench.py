@@ -18,6 +18,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("suite", choices=SUITES, help="what to measure")
     parser.add_argument("--repeats", type=int, default=7, help="timed repeats per figure; the median is reported")
+    parser.add_argument(
+        "--vector-only", action="store_true",
+        help="env suite: only the native vector env's rows (steps/s by N against SyncVectorEnv and the single env)",
+    )
     add_json_option(parser)
     parser.set_defaults(run=run)
 
@@ -37,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
         from train.bench_env import bench_env_report
         from train.bench_env import format_report as format_env
 
-        report = {"suite": "env", **bench_env_report(repeats=min(args.repeats, 3))}
+        report = {"suite": "env", **bench_env_report(repeats=min(args.repeats, 3), vector_only=args.vector_only)}
         table = format_env(report)
     report.setdefault("machine", machine_info())
     machine = report["machine"]

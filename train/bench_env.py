@@ -24,6 +24,7 @@ The cameras are the robot's own calibrated models, shipped for the built-in offi
 from __future__ import annotations
 
 import math
+import os
 import statistics
 import time
 from typing import Any
@@ -116,6 +117,197 @@ def _breakdown(env: Any, actions: list[int], steps: int, seed: int) -> dict[str,
     return us
 
 
+VECTOR_SIZES = (1, 8, 32, 128)
+VECTOR_TARGETS = {"vector_steps_per_s_n32": 4000.0, "vector_vs_sync_n32": 2.5, "vector_vs_kernels_n32": 1.3}
+_VECTOR_ACTIONS = [0] * 20 + [1] * 5 + [0] * 20 + [4] * 8
+
+
+def _rss_bytes() -> int:
+    """This process's resident memory (Linux ``/proc``; 0 where it is not available)."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return 0
+
+
+def _vector_action(t: int, i: int) -> int:
+    """The action of env ``i`` at step ``t``: the cyclic sequence, shifted by the env's index so
+    that the envs drive apart."""
+    return _VECTOR_ACTIONS[(t + i) % len(_VECTOR_ACTIONS)]
+
+
+def _run_vector(envs: Any, n: int, first: int, vector_steps: int) -> float:
+    """Seconds for the vector steps ``first .. first + vector_steps - 1`` of a vector env."""
+    import numpy as np
+
+    t0 = time.perf_counter()
+    for t in range(first, first + vector_steps):
+        envs.step(np.array([_vector_action(t, i) for i in range(n)]))
+    return time.perf_counter() - t0
+
+
+def _run_single_as_env(env: Any, i: int, seed: int, warm_up: int, vector_steps: int) -> tuple[int, float]:
+    """Env ``i``'s trajectory of a vector env (seed ``seed + i``, its actions, Gymnasium's
+    next-step autoreset) run by one single env; (steps, seconds) of its timed part, the steps
+    ``warm_up .. warm_up + vector_steps - 1``."""
+    env.reset(seed=seed + i)
+    pending = False
+    seconds = 0.0
+    for t in range(warm_up + vector_steps):
+        t0 = time.perf_counter()
+        if pending:
+            env.reset()
+            pending = False
+        else:
+            _, _, term, trunc, _ = env.step(_vector_action(t, i))
+            pending = term or trunc
+        if t >= warm_up:
+            seconds += time.perf_counter() - t0
+    return vector_steps, seconds
+
+
+class _KernelTimer:
+    """Times every call of a compiled kernel (a numba dispatcher) made from Python by the
+    project's modules while installed: the module attributes that hold a dispatcher are
+    replaced by a timing wrapper and put back on exit. Calls between kernels run inside the
+    compiled code and are not seen (they are part of their caller's time). Install it only
+    after every kernel has been compiled."""
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+        self.calls = 0
+        self._saved: list[tuple[Any, str, Any]] = []
+
+    def __enter__(self) -> _KernelTimer:
+        import sys
+
+        from numba.core.registry import CPUDispatcher
+
+        wrappers: dict[int, Any] = {}
+        for name, module in list(sys.modules.items()):
+            if module is None or not name.startswith(("filters", "coopmcl_env")):
+                continue
+            for attr, value in list(vars(module).items()):
+                if isinstance(value, CPUDispatcher):
+                    wrapper = wrappers.get(id(value))
+                    if wrapper is None:
+                        wrapper = wrappers[id(value)] = self._wrap(value)
+                    self._saved.append((module, attr, value))
+                    setattr(module, attr, wrapper)
+        return self
+
+    def _wrap(self, kernel: Any) -> Any:
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            t0 = time.perf_counter()
+            try:
+                return kernel(*args, **kwargs)
+            finally:
+                self.seconds += time.perf_counter() - t0
+                self.calls += 1
+
+        return timed
+
+    def __exit__(self, *exc: Any) -> None:
+        for module, attr, value in self._saved:
+            setattr(module, attr, value)
+        self._saved.clear()
+
+
+def measure_vector_rows(
+    sizes: tuple[int, ...] = VECTOR_SIZES,
+    env_steps: int = 2048,
+    repeats: int = 3,
+    seed: int = 0,
+    warm_up: int = 40,
+    single_envs: int = 8,
+) -> dict[str, Any]:
+    """Env steps/s of ``CoopMCL-Localize-v0`` (geometric mode, default config) at each ``N`` of
+    ``sizes``, all three paths on the same trajectories (env ``i`` seeded ``seed + i``, its own
+    actions): the native vector env, Gymnasium's ``SyncVectorEnv`` of N single envs, and one
+    single env running the trajectories of the first ``single_envs`` envs one after the other;
+    interleaved repeat by repeat (medians). Each repeat starts from the reset, steps
+    ``warm_up`` vector steps untimed (the envs are then at different points of their episodes,
+    as in training) and times about ``env_steps`` env steps. Also: the time of the native
+    step's compiled kernels alone (µs per env step, the kernels called from Python, their call
+    overhead included) and the resident memory per env of the largest native vector env."""
+    import gymnasium as gym
+
+    import coopmcl_env  # noqa: F401  (registers the ids)
+
+    env_id = "coopmcl_env:CoopMCL-Localize-v0"
+    cfg: dict[str, Any] = {"cameras": {"mode": "geometric"}}
+    single = gym.make(env_id, config=cfg)  # builds the shared parts (range table, cameras) first
+    _run_single_as_env(single, 0, seed, 0, 100)
+    rows = []
+    memory_per_env = None
+    for n in sizes:
+        vector_steps = max(8, env_steps // n)
+        rss_before = _rss_bytes()
+        started = time.perf_counter()
+        native = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", config=cfg)
+        native_build = time.perf_counter() - started
+        native.reset(seed=seed)
+        _run_vector(native, n, 0, 10)  # compiles the batched kernels
+        if n == max(sizes):
+            memory_per_env = (_rss_bytes() - rss_before) / n
+        started = time.perf_counter()
+        sync = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync", config=cfg)
+        sync_build = time.perf_counter() - started
+        native_rates, sync_rates, single_rates = [], [], []
+        for _ in range(repeats):
+            for envs, rates in ((native, native_rates), (sync, sync_rates)):
+                envs.reset(seed=seed)
+                _run_vector(envs, n, 0, warm_up)
+                rates.append(n * vector_steps / _run_vector(envs, n, warm_up, vector_steps))
+            runs = [_run_single_as_env(single, i, seed, warm_up, vector_steps) for i in range(min(n, single_envs))]
+            single_rates.append(sum(k for k, _ in runs) / sum(sec for _, sec in runs))
+        native.reset(seed=seed)
+        _run_vector(native, n, 0, warm_up)
+        with _KernelTimer() as kernels:
+            total = _run_vector(native, n, warm_up, vector_steps)
+        native.close()
+        sync.close()
+        del native, sync
+        rows.append(
+            {
+                "num_envs": n,
+                "native_steps_per_s": statistics.median(native_rates),
+                "sync_steps_per_s": statistics.median(sync_rates),
+                "single_steps_per_s": statistics.median(single_rates),
+                "kernels_us_per_step": 1e6 * kernels.seconds / (n * vector_steps),
+                "timed_us_per_step": 1e6 * total / (n * vector_steps),
+                "kernel_calls_per_vector_step": kernels.calls / vector_steps,
+                "native_build_s": native_build,
+                "sync_build_s": sync_build,
+                "native_runs": native_rates,
+                "sync_runs": sync_rates,
+            }
+        )
+    single.close()
+    return {"rows": rows, "memory_per_env_bytes": memory_per_env, "memory_num_envs": max(sizes)}
+
+
+def vector_targets(measured: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """The vector env's targets at N = 32 from :func:`measure_vector_rows` (``measured``,
+    ``target``, ``met``); an empty dict when N = 32 was not measured."""
+    at = {r["num_envs"]: r for r in measured["rows"]}
+    if 32 not in at:
+        return {}
+    r = at[32]
+    native_us = r["timed_us_per_step"]  # the step time of the kernel-timed run itself
+    figures = {
+        "vector_steps_per_s_n32": (r["native_steps_per_s"], True),
+        "vector_vs_sync_n32": (r["native_steps_per_s"] / r["sync_steps_per_s"], True),
+        "vector_vs_kernels_n32": (native_us / r["kernels_us_per_step"], False),
+    }
+    out = {}
+    for name, (value, at_least) in figures.items():
+        target = VECTOR_TARGETS[name]
+        out[name] = {"measured": value, "target": target, "met": value >= target if at_least else value <= target}
+    return out
+
+
 def measure_ppo_env_share(timesteps: int = 2048, n_steps: int = 256, seed: int = 0) -> dict[str, Any]:
     """Share of a PPO run's wall time spent inside the env (geometric mode, default config)."""
     import gymnasium as gym
@@ -162,17 +354,71 @@ def measure_ppo_env_share(timesteps: int = 2048, n_steps: int = 256, seed: int =
     }
 
 
+def _vector_report(sizes: tuple[int, ...], repeats: int) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """The native vector env's rows (:func:`measure_vector_rows`) and its ``targets`` entries."""
+    measured = measure_vector_rows(sizes, repeats=repeats)
+    rows: list[dict[str, Any]] = []
+    targets: dict[str, Any] = {}
+    for r in measured["rows"]:
+        rows.append(
+            {
+                "name": f"vector[N={r['num_envs']}]",
+                "value": round(r["native_steps_per_s"], 1),
+                "target": "",
+                "met": None,
+                "sync_steps_per_s": round(r["sync_steps_per_s"], 1),
+                "single_steps_per_s": round(r["single_steps_per_s"], 1),
+                "kernels_us_per_step": round(r["kernels_us_per_step"], 1),
+                "native_us_per_step": round(1e6 / r["native_steps_per_s"], 1),
+                "kernel_calls_per_vector_step": round(r["kernel_calls_per_vector_step"], 1),
+                "native_build_s": round(r["native_build_s"], 2),
+                "sync_build_s": round(r["sync_build_s"], 2),
+                "native_runs": [round(x, 1) for x in r["native_runs"]],
+                "sync_runs": [round(x, 1) for x in r["sync_runs"]],
+            }
+        )
+    if measured["memory_per_env_bytes"] is not None:
+        rows.append(
+            {
+                "name": f"vector_memory_per_env[N={measured['memory_num_envs']}]",
+                "value": round(measured["memory_per_env_bytes"] / 2**20, 2),
+                "unit": "MiB",
+                "target": "",
+                "met": None,
+            }
+        )
+    for name, t in vector_targets(measured).items():
+        targets[name] = t
+        rows.append(
+            {
+                "name": name,
+                "value": round(t["measured"], 2),
+                "target": f"{'<=' if name == 'vector_vs_kernels_n32' else '>='} {t['target']:g}",
+                "met": t["met"],
+            }
+        )
+    return rows, targets
+
+
 def bench_env_report(
     steps: int = 2000,
     repeats: int = 3,
     ppo_timesteps: int = 2048,
     modes: tuple[str, ...] = ("geometric", "image"),
     ppo: bool = True,
+    vector: bool = True,
+    vector_only: bool = False,
+    vector_sizes: tuple[int, ...] = VECTOR_SIZES,
 ) -> dict[str, Any]:
     """The benchmark as a dict: ``rows`` (one per measurement, with its target and whether it
-    is met) and ``targets``; ``coopmcl bench env`` prints it and writes it with ``--json``."""
+    is met) and ``targets``; ``coopmcl bench env`` prints it and writes it with ``--json``.
+    ``vector``: add the native vector env's rows (:func:`measure_vector_rows`);
+    ``vector_only``: those rows alone."""
     affinity = pin_to_one_core()
     rows: list[dict[str, Any]] = []
+    targets: dict[str, Any] = dict(TARGETS)
+    if vector_only:
+        modes, ppo, vector = (), False, True
     for mode in modes:
         r = measure_steps_per_s(mode, steps=steps if mode == "geometric" else max(steps // 4, 100), repeats=repeats)
         target = TARGETS[f"{mode}_steps_per_s"]
@@ -206,9 +452,13 @@ def bench_env_report(
                 "wall_s": round(p["wall_s"], 2),
             }
         )
+    if vector:
+        vector_rows, vector_target_entries = _vector_report(vector_sizes, repeats)
+        rows += vector_rows
+        targets.update(vector_target_entries)
     return {
         "rows": rows,
-        "targets": TARGETS,
+        "targets": targets,
         "affinity": affinity,
         "note": "medians of repeated runs; steps/s after a warm-up, builds reported as build_s",
     }
@@ -217,8 +467,25 @@ def bench_env_report(
 def format_report(report: dict[str, Any]) -> str:
     """The rows as a small text table."""
     lines = [f"{'measurement':<24} {'value':>10} {'target':>10}  met"]
+    vector_rows = [row for row in report["rows"] if row["name"].startswith("vector[")]
     for row in report["rows"]:
         value = row["value"]
+        if row["name"].startswith("vector["):
+            if row is vector_rows[0]:
+                lines.append("env steps/s by N (one core): native vector env, SyncVectorEnv, single env; "
+                             "µs per env step: native, its compiled kernels alone")
+            lines.append(
+                f"  {row['name']:<14} native {value:>8,.0f}  sync {row['sync_steps_per_s']:>8,.0f}  "
+                f"single {row['single_steps_per_s']:>8,.0f}  |  {row['native_us_per_step']:>6,.0f} µs, "
+                f"kernels {row['kernels_us_per_step']:>6,.0f} µs"
+            )
+            continue
+        if row["name"].startswith("vector_memory_per_env"):
+            lines.append(f"{row['name']:<24} {value:>7,.2f} MiB")
+            continue
+        if row["name"].startswith("vector_vs_"):
+            lines.append(f"{row['name']:<24} {value:>10,.2f} {row['target']:>10}  {'yes' if row['met'] else 'NO'}")
+            continue
         if isinstance(value, dict):  # a breakdown: µs per step and share of the step, per part
             total = value["total"]
             lines.append(f"{row['name']:<24} {total:>7,.0f} µs per step, of it:")
@@ -235,7 +502,7 @@ if __name__ == "__main__":  # python -m train.bench_env
     import json
     import sys
 
-    rep = bench_env_report(ppo="--no-ppo" not in sys.argv)
+    rep = bench_env_report(ppo="--no-ppo" not in sys.argv, vector_only="--vector-only" in sys.argv)
     print(format_report(rep))
     if "--json" in sys.argv:
         print(json.dumps(rep, indent=2, default=lambda x: x if not isinstance(x, float) or math.isfinite(x) else None))

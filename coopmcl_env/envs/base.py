@@ -61,6 +61,9 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         camera_models: the robot's calibrated camera models by id, to use instead of the cached
             self-calibration (``coopmcl_env.calibration_runs``); they must implement
             :class:`filters.mcl.camera_interface.CameraModel`. Not part of the spec (not JSON).
+        share_world_with: an env of the same config built before, whose world's cameras (their
+            static scenes, read-only) this env's world uses instead of building its own: the
+            envs of a vector env. Not part of the spec.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
@@ -71,8 +74,11 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         render_mode: str | None = None,
         camera_models: Mapping[str, CameraModel] | None = None,
         variant: Mapping[str, Any] | None = None,
+        *,
+        share_world_with: CoopMCLEnv | None = None,
     ) -> None:
         super().__init__()
+        self._share_world_with = share_world_with
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
@@ -192,7 +198,12 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
             lighting_sigma=c["world"]["lighting_sigma"],
             laser=self.laser_config(c),
         )
-        self.world = World(self.scenario, world_config)
+        other = self._share_world_with
+        shared = None
+        if other is not None and other.world.scenario is self.scenario and other.world.config == world_config:
+            shared = other.world
+        self.world = World(self.scenario, world_config, share_from=shared)
+        self._share_world_with = None
         self.camera_ids: tuple[str, ...] = tuple(self.world.cameras)
         if len(self.camera_ids) > cams["max_cameras"]:
             raise ValueError(

@@ -4,8 +4,9 @@
 the vector info dicts, seeding, autoreset, render, close). The robots themselves are advanced in
 two methods only, :meth:`CoopMCLVectorEnv._step_robots` and
 :meth:`CoopMCLVectorEnv._reset_robots`, which write their results into the batch arrays in
-place: a batched implementation (one compiled pass over all robots' scans and filters) replaces
-those two and nothing else.
+place. Stepping goes through :func:`coopmcl_env.envs.batched.step_envs`: the envs advance tick
+by tick together, their lasers ray-cast, their filters' predictions and scan likelihoods and
+their belief summaries each in one compiled call over all of them; resets go env by env.
 """
 
 from __future__ import annotations
@@ -142,11 +143,13 @@ class CoopMCLVectorEnv(VectorEnv):
         self.copy = bool(copy)
         self.env_class = env_class
         variant = id_variant if variant is None else variant
-        self.envs: list[CoopMCLEnv] = [
-            env_class(config=config, render_mode=render_mode, camera_models=camera_models, variant=variant)
-            for _ in range(self.num_envs)
+        first = env_class(config=config, render_mode=render_mode, camera_models=camera_models, variant=variant)
+        # the other envs' worlds share the first's cameras (their static scenes, built once)
+        self.envs: list[CoopMCLEnv] = [first] + [
+            env_class(config=config, render_mode=render_mode, camera_models=camera_models, variant=variant,
+                      share_world_with=first)
+            for _ in range(self.num_envs - 1)
         ]
-        first = self.envs[0]
         self.config = first.config
         self.render_mode = render_mode
         self.metadata = {**env_class.metadata, "autoreset_mode": self.autoreset_mode}

@@ -147,7 +147,10 @@ class World:
     """A scenario brought to life. Build once (cameras precompute their static scene), then
     ``reset(rng)`` per episode and ``step(v, w)`` per tick."""
 
-    def __init__(self, scenario: Scenario, config: WorldConfig | None = None) -> None:
+    def __init__(self, scenario: Scenario, config: WorldConfig | None = None, share_from: World | None = None) -> None:
+        """``share_from``: a world of the same scenario and config whose cameras (their static
+        scenes, read-only once built) this one uses instead of building its own — the worlds of
+        a vector env, stepped in one thread."""
         self.scenario = scenario
         self.config = config if config is not None else WorldConfig()
         self.grid = scenario.grid
@@ -159,11 +162,17 @@ class World:
         unknown = sorted(set(wanted) - set(known))
         if unknown:
             raise ValueError(f"world.cameras names {unknown}, which scenario {scenario.name!r} lacks (it has {known})")
-        self.cameras: dict[str, SimCamera] = {
-            spec.id: SimCamera(spec, self.grid, texture_seed=self.config.texture_seed + i)
-            for i, spec in enumerate(scenario.cameras)
-            if spec.id in wanted
-        }
+        if share_from is not None and (share_from.scenario is not scenario or share_from.config != self.config):
+            raise ValueError("World(share_from=...): that world has another scenario or config")
+        self.cameras: dict[str, SimCamera] = (
+            dict(share_from.cameras)
+            if share_from is not None
+            else {
+                spec.id: SimCamera(spec, self.grid, texture_seed=self.config.texture_seed + i)
+                for i, spec in enumerate(scenario.cameras)
+                if spec.id in wanted
+            }
+        )
         specs = list(scenario.people) if self.config.people else []
         if self.config.occluders:
             specs += [o.as_person() for o in scenario.occluders]
