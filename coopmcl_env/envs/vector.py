@@ -4,8 +4,9 @@
 the vector info dicts, seeding, autoreset, render, close). The robots themselves are advanced in
 two methods only, :meth:`CoopMCLVectorEnv._step_robots` and
 :meth:`CoopMCLVectorEnv._reset_robots`, which write their results into the batch arrays in
-place: a batched implementation (one compiled pass over all robots' scans and filters) replaces
-those two and nothing else.
+place. Stepping goes through :func:`coopmcl_env.envs.batched.step_envs`: the envs advance tick
+by tick together, their lasers ray-cast, their filters' predictions and scan likelihoods and
+their belief summaries each in one compiled call over all of them; resets go env by env.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from gymnasium.vector.utils import batch_space, create_empty_array
 from numpy.typing import NDArray
 
 from coopmcl_env.envs.base import CoopMCLEnv
+from coopmcl_env.envs.batched import step_envs
 from coopmcl_env.envs.calibrate import CalibrateEnv
 from coopmcl_env.envs.localize import LocalizeEnv
 from coopmcl_env.registration import ENV_SPECS
@@ -141,11 +143,13 @@ class CoopMCLVectorEnv(VectorEnv):
         self.copy = bool(copy)
         self.env_class = env_class
         variant = id_variant if variant is None else variant
-        self.envs: list[CoopMCLEnv] = [
-            env_class(config=config, render_mode=render_mode, camera_models=camera_models, variant=variant)
-            for _ in range(self.num_envs)
+        first = env_class(config=config, render_mode=render_mode, camera_models=camera_models, variant=variant)
+        # the other envs' worlds share the first's cameras (their static scenes, built once)
+        self.envs: list[CoopMCLEnv] = [first] + [
+            env_class(config=config, render_mode=render_mode, camera_models=camera_models, variant=variant,
+                      share_world_with=first)
+            for _ in range(self.num_envs - 1)
         ]
-        first = self.envs[0]
         self.config = first.config
         self.render_mode = render_mode
         self.metadata = {**env_class.metadata, "autoreset_mode": self.autoreset_mode}
@@ -170,8 +174,8 @@ class CoopMCLVectorEnv(VectorEnv):
         """Step the envs ``indices`` with their checked ``actions``; write their observations,
         rewards and flags into the batch arrays in place and return their infos, in order."""
         infos = []
-        for i, action in zip(indices, actions, strict=True):
-            obs, reward, terminated, truncated, info = self.envs[i].step(action)
+        results = step_envs([self.envs[i] for i in indices], actions)
+        for i, (obs, reward, terminated, truncated, info) in zip(indices, results, strict=True):
             self._write_observation(i, obs)
             self._rewards[i] = reward
             self._terminations[i] = terminated
