@@ -665,7 +665,11 @@ def _straight_reach(
 
 
 def place_cameras(
-    grid: OccupancyGrid, rng: np.random.Generator, n_cameras: int = 2, n_candidates: int = 48
+    grid: OccupancyGrid,
+    rng: np.random.Generator,
+    n_cameras: int = 2,
+    n_candidates: int = 48,
+    watched: NDArray[np.bool_] | None = None,
 ) -> tuple[CameraSpec, ...]:
     """Cameras on walls overlooking free floor, with pairwise disjoint views.
 
@@ -678,8 +682,9 @@ def place_cameras(
     reports it, and that path is straight legs of at most 10 m; a camera at the far end of a
     big map (the nav2 depot's, the warehouse's) is never met and cannot be self-calibrated.
     Only when no disjoint view is within reach is the largest taken anyway. Fewer than
-    ``n_cameras`` are returned when the map has no room for disjoint views. Deterministic from
-    ``rng`` (the reach test draws nothing).
+    ``n_cameras`` are returned when the map has no room for disjoint views. ``watched``: floor
+    cells that cameras already in place see; a candidate whose view shares one is left out.
+    Deterministic from ``rng`` (the reach test draws nothing).
     """
     if n_cameras < 1:
         raise ValueError(f"n_cameras must be >= 1, got {n_cameras}")
@@ -691,19 +696,7 @@ def place_cameras(
     open_floor = grid.clearance(probe) >= min(0.5, 0.6 * float(grid.distance.max()))
     pool = np.nonzero(open_floor)[0] if np.count_nonzero(open_floor) >= n_cameras else np.arange(cells.shape[0])
     picks = rng.choice(pool, size=min(n_candidates, pool.size), replace=False)
-    mounts: list[CameraSpec] = []
-    views: list[NDArray[np.int64]] = []  # flat indices of each candidate's visible cells
-    for index in picks:
-        cx, cy = 160.0 + rng.uniform(-3.0, 3.0), 120.0 + rng.uniform(-3.0, 3.0)
-        intrinsics = default_intrinsics(round(float(cx), 2), round(float(cy), 2))
-        reach = float(rng.uniform(2.0, 5.0))
-        mount = _aim_camera(grid, rng, cells[index], normals[index], intrinsics, "cam", reach_m=reach)
-        if mount is None:
-            continue
-        view = np.flatnonzero(visible_floor_mask(mount.camera(), grid))
-        if view.size >= 10:
-            mounts.append(mount)
-            views.append(view)
+    mounts, views = _candidate_mounts(grid, rng, cells[picks], normals[picks], watched)
     if not mounts:
         raise ValueError(f"map {grid.name!r}: no wall position overlooks enough free floor for a camera")
     areas = np.array([v.size for v in views], dtype=np.float64)
@@ -742,6 +735,34 @@ def place_cameras(
             if len(chosen) == n_cameras:
                 break
     return tuple(replace(mounts[i], id=f"cam{k + 1}") for k, i in enumerate(chosen))
+
+
+def _candidate_mounts(
+    grid: OccupancyGrid,
+    rng: np.random.Generator,
+    cells: NDArray[np.int64],
+    normals: NDArray[np.float64],
+    watched: NDArray[np.bool_] | None,
+) -> tuple[list[CameraSpec], list[NDArray[np.int64]]]:
+    """A mount aimed from each wall cell (:func:`_aim_camera`, its principal point and reach drawn
+    from ``rng``) and the flat indices of the floor cells it sees; a mount that sees fewer than 10
+    cells, or any ``watched`` one, is left out."""
+    mounts: list[CameraSpec] = []
+    views: list[NDArray[np.int64]] = []
+    for cell, normal in zip(cells, normals, strict=True):
+        cx, cy = 160.0 + rng.uniform(-3.0, 3.0), 120.0 + rng.uniform(-3.0, 3.0)
+        intrinsics = default_intrinsics(round(float(cx), 2), round(float(cy), 2))
+        reach = float(rng.uniform(2.0, 5.0))
+        mount = _aim_camera(grid, rng, cell, normal, intrinsics, "cam", reach_m=reach)
+        if mount is None:
+            continue
+        view = np.flatnonzero(visible_floor_mask(mount.camera(), grid))
+        if watched is not None and watched.flat[view].any():
+            continue
+        if view.size >= 10:
+            mounts.append(mount)
+            views.append(view)
+    return mounts, views
 
 
 def _pick_cell(
@@ -992,6 +1013,30 @@ def generate_scenario(grid: OccupancyGrid, map_path: Path, seed: int, n_cameras:
         people=tuple(people),
         occluders=tuple(occluders),
     )
+
+
+def add_cameras(scenario: Scenario, n_cameras: int, seed: int = 0) -> Scenario:
+    """``scenario`` with cameras added by :func:`place_cameras` until it has ``n_cameras``: the
+    new ones (``cam<k>`` after the scenario's) see no floor cell that another camera sees, so
+    fewer are added where the floor has no room. The scenario's own cameras, places and paths
+    stay as they are; the new cameras are drawn from ``seed``."""
+    if n_cameras < 1:
+        raise ValueError(f"n_cameras must be >= 1, got {n_cameras}")
+    missing = n_cameras - len(scenario.cameras)
+    if missing <= 0:
+        return scenario
+    grid = scenario.grid
+    watched = np.zeros(grid.shape, dtype=bool)
+    for mount in scenario.cameras:
+        watched |= visible_floor_mask(mount.camera(), grid)
+    try:
+        added = place_cameras(grid, np.random.default_rng(seed), n_cameras=missing, watched=watched)
+    except ValueError:  # no wall position left that overlooks unwatched floor
+        added = ()
+    taken = {mount.id for mount in scenario.cameras}
+    names = (f"cam{k}" for k in itertools.count(1) if f"cam{k}" not in taken)
+    renamed = tuple(replace(mount, id=next(names)) for mount in added)
+    return replace(scenario, cameras=scenario.cameras + renamed)
 
 
 def scenario_path_for_map(map_yaml_path: str | Path) -> Path:
