@@ -463,6 +463,35 @@ def robot_camera_models(
     return out
 
 
+def exact_camera_models(scenario: Scenario, mcl_config: MCLConfig | None = None) -> dict[str, CalibratedCamera]:
+    """The robot's camera models as if its self-calibration had been exact: each true camera in
+    the marker-plane frame, with the detection model the filter would use anyway (σ at its floor,
+    P_D at its cap). For experiments over camera layouts that the scenario's path never meets,
+    where the robot could not self-calibrate; never for the envs."""
+    from filters.calibration.tsai import TsaiCalibration
+    from filters.camera_model import TsaiCamera
+
+    config = mcl_config or MCLConfig()
+    h = float(DEFAULT_ROBOT.marker_height)
+    sigma = (config.detection_sigma_floor, config.detection_sigma_floor)
+    out: dict[str, CalibratedCamera] = {}
+    for spec in scenario.cameras:
+        true = spec.camera()
+        # the inverse of filters.cameras.floor_frame_camera: T' = T + h·R·e_z
+        plane = TsaiCamera(true.intrinsics, true.rotation, true.translation + h * true.rotation[:, 2])
+        calibration = TsaiCalibration(camera=plane, mean_px=0.0, rms_px=0.0, max_px=0.0, n_points=0)
+        out[spec.id] = CalibratedCamera(
+            spec.id,
+            calibration,
+            scenario.grid,
+            h,
+            sigma,
+            config.max_detection_probability,
+            provenance={"scenario": scenario.name, "exact": True},
+        )
+    return out
+
+
 def scenario_hash(scenario: Scenario) -> str:
     """Content hash of a scenario: its document (cameras, places, paths, people) and its map's cells."""
     document = scenario_to_dict(scenario, scenario.map_path.parent)
