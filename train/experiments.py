@@ -27,13 +27,14 @@ chosen moments a snapshot of the particles for the belief figures.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cache
 from typing import Any
 
 import numpy as np
 
-from coopmcl_env.calibration_runs import robot_camera_models
+from coopmcl_env.calibration_runs import exact_camera_models, robot_camera_models
 from coopmcl_env.envs.shared import shared_perception, shared_scenario
 from coopmcl_env.world.scenario import Scenario
 from coopmcl_env.world.simulator import World, WorldConfig
@@ -100,6 +101,22 @@ def robot_cameras(map_name: str) -> dict:
     return robot_camera_models(scenario_named(map_name))
 
 
+#: Where a run's camera models come from (see :func:`run_once`).
+CAMERA_MODELS = ("calibrated", "exact")
+_MODELS: dict[tuple, dict] = {}
+
+
+def _camera_models(map_name: str, scenario_file: str | None, source: str) -> dict:
+    """The robot's camera models of a run's scenario, made once per process."""
+    if source == "calibrated" and scenario_file is None:
+        return robot_cameras(map_name)
+    scenario, key = shared_scenario(map_name, scenario_file, 0, 2)
+    if (source, key) not in _MODELS:
+        make = exact_camera_models if source == "exact" else robot_camera_models
+        _MODELS[(source, key)] = make(scenario)
+    return _MODELS[(source, key)]
+
+
 def run_once(
     configuration: str,
     seed: int,
@@ -110,14 +127,27 @@ def run_once(
     camera_mode: str = "image",
     snapshots: bool = False,
     filter_settings: dict[str, Any] | None = None,
+    *,
+    scenario_file: str | None = None,
+    camera_models: str = "calibrated",
+    recorder: Callable[..., RunRecorder] | None = None,
 ) -> RunResult:
     """One seeded run of ``configuration`` (a key of :data:`CONFIGURATIONS`); ``filter_settings``
-    override :class:`MCLConfig` fields (unknown ones are refused, with the closest suggested)."""
+    override :class:`MCLConfig` fields (unknown ones are refused, with the closest suggested).
+
+    ``scenario_file`` runs a scenario YAML instead of ``map_name``'s scenario; ``camera_models``
+    is ``calibrated`` (the robot's self-calibration) or ``exact`` (the true cameras, see
+    :func:`coopmcl_env.calibration_runs.exact_camera_models`: for layouts the robot cannot
+    self-calibrate); ``recorder`` makes the run's listener instead of :class:`RunRecorder` (a
+    subclass that records more).
+    """
     if configuration not in CONFIGURATIONS:
         raise ValueError(f"unknown configuration {configuration!r}; choose from {', '.join(CONFIGURATIONS)}")
+    if camera_models not in CAMERA_MODELS:
+        raise ValueError(f"unknown camera_models {camera_models!r}; choose from {', '.join(CAMERA_MODELS)}")
     config = CONFIGURATIONS[configuration]
     started = time.perf_counter()
-    scenario = scenario_named(map_name)
+    scenario, scenario_key = shared_scenario(map_name, scenario_file, 0, 2)
     world_rng, filter_rng = np.random.default_rng(np.random.SeedSequence([seed, 2010])).spawn(2)
     world = World(
         scenario,
@@ -130,18 +160,17 @@ def run_once(
     start = np.asarray(scenario.places[first], dtype=np.float64)
     messages = list(world.reset(world_rng, start))
 
-    models = robot_cameras(map_name) if config.cameras else {}
+    models = _camera_models(map_name, scenario_file, camera_models) if config.cameras else {}
     settings = {"n_particles": n_particles, **(filter_settings or {})}
     mcl = CoopMCL(scenario.grid, MCLConfig.from_dict(settings), cameras=models)
     mcl.reset_global(filter_rng)
     perception = {}
     if config.cameras and camera_mode == "image":
-        key = shared_scenario(map_name, None, 0, 2)[1]
-        perception = {cid: shared_perception(world, key, cid) for cid in world.cameras}
+        perception = {cid: shared_perception(world, scenario_key, cid) for cid in world.cameras}
     result = RunResult(configuration, seed)
-    recorder = _RunRecorder(result, world, mcl, snapshots)
+    listener = (recorder or RunRecorder)(result, world, mcl, snapshots)
     robot = RobotRuntime(
-        mcl, tuple(world.cameras), perception, EvidenceSwitches(config.positive, config.negative), recorder
+        mcl, tuple(world.cameras), perception, EvidenceSwitches(config.positive, config.negative), listener
     )
     steer = PurePursuit(waypoints, speed=world.config.robot.default_speed)
     next_record = 0.0
@@ -150,13 +179,13 @@ def run_once(
     while True:
         robot.receive(messages)
         if world.time == 0.0:
-            recorder.snapshot("start")
+            listener.snapshot("start")
         if world.time + 1e-9 >= next_record:
-            recorder.record()
+            listener.record()
             next_record += 1.0
         name = snapshot_times.get(round(world.time, 6))
         if name:
-            recorder.snapshot(name)
+            listener.snapshot(name)
         if world.time + 1e-9 >= duration_s:
             break
         v, w = steer.command(world.true_pose)
@@ -174,7 +203,7 @@ def run_task(task: tuple[str, int, dict[str, Any]]) -> dict[str, Any]:
     return run_once(configuration, seed, **options).as_dict()
 
 
-class _RunRecorder(RuntimeListener):
+class RunRecorder(RuntimeListener):
     """A run's record of what the robot did: per-second errors, detections, belief snapshots."""
 
     def __init__(self, result: RunResult, world: World, mcl: CoopMCL, snapshots: bool) -> None:

@@ -5,7 +5,9 @@
   coverage is at least the level), which needs no assumption about the shape of, say, a
   time-to-localize distribution;
 * the time until a curve first *stays* under a threshold, with runs that never get there kept
-  as censored (infinite) rather than dropped.
+  as censored (infinite) rather than dropped, and those times restricted to a time limit (whose
+  mean is the restricted mean time);
+* the ratio of two paired means with a bootstrap interval over the pairs.
 """
 
 from __future__ import annotations
@@ -202,3 +204,41 @@ def time_to_stay_below(times: ArrayLike, values: ArrayLike, threshold: float) ->
         return float(t[0])
     last_above = int(above[-1])
     return math.inf if last_above == t.size - 1 else float(t[last_above + 1])
+
+
+def restricted_times(times: ArrayLike, limit: float) -> NDArray[np.float64]:
+    """Times to an event with the runs that never got there (``inf``) or got there late counted
+    at ``limit``: the sample whose mean is the restricted mean time up to ``limit``."""
+    if not (math.isfinite(limit) and limit > 0):
+        raise ValueError(f"restricted_times: limit must be a positive number, got {limit!r}")
+    x = _finite_sample(times, "restricted_times")
+    if np.any(x < 0):
+        raise ValueError("restricted_times: negative times in the sample")
+    return np.minimum(x, float(limit))
+
+
+def paired_ratio_of_means(
+    numerator: ArrayLike, denominator: ArrayLike, level: float = 0.95, resamples: int = 2000, seed: int = 0
+) -> Interval:
+    """mean(numerator) / mean(denominator) over paired samples (element k of each from the same
+    seed), with the percentile interval of a bootstrap that resamples the pairs, from a fixed
+    ``seed`` so that a report is reproducible. The estimate is NaN when the denominator's mean
+    is zero; resamples with a zero denominator count as infinite."""
+    a = _finite_sample(numerator, "paired_ratio_of_means")
+    b = _finite_sample(denominator, "paired_ratio_of_means")
+    if a.shape != b.shape:
+        raise ValueError(f"paired_ratio_of_means: the samples must pair up, got {a.size} and {b.size} values")
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        raise ValueError("paired_ratio_of_means: infinite values (restrict the times first)")
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"paired_ratio_of_means: level must lie in (0, 1), got {level!r}")
+    if resamples < 1:
+        raise ValueError(f"paired_ratio_of_means: resamples must be >= 1, got {resamples!r}")
+    estimate = float(a.mean() / b.mean()) if b.mean() != 0 else math.nan
+    picks = np.random.default_rng(seed).integers(0, a.size, size=(resamples, a.size))
+    top, bottom = a[picks].mean(axis=1), b[picks].mean(axis=1)
+    ratios = np.full(resamples, math.inf)
+    defined = bottom != 0
+    ratios[defined] = top[defined] / bottom[defined]
+    low, high = np.quantile(ratios, [0.5 - level / 2, 0.5 + level / 2], method="inverted_cdf")
+    return Interval(estimate, float(low), float(high), int(a.size))
