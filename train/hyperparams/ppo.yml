@@ -44,25 +44,26 @@ CoopMCL-Localize-Occluded-v0: *localize
 # The depth camera's range sensor changes what the robot sees, not the spaces: same settings.
 CoopMCL-Localize-Depth-v0: *localize
 
-# Goal-level actions: a decision drives up to 1.5 m (seconds, not 0.1 s), so no HoldAction, a time
-# cost per decision of the order of a goal's length, and rollouts of fewer, longer decisions.
-# A starting point: no policy has been trained with it yet.
+# Goal-level actions (the Goal variant: sixteen headings of 1 m and a turn in place, seen through
+# the compact "hypotheses" vector, hence a plain MLP): a decision lasts seconds, not 0.1 s, so no
+# HoldAction, and the time cost is per simulated second (ShapedReward's time_cost), so that the
+# return measures the time to localize as the restricted mean does.
 CoopMCL-Localize-Goal-v0:
   n_envs: 2
-  n_timesteps: !!float 1.0e5
-  policy: agents.features.BeliefPolicy
-  policy_kwargs: "dict(net_arch=dict(pi=[128], vf=[128]))"
+  n_timesteps: !!float 2.0e5
+  policy: MlpPolicy
+  policy_kwargs: "dict(net_arch=dict(pi=[128, 128], vf=[128, 128]))"
   env_wrapper:
     - coopmcl_env.wrappers.ShapedReward:
-        step_cost: 0.2
+        time_cost: 0.2
         success_bonus: 5.0
         sample_error: 1.0
-  n_steps: 128
-  batch_size: 64
-  n_epochs: 4
-  gamma: 0.97
+  n_steps: 256
+  batch_size: 128
+  n_epochs: 8
+  gamma: 0.99
   gae_lambda: 0.95
-  learning_rate: lin_3e-4
+  learning_rate: !!float 3.0e-4
   ent_coef: 0.01
   clip_range: 0.2
   vf_coef: 0.5
