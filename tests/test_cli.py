@@ -14,7 +14,8 @@ from train.cli import build_parser, main
 def test_subcommands_are_the_built_jobs():
     parser = build_parser()
     choices = next(a for a in parser._actions if a.dest == "command").choices
-    jobs = {"reproduce", "study", "evaluate", "benchmark", "train", "demo", "calibrate-points", "replay-log", "bench"}
+    jobs = {"reproduce", "study", "evaluate", "benchmark", "train", "curves", "demo", "calibrate-points",
+            "replay-log", "bench"}
     assert set(choices) == jobs
 
 

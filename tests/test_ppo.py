@@ -17,6 +17,7 @@ from agents.features import BeliefExtractor, BeliefPolicy
 from agents.ppo import SHIPPED, PPOPolicy
 from coopmcl_env.registration import ENV_SPECS
 from coopmcl_env.wrappers import HoldAction, ShapedReward
+from train.learning_curves import load_curve
 from train.ppo_config import DEFAULT_HYPERPARAMS, HyperparameterError, load_hyperparams, ppo_arguments
 from train.train_ppo import TrainingError, check_compatible, latest_checkpoint, train
 
@@ -209,6 +210,8 @@ def test_short_training_checkpoints_and_resumes(tmp_path):
     assert times["times"].shape == evaluations["ep_lengths"].shape
     assert np.all((times["times"] > 0) & (times["times"] <= 5.0 + 1e-9))
     assert np.all(times["times"][~times["successes"].astype(bool)] >= 5.0 - 1e-9)
+    curve = load_curve(out)
+    assert curve.decisions == evaluations["timesteps"].tolist() and curve.restricted_mean_s is not None
     assert "successes" in evaluations.files, "EvalCallback must log the success rate from info['is_success']"
     assert any((out / "tb").rglob("events.out.tfevents.*"))
 

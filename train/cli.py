@@ -10,9 +10,20 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from train import bench, benchmark, calibrate_points, demo, evaluate, replay_log, reproduce, study, train_ppo
+from train import (
+    bench,
+    benchmark,
+    calibrate_points,
+    demo,
+    evaluate,
+    learning_curves,
+    replay_log,
+    reproduce,
+    study,
+    train_ppo,
+)
 
-JOBS = (reproduce, study, evaluate, benchmark, train_ppo, demo, calibrate_points, replay_log, bench)
+JOBS = (reproduce, study, evaluate, benchmark, train_ppo, learning_curves, demo, calibrate_points, replay_log, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:
