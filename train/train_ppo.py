@@ -126,6 +126,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--expert", default=None, metavar="POLICY",
                         help="warm-start by behaviour cloning this scripted policy (train/imitation.py)")
     parser.add_argument("--expert-episodes", type=int, default=200, help="expert episodes to clone (default 200)")
+    parser.add_argument("--expert-epochs", type=int, default=8,
+                        help="behaviour cloning passes over the demonstrations (default 8)")
     parser.add_argument("--stochastic", action="store_true",
                         help="evaluate (and later act) by sampling the policy, not by its mode")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1: see train())")
@@ -141,7 +143,7 @@ def _positive(name: str, value: int | None, allow_zero: bool = False) -> None:
 #: The ``coopmcl train`` options that :func:`train` takes under the same names.
 _SAME_NAMED_OPTIONS = (
     "hyperparams", "timesteps", "n_envs", "vec", "seed", "out", "resume", "save_freq", "eval_freq", "eval_episodes",
-    "threads", "expert", "stochastic", "expert_episodes",
+    "threads", "expert", "stochastic", "expert_episodes", "expert_epochs",
 )
 
 
@@ -188,6 +190,7 @@ def train(
     threads: int = 1,
     expert: str | None = None,
     expert_episodes: int = 200,
+    expert_epochs: int = 8,
     stochastic: bool = False,
     progress: bool = True,
     command: str = "",
@@ -198,6 +201,7 @@ def train(
 
     env_id = _checked_options(env_id, timesteps, n_envs, save_freq, eval_freq, eval_episodes, expert,
                               expert_episodes, threads)
+    _positive("--expert-epochs", expert_epochs)
     spec = load_hyperparams(env_id, hyperparams)
     _check_config(env_id, config)
     total = int(timesteps or spec.n_timesteps)
@@ -217,7 +221,8 @@ def train(
         model = _model(spec, venv, env_id, run_dir, checkpoint, saved, seed, stochastic)
         imitation = (saved or {}).get("imitation")
         if expert is not None and checkpoint is None:
-            imitation = _warm_start(model, expert, spec, config, expert_episodes, seed, n_envs, run_dir)
+            imitation = _warm_start(model, expert, spec, config, expert_episodes, expert_epochs, seed, n_envs,
+                                    run_dir)
         record = {
             "env_id": env_id,
             "config": config,
@@ -342,6 +347,7 @@ def _warm_start(
     spec: Any,
     config: dict[str, Any] | None,
     episodes: int,
+    epochs: int,
     seed: int,
     n_envs: int,
     run_dir: Path,
@@ -352,7 +358,7 @@ def _warm_start(
     started = time.perf_counter()
     demos = collect_demonstrations(expert, spec, config, episodes, TRAIN_SEED_BASE + 1000 * seed + 500,
                                    model.gamma, jobs=n_envs)
-    fit = clone(model, demos, seed=seed)
+    fit = clone(model, demos, epochs=epochs, seed=seed)
     imitation = {"expert": expert, "episodes": episodes, "samples": len(demos["actions"]),
                  "expert_success_rate": demos["success_rate"], "expert_median_time_s": demos["median_time_s"],
                  **fit, "wall_s": round(time.perf_counter() - started, 1)}
