@@ -64,6 +64,9 @@ class RuntimeListener:
     def on_odometry(self, increment: OdometryIncrement) -> None:
         """After the filter's prediction with ``increment``."""
 
+    def on_frame(self, frame: CameraFrame) -> None:
+        """When a camera frame comes in, before its perception (if any) turns it into a report."""
+
     def on_scan(self, scan: LaserScan, result: UpdateResult) -> None:
         """After the filter weighed ``scan``."""
 
@@ -72,6 +75,34 @@ class RuntimeListener:
 
     def on_detection(self, detection: CameraDetection, result: UpdateResult | None) -> None:
         """After a camera report was used (or not, ``result`` None)."""
+
+
+class ListenerFanout(RuntimeListener):
+    """Several listeners as one: each hook calls the listeners in the order given (a recorder
+    beside the job's own listener)."""
+
+    def __init__(self, *listeners: RuntimeListener) -> None:
+        self.listeners: tuple[RuntimeListener, ...] = tuple(listeners)
+
+    def on_odometry(self, increment: OdometryIncrement) -> None:
+        for listener in self.listeners:
+            listener.on_odometry(increment)
+
+    def on_frame(self, frame: CameraFrame) -> None:
+        for listener in self.listeners:
+            listener.on_frame(frame)
+
+    def on_scan(self, scan: LaserScan, result: UpdateResult) -> None:
+        for listener in self.listeners:
+            listener.on_scan(scan, result)
+
+    def before_detection(self, detection: CameraDetection, folded: bool) -> None:
+        for listener in self.listeners:
+            listener.before_detection(detection, folded)
+
+    def on_detection(self, detection: CameraDetection, result: UpdateResult | None) -> None:
+        for listener in self.listeners:
+            listener.on_detection(detection, result)
 
 
 _NO_LISTENER = RuntimeListener()
@@ -146,6 +177,7 @@ class RobotRuntime:
                 listener.on_scan(message, f.update_laser(message))
             elif isinstance(message, CameraFrame):
                 self.last_frames[message.camera_id] = message.image
+                listener.on_frame(message)
                 perception = self.perception.get(message.camera_id)
                 if perception is not None:
                     self._use(perception.process(message))

@@ -9,6 +9,12 @@ walking, steering on the *true* pose (this job shows the world, not the estimato
 * ``camera_<id>.png``: for each camera, three frames of the robot's pass through its view;
 * ``demo.json``: the figures (duration, distance, collisions, odometry drift, frames with the
   robot in view per camera).
+
+With ``--video [DIR]`` and/or ``--mcap [DIR]`` (default DIR: ``--out``) it also records an episode
+of the env ``--env`` (image-mode cameras) in which the ``path-follower`` policy drives the same
+path from its belief, localizing on the way: ``demo.mp4`` (the env's rendered frames) and
+``demo.mcap`` (Foxglove: map, poses, particles, scans, camera images and detections, rewards).
+That episode runs to the time limit or the path's end, not only until the robot is localized.
 """
 
 from __future__ import annotations
@@ -16,8 +22,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import time
 from pathlib import Path
+from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from coopmcl_env.assets import map_path
@@ -35,6 +44,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--out", default="demo_output", help="output folder (default: demo_output)")
     parser.add_argument("--time-limit", type=float, default=120.0, help="seconds of simulated time at most")
+    parser.add_argument(
+        "--video", nargs="?", const="", default=None, metavar="DIR",
+        help="also record an env episode of the drive as demo.mp4 into DIR (default: --out)",
+    )
+    parser.add_argument(
+        "--mcap", nargs="?", const="", default=None, metavar="DIR",
+        help="also record that episode as a Foxglove MCAP, demo.mcap, into DIR (default: --out)",
+    )
+    parser.add_argument(
+        "--env", default="CoopMCL-Localize-v0", help="the env of the recorded episode (default: CoopMCL-Localize-v0)"
+    )
     parser.set_defaults(run=run)
 
 
@@ -49,8 +69,66 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise SystemExit(f"--out {out}: cannot write there ({exc.strerror})") from exc
     summary = run_demo(map_path(args.map), args.path, args.seed, out, args.time_limit)
+    if args.video is not None or args.mcap is not None:
+        from train.jobs import writable_dir
+
+        video = None if args.video is None else writable_dir(args.video or out, "--video")
+        mcap = None if args.mcap is None else writable_dir(args.mcap or out, "--mcap")
+        summary["recorded_episode"] = record_episode(
+            args.env, args.map, args.path, args.seed, args.time_limit, video, mcap
+        )
+        (out / "demo.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(json.dumps(summary, indent=2))
     return 0
+
+
+class _WholeDrive(gym.Wrapper):
+    """The episode goes on after the robot is localized, to the time limit (a demo drive)."""
+
+    def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        at_limit = float(info["time_s"]) >= float(self.env.unwrapped.config["time_limit"]) - 1e-9
+        return obs, reward, False, truncated or (terminated and at_limit), info
+
+
+def record_episode(
+    env_id: str, map_name: str, path_name: str, seed: int, time_limit: float, video: Path | None, mcap: Path | None
+) -> dict[str, Any]:
+    """One env episode of ``path-follower`` driving ``path_name``, recorded; its figures."""
+    from agents.base import make_policy
+    from coopmcl_env.recording import RecordEpisodes
+
+    config = {"map": map_name, "time_limit": time_limit, "cameras": {"mode": "image"}}
+    try:
+        env: gym.Env = gym.make(f"coopmcl_env:{env_id}", config=config, render_mode="rgb_array")
+    except (ValueError, gym.error.Error) as exc:
+        raise SystemExit(f"--env {env_id}: {exc}") from exc
+    recorder = RecordEpisodes(_WholeDrive(env), video, mcap, name="demo")
+    started = time.perf_counter()
+    localized_at = None
+    try:
+        policy = make_policy("path-follower", recorder, path=path_name)
+        obs, info = recorder.reset(seed=seed)
+        policy.reset(seed)
+        base = recorder.unwrapped
+        done = False
+        while not done:
+            obs, _, terminated, truncated, info = recorder.step(policy.act(obs, base.robot_state()))
+            if localized_at is None and info["is_success"]:
+                localized_at = float(info["time_s"])
+            done = terminated or truncated
+    finally:
+        recorder.close()
+    cost = recorder.costs[-1]
+    return {
+        "env": env_id,
+        "policy": "path-follower",
+        "duration_s": round(float(info["time_s"]), 3),
+        "localized_at_s": localized_at,
+        "final_pose_error_m": round(float(info["pose_error_m"]), 3),
+        "wall_s": round(time.perf_counter() - started, 2),
+        **cost.as_dict(),
+    }
 
 
 def run_demo(map_yaml: Path, path_name: str, seed: int, out: Path, time_limit: float) -> dict:

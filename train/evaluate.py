@@ -24,7 +24,9 @@ in ``--jobs`` spawned processes, with a progress bar. Per (policy, env) it repor
   curve with its 95 % band — plotted per env in ``--plots DIR``.
 
 Output: a table on the terminal, ``--json PATH`` (the figures and every episode's record) and
-``--plots DIR``. Episodes are written to ``<json>.episodes.jsonl`` as they finish when ``--json``
+``--plots DIR``; ``--video DIR`` and ``--mcap DIR`` record every episode (an MP4 of the rendered
+frames, a Foxglove MCAP of what the robot received and believed; ``coopmcl_env.recording``)
+without changing it. Episodes are written to ``<json>.episodes.jsonl`` as they finish when ``--json``
 names a file, and Ctrl-C reports the episodes already finished.
 """
 
@@ -57,10 +59,13 @@ def run_episode(
     seed: int,
     config: dict[str, Any] | None = None,
     policy_options: dict[str, Any] | None = None,
+    recording: dict[str, str | None] | None = None,
 ) -> dict[str, Any]:
     """One seeded episode of ``policy_name`` on ``env_id``; the record of :func:`summarise`.
 
     ``policy_options`` are passed to the policy's factory (e.g. ``{"path": model}`` for ``ppo``).
+    ``recording`` (``{"video": DIR, "mcap": DIR}``, either None) records the episode into
+    ``<policy>_<env>_seed<seed>.mp4`` / ``.mcap``; the record then says what recording cost.
 
     The env is reset with ``seed`` and the policy with the same seed (its own Generator), so the
     record is reproducible. Truth is read from ``info`` only, to score.
@@ -71,7 +76,14 @@ def run_episode(
     from agents.base import make_policy
 
     started = time.perf_counter()
-    env = gym.make(f"coopmcl_env:{env_id}", config=config or None)
+    video_dir = (recording or {}).get("video")
+    mcap_dir = (recording or {}).get("mcap")
+    env = gym.make(f"coopmcl_env:{env_id}", config=config or None, render_mode="rgb_array" if video_dir else None)
+    recorder = None
+    if video_dir or mcap_dir:
+        from coopmcl_env.recording import RecordEpisodes
+
+        env = recorder = RecordEpisodes(env, video_dir, mcap_dir, name=f"{policy_name}_{env_id}_seed{seed}")
     try:
         policy = make_policy(policy_name, env, **(policy_options or {}))
         obs, info = env.reset(seed=seed)
@@ -119,6 +131,8 @@ def run_episode(
         for key in ("floor_rms_m", "pairs", "calibrated", "lost", "camera", "reprojection_rms_px"):
             if key in info:
                 record[key] = info[key]
+        if recorder is not None and recorder.costs:
+            record["recording"] = recorder.costs[-1].as_dict()
         record["wall_s"] = round(time.perf_counter() - started, 3)
         return record
     finally:
@@ -136,7 +150,9 @@ def _touching_person(env: Any, slack: float = 0.05) -> bool:
     return bool(np.min(gap) <= slack)
 
 
-def _task(args: tuple[str, str, int, dict[str, Any] | None, dict[str, Any] | None]) -> dict[str, Any]:
+def _task(
+    args: tuple[str, str, int, dict[str, Any] | None, dict[str, Any] | None, dict[str, str | None] | None],
+) -> dict[str, Any]:
     return run_episode(*args)
 
 
@@ -315,6 +331,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="the model --policy ppo (or ppo-curriculum, ppo-skills) loads (default: the shipped one)",
     )
     parser.add_argument("--plots", default=None, metavar="DIR", help="write the sample-error plots into DIR")
+    parser.add_argument("--video", default=None, metavar="DIR", help="write an MP4 of every episode into DIR")
+    parser.add_argument(
+        "--mcap", default=None, metavar="DIR", help="write a Foxglove MCAP recording of every episode into DIR"
+    )
     add_json_option(parser)
     parser.set_defaults(run=run)
 
@@ -365,6 +385,12 @@ def privileged_policy(name: str) -> bool:
 def run(args: argparse.Namespace) -> int:
     policies, envs, config = parse_request(args)
     plots = writable_dir(args.plots, "--plots") if args.plots else None
+    recording = None
+    if args.video or args.mcap:
+        recording = {
+            "video": str(writable_dir(args.video, "--video")) if args.video else None,
+            "mcap": str(writable_dir(args.mcap, "--mcap")) if args.mcap else None,
+        }
     log_path = None
     if args.json and args.json != "-":
         target = Path(args.json)
@@ -379,7 +405,7 @@ def run(args: argparse.Namespace) -> int:
         if not Path(args.ppo_model).is_file():
             raise SystemExit(f"--ppo-model {args.ppo_model}: no such file")
         options[learned[0]] = {"path": args.ppo_model}
-    report = evaluate(policies, envs, config, args.episodes, args.seed, args.jobs, log_path, options)
+    report = evaluate(policies, envs, config, args.episodes, args.seed, args.jobs, log_path, options, recording)
     if plots is not None and report["episodes"]:
         draw_curves(report, plots)
         report["plots"] = str(plots)
@@ -411,14 +437,19 @@ def evaluate(
     jobs: int,
     log_path: Path | None = None,
     policy_options: dict[str, dict[str, Any]] | None = None,
+    recording: dict[str, str | None] | None = None,
 ) -> dict[str, Any]:
     """Run every (policy, env, seed) episode; the report (also after Ctrl-C: the finished ones).
 
-    ``policy_options`` maps a policy name to its factory's keyword arguments."""
+    ``policy_options`` maps a policy name to its factory's keyword arguments; ``recording`` is
+    :func:`run_episode`'s."""
     started = time.perf_counter()
     options = policy_options or {}
     tasks = [
-        (p, e, s, config, options.get(p)) for s in range(seed, seed + episodes) for e in envs for p in policies
+        (p, e, s, config, options.get(p), recording)
+        for s in range(seed, seed + episodes)
+        for e in envs
+        for p in policies
     ]
     records: list[dict[str, Any]] = []
     log = log_path.open("w") if log_path is not None else None

@@ -312,6 +312,7 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         self.collisions = 0
         self.collided = False
         self.last_command = (0.0, 0.0)
+        self.last_action: Any = None
         self.entropy = self.entropy_max
         self.estimate_mean = np.zeros(3)
         self._pose_errors: tuple[float, float] | None = None
@@ -342,6 +343,7 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
         ticks = self.action_type.ticks(action, self.robot, self.config["action_repeat"], self._episode_ends_now)
+        self.last_action = action
         entropy_before = self.entropy
         self.collided = False
         self.robot.new_step()

@@ -10,13 +10,16 @@
 * the particles, coloured by weight (dark blue → yellow);
 * the laser endpoints, cast from the true pose (orange);
 * the true pose (green disc and heading), the estimate (red, heading and 2σ covariance ellipse);
-* a status line (time, entropy, pose error, spread, reward) and, with ``render.camera_insets``,
+* a header: time, entropy, pose error, spread, reward and collisions, then the last action and
+  the velocity command it gave; and, with ``render.camera_insets``,
   each camera's image below the map: the frame the robot received in image mode, or a
   noise-free rendering of the current scene in geometric mode (for display only).
 
 ``render_mode="human"`` shows the same frames in a matplotlib window, which needs a display
 (``DISPLAY``/``WAYLAND_DISPLAY`` on Linux) and an interactive matplotlib backend; without one,
 ``render()`` raises ``RuntimeError`` saying so — use ``"rgb_array"`` and save the frames instead.
+
+Frames have an even width and height (padded white), as H.264 encoders with 4:2:0 chroma need.
 """
 
 from __future__ import annotations
@@ -34,8 +37,17 @@ if TYPE_CHECKING:
     from coopmcl_env.envs.base import CoopMCLEnv
 
 _CAMERA_COLOURS = [(66, 135, 245), (245, 130, 48), (60, 180, 75), (145, 30, 180)]  # RGB
-_STATUS_H = 22
+_STATUS_H = 38
 _INSET_H = 120
+
+
+def describe_action(action: Any) -> str:
+    """An action as a short text: an index as is, a vector with two decimals."""
+    values = np.asarray(action)
+    if values.ndim == 0:
+        item = values.item()
+        return f"{item:.2f}" if isinstance(item, float) else str(item)
+    return np.array2string(values.astype(np.float64).ravel(), precision=2, separator=" ", suppress_small=True)
 
 
 class Renderer:
@@ -72,6 +84,8 @@ class Renderer:
         self.inset_w = min(160, self.width // max(n, 1)) if self.insets else 0
         self.inset_h = round(self.inset_w * 0.75) if self.insets else 0
         self.height = _STATUS_H + self.map_h + (self.inset_h + 4 if self.insets else 0)
+        self.width += self.width % 2
+        self.height += self.height % 2
         lut = cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], cv2.COLORMAP_VIRIDIS)[:, 0, ::-1]
         self.lut = np.ascontiguousarray(lut)
         self._figure: Any = None
@@ -95,7 +109,7 @@ class Renderer:
         self._draw_cameras(img)
         self._draw_pose(img, env.world.true_pose, (0, 160, 0), None)
         self._draw_pose(img, env.estimate_mean, (220, 0, 0), env.estimate_cov)
-        canvas[_STATUS_H : _STATUS_H + self.map_h] = img
+        canvas[_STATUS_H : _STATUS_H + self.map_h, : self.map_w] = img
         self._draw_status(canvas)
         if self.insets:
             self._draw_insets(canvas)
@@ -182,6 +196,10 @@ class Renderer:
             f"spread {env.spread:5.2f} m  r {reward:+.3f}  coll {env.collisions}"
         )
         cv2.putText(canvas, text, (4, 15), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1, cv2.LINE_AA)
+        v, w = env.last_command
+        action = "-" if env.last_action is None else describe_action(env.last_action)
+        text = f"action {action}  ->  v {v:+.2f} m/s  w {w:+.2f} rad/s  step {env.steps}"
+        cv2.putText(canvas, text, (4, 32), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1, cv2.LINE_AA)
 
     def _draw_insets(self, canvas: NDArray[np.uint8]) -> None:
         env = self.env
