@@ -70,20 +70,11 @@ def run_episode(
     The env is reset with ``seed`` and the policy with the same seed (its own Generator), so the
     record is reproducible. Truth is read from ``info`` only, to score.
     """
-    import gymnasium as gym
-
     import train.oracle  # noqa: F401  (registers the privileged bounds)
     from agents.base import make_policy
 
     started = time.perf_counter()
-    video_dir = (recording or {}).get("video")
-    mcap_dir = (recording or {}).get("mcap")
-    env = gym.make(f"coopmcl_env:{env_id}", config=config or None, render_mode="rgb_array" if video_dir else None)
-    recorder = None
-    if video_dir or mcap_dir:
-        from coopmcl_env.recording import RecordEpisodes
-
-        env = recorder = RecordEpisodes(env, video_dir, mcap_dir, name=f"{policy_name}_{env_id}_seed{seed}")
+    env, recorder = _make_env(env_id, config, recording, f"{policy_name}_{env_id}_seed{seed}")
     try:
         policy = make_policy(policy_name, env, **(policy_options or {}))
         obs, info = env.reset(seed=seed)
@@ -137,6 +128,23 @@ def run_episode(
         return record
     finally:
         env.close()
+
+
+def _make_env(
+    env_id: str, config: dict[str, Any] | None, recording: dict[str, str | None] | None, name: str
+) -> tuple[Any, Any]:
+    """The episode's env, wrapped in a recorder when ``recording`` asks for one (and that recorder)."""
+    import gymnasium as gym
+
+    video_dir = (recording or {}).get("video")
+    mcap_dir = (recording or {}).get("mcap")
+    env = gym.make(f"coopmcl_env:{env_id}", config=config or None, render_mode="rgb_array" if video_dir else None)
+    if not (video_dir or mcap_dir):
+        return env, None
+    from coopmcl_env.recording import RecordEpisodes
+
+    recorder = RecordEpisodes(env, video_dir, mcap_dir, name=name)
+    return recorder, recorder
 
 
 def _touching_person(env: Any, slack: float = 0.05) -> bool:
