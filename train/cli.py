@@ -10,9 +10,9 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from train import bench, calibrate_points, demo, evaluate, replay_log, reproduce, train_ppo
+from train import bench, calibrate_points, convert_log, demo, evaluate, replay_log, reproduce, train_ppo
 
-JOBS = (reproduce, evaluate, train_ppo, demo, calibrate_points, replay_log, bench)
+JOBS = (reproduce, evaluate, train_ppo, demo, calibrate_points, replay_log, convert_log, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

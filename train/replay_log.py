@@ -1,5 +1,11 @@
 """``coopmcl replay-log LOG``: real scans and real wheel odometry (a CARMEN log, e.g. the Intel
-Research Lab's) replayed through the robot's filter, scored against the log's corrected poses.
+Research Lab's, or a ROS 2 bag) replayed through the robot's filter, scored against the log's
+corrected poses (a bag's ground-truth topic).
+
+A ROS 2 bag (a rosbag2 folder, sqlite3 or MCAP storage, or a bare ``.mcap``/``.db3`` file) is read
+by :mod:`filters.logs.rosbag`: ``sensor_msgs/LaserScan`` on ``--scan-topic``, ``nav_msgs/Odometry``
+(or ``/tf`` ``odom`` → ``base_link``) on ``--odom-topic`` and the ground truth on
+``--truth-topic``. ``coopmcl convert-log`` writes a CARMEN log as such a bag.
 
 Three figures:
 
@@ -43,6 +49,7 @@ from numpy.typing import NDArray
 
 from filters.geometry import pose_errors, wrap_angle
 from filters.logs.carmen import USABLE_RANGE, CarmenLogError, CarmenReader, ScanStep, scan_steps
+from filters.logs.rosbag import BagLogError, BagTopics, is_bag, read_bag
 from filters.maps import MapFileError, OccupancyGrid, load_map
 from filters.mcl import CoopMCL, MCLConfig
 from filters.runtime import RobotRuntime
@@ -74,10 +81,16 @@ GLOBAL_TARGET = 0.8
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser = subparsers.add_parser(
         "replay-log",
-        help="replay a CARMEN laser log (e.g. the Intel lab) through the filter, scored against its corrected poses",
+        help="replay a CARMEN log or a ROS 2 bag (e.g. the Intel lab) through the filter, scored against its "
+        "corrected poses",
         description=__doc__.split("\n\n")[0],
     )
-    parser.add_argument("log", type=Path, metavar="LOG", help="CARMEN log (plain or .gz) with FLASER and ODOM lines")
+    parser.add_argument(
+        "log",
+        type=Path,
+        metavar="LOG",
+        help="CARMEN log (plain or .gz) with FLASER and ODOM lines, or a ROS 2 bag (folder, .mcap or .db3)",
+    )
     parser.add_argument("--map", type=Path, default=DEFAULT_MAP, help=f"map_server YAML (default: {DEFAULT_MAP.name})")
     parser.add_argument(
         "--particles",
@@ -103,6 +116,27 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         type=float,
         default=USABLE_RANGE,
         help=f"usable laser range (m); no-return and longer readings become max-range (default {USABLE_RANGE:g})",
+    )
+    defaults = BagTopics()
+    bag = parser.add_argument_group("ROS 2 bags")
+    bag.add_argument("--scan-topic", default=defaults.scan, help=f"sensor_msgs/LaserScan (default {defaults.scan})")
+    bag.add_argument(
+        "--odom-topic",
+        default=defaults.odometry,
+        help=f"nav_msgs/Odometry, or tf2_msgs/TFMessage such as /tf (default {defaults.odometry})",
+    )
+    bag.add_argument("--odom-frame", default=defaults.odom_frame, help="odometry frame of a /tf topic (default odom)")
+    bag.add_argument("--base-frame", default=defaults.base_frame, help="robot frame of a /tf topic (default base_link)")
+    bag.add_argument(
+        "--truth-topic",
+        default=defaults.truth,
+        help=f"ground truth: PoseStamped, PoseWithCovarianceStamped or Odometry (default {defaults.truth})",
+    )
+    bag.add_argument(
+        "--truth-tolerance",
+        type=float,
+        default=defaults.truth_tolerance,
+        help=f"seconds between a scan and its truth pose at most (default {defaults.truth_tolerance})",
     )
     parser.add_argument(
         "--no-bridge-anchors",
@@ -140,8 +174,19 @@ def _nonnegative_int(text: str) -> int:
 
 
 # ---------------------------------------------------------------------- the runs
-def read_log(path: Path, max_range: float, skip_bad: bool, bridge_anchors: bool) -> tuple[list[ScanStep], dict]:
-    """All scan steps of a log and the reader's counts; unreadable logs end the job with a message."""
+def read_log(
+    path: Path, max_range: float, skip_bad: bool, bridge_anchors: bool, topics: BagTopics | None = None
+) -> tuple[list[ScanStep], dict]:
+    """All scan steps of a log (CARMEN, or a ROS 2 bag read with ``topics``) and the reader's
+    counts; unreadable logs end the job with a message."""
+    if is_bag(path):
+        try:
+            steps, stats = read_bag(path, topics or BagTopics(), max_range)
+        except BagLogError as exc:
+            raise SystemExit(f"replay-log: {exc}") from exc
+        if len(steps) < 2:
+            raise SystemExit(f"replay-log: {path}: {len(steps)} scan(s); at least 2 are needed")
+        return steps, stats.as_dict()
     try:
         reader = CarmenReader(path, skip_bad=skip_bad)
         steps = list(scan_steps(reader, max_range=max_range, bridge_anchors=bridge_anchors))
@@ -362,7 +407,9 @@ def run(args: argparse.Namespace) -> int:
         grid = load_map(args.map)
     except MapFileError as exc:
         raise SystemExit(f"replay-log: --map: {exc}") from exc
-    steps, reader_stats = read_log(args.log, args.max_range, args.skip_bad, not args.no_bridge_anchors)
+    steps, reader_stats = read_log(
+        args.log, args.max_range, args.skip_bad, not args.no_bridge_anchors, _bag_topics(args)
+    )
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -392,7 +439,7 @@ def run(args: argparse.Namespace) -> int:
         "log": str(args.log),
         "map": str(args.map),
         "reader": reader_stats,
-        "odometry": "bridged out of anchors" if not args.no_bridge_anchors else "consecutive non-anchor ODOM only",
+        "odometry": _odometry_note(args),
         "max_range_m": args.max_range,
         "config": REAL_DATA_CONFIG,
         "tracking": summary,
@@ -405,6 +452,26 @@ def run(args: argparse.Namespace) -> int:
     (args.out / "replay_log.json").write_text(json.dumps(full, default=_plain) + "\n")
     emit(report, format_table(_rows(report), ("figure", "value", "unit", "target")), args.json)
     return 0
+
+
+def _bag_topics(args: argparse.Namespace) -> BagTopics | None:
+    """The bag options, checked (None for a CARMEN log, which refuses them)."""
+    if not is_bag(args.log):
+        return None
+    if args.skip_bad or args.no_bridge_anchors:
+        raise SystemExit("replay-log: --skip-bad and --no-bridge-anchors are for CARMEN logs, not ROS 2 bags")
+    if not args.truth_topic:
+        raise SystemExit("replay-log: the figures are scored against ground truth: name the bag's truth topic")
+    if not (math.isfinite(args.truth_tolerance) and args.truth_tolerance >= 0):
+        raise SystemExit(f"replay-log: --truth-tolerance must be >= 0 seconds, got {args.truth_tolerance}")
+    return BagTopics(
+        scan=args.scan_topic,
+        odometry=args.odom_topic,
+        truth=args.truth_topic,
+        odom_frame=args.odom_frame,
+        base_frame=args.base_frame,
+        truth_tolerance=args.truth_tolerance,
+    )
 
 
 def _plain(value: Any) -> Any:
@@ -460,12 +527,22 @@ def _rows(report: dict[str, Any]) -> list[dict[str, Any]]:
                     "target": f"median {r[kind]['median_ms']:.2f} ms",
                 }
             )
-    skipped = report["reader"]["skipped"]
+    reader = report["reader"]
+    if "topics" in reader:  # a ROS 2 bag
+        rows.append({"figure": f"bag ({reader['storage']}): topics", "value": ", ".join(reader["topics"].values())})
+        return rows
+    skipped = reader["skipped"]
     rows.append(
         {
             "figure": "reader: skipped lines by type",
             "value": ", ".join(f"{k} {v}" for k, v in skipped.items()) or "none",
         }
     )
-    rows.append({"figure": "reader: bad lines skipped", "value": report["reader"]["bad_lines"]})
+    rows.append({"figure": "reader: bad lines skipped", "value": reader["bad_lines"]})
     return rows
+
+
+def _odometry_note(args: argparse.Namespace) -> str:
+    if is_bag(args.log):
+        return f"increments between consecutive {args.odom_topic} poses"
+    return "bridged out of anchors" if not args.no_bridge_anchors else "consecutive non-anchor ODOM only"
