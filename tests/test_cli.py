@@ -14,7 +14,9 @@ from train.cli import build_parser, main
 def test_subcommands_are_the_built_jobs():
     parser = build_parser()
     choices = next(a for a in parser._actions if a.dest == "command").choices
-    assert set(choices) == {"reproduce", "evaluate", "train", "demo", "calibrate-points", "replay-log", "convert-log", "bench"}
+    assert set(choices) == {
+        "reproduce", "evaluate", "train", "demo", "calibrate-points", "replay-log", "convert-log", "bench"
+    }
 
 
 def test_demo_writes_its_picture_and_figures(tmp_path, capsys):

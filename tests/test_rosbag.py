@@ -194,6 +194,15 @@ def test_a_well_formed_bag_reads(tmp_path: Path) -> None:
     assert steps[2].corrected_pose[0] == pytest.approx(0.2)
 
 
+def test_scans_of_equal_stamps_take_their_truth_in_order(tmp_path: Path) -> None:
+    ts = _typestore()
+    messages = good_messages(ts, 3)
+    messages += [("/scan", 3.0, _scan(ts, 2.01)), ("/ground_truth", 3.0, _truth(ts, 2.01, 7.0))]  # a clamped clock
+    steps, _ = read_bag(write_bag(tmp_path / "bag", messages))
+    assert [s.scan.stamp for s in steps][-2:] == pytest.approx([2.01, 2.01])
+    assert [s.corrected_pose[0] for s in steps] == pytest.approx([0.0, 0.1, 0.2, 7.0])
+
+
 def test_a_missing_topic_is_named(tmp_path: Path) -> None:
     messages = [m for m in good_messages(_typestore()) if m[0] != "/scan"]
     with pytest.raises(BagLogError, match=r"no topic /scan for the scan \(name it with --scan-topic\).*/odom"):

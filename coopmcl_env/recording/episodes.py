@@ -16,7 +16,8 @@ from filters.runtime import ListenerFanout
 
 @dataclass
 class RecordingCost:
-    """Wall time spent recording one episode, by part (the env's own step time excluded)."""
+    """Wall time spent recording one episode, by part (the env's own step time excluded):
+    rendering frames, encoding them, and the MCAP recorder (its runtime hooks included)."""
 
     steps: int = 0
     render_s: float = 0.0
@@ -96,21 +97,17 @@ class RecordEpisodes(gym.Wrapper):
         stem = self._stem()
         self.episodes += 1
         if self.mcap_dir is not None:
-            started = time.perf_counter()
             self._mcap = EpisodeMcap(self.mcap_dir / f"{stem}.mcap", base, camera_images=self.camera_images)
             self._listener = base.robot.listener
             base.robot.listener = ListenerFanout(self._listener, self._mcap)
             self.cost.files.append(str(self._mcap.path))
-            self.cost.mcap_s += time.perf_counter() - started
         try:
             obs, info = self.env.reset(seed=seed, options=options)
         except BaseException:
             self._finish()
             raise
         if self._mcap is not None:
-            started = time.perf_counter()
             self._mcap.start()
-            self.cost.mcap_s += time.perf_counter() - started
         if self.video_dir is not None:
             self._video = VideoWriter(self.video_dir / f"{stem}.mp4", self.fps)
             self.cost.files.append(str(self._video.path))
@@ -120,9 +117,7 @@ class RecordEpisodes(gym.Wrapper):
     def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict]:
         obs, reward, terminated, truncated, info = self.env.step(action)
         if self._mcap is not None:
-            started = time.perf_counter()
             self._mcap.record_step(action, float(reward), info)
-            self.cost.mcap_s += time.perf_counter() - started
         if self._video is not None:
             self._add_frame()
         self.cost.steps += 1
@@ -144,11 +139,10 @@ class RecordEpisodes(gym.Wrapper):
         if self._mcap is None and self._video is None:
             return
         if self._mcap is not None:
-            started = time.perf_counter()
             self.env.unwrapped.robot.listener = self._listener
             self._mcap.close()
+            self.cost.mcap_s = self._mcap.busy_s
             self._mcap = None
-            self.cost.mcap_s += time.perf_counter() - started
         if self._video is not None:
             started = time.perf_counter()
             self._video.close()

@@ -35,9 +35,11 @@ camera's view noise-free at the report, for display only, as the video's insets 
 
 from __future__ import annotations
 
+import functools
 import json
 import math
-from collections.abc import Mapping
+import time
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -112,6 +114,18 @@ _DETECTION_SCHEMA = {
 }
 
 
+def _timed(hook: Callable[..., None]) -> Callable[..., None]:
+    """A recorder's hook that adds its wall time to ``busy_s`` (what recording costs a step)."""
+
+    @functools.wraps(hook)
+    def timed(self: EpisodeMcap, *args: Any) -> None:
+        started = time.perf_counter()
+        hook(self, *args)
+        self.busy_s += time.perf_counter() - started
+
+    return timed
+
+
 def _ns(t: float) -> int:
     return max(0, round(float(t) * 1e9))
 
@@ -143,6 +157,7 @@ class EpisodeMcap(RuntimeListener):
         self.render_cameras = bool(camera_images) and not self.image_mode
         self.jpeg_quality = int(jpeg_quality)
         self.messages = 0
+        self.busy_s = 0.0  # wall time spent in the hooks, encoding and writing
         self._last_ns = 0
         self._context = foxglove.Context()
         self._writer: Any = foxglove.open_mcap(
@@ -182,6 +197,7 @@ class EpisodeMcap(RuntimeListener):
         self.messages += 1
 
     # ------------------------------------------------------------------ static topics
+    @_timed
     def start(self) -> None:
         """The episode's static topics (map, calibrated views, cameras) and its first state."""
         from foxglove import messages as fm
@@ -224,14 +240,16 @@ class EpisodeMcap(RuntimeListener):
             )
         if entities:
             self._log(self._scene, fm.SceneUpdate(entities=entities), env.time)
-        self.record_step(None, None, None)
+        self._record_state(None, None, None)
 
     # ------------------------------------------------------------------ the runtime's messages
+    @_timed
     def on_odometry(self, increment: OdometryIncrement) -> None:
         p = increment.pose
         message = _pose_in_frame(increment.stamp, "odom", p)
         self._log(self._odometry, message, increment.stamp)
 
+    @_timed
     def on_scan(self, scan: LaserScan, result: UpdateResult) -> None:
         from foxglove import messages as fm
 
@@ -247,9 +265,11 @@ class EpisodeMcap(RuntimeListener):
         )
         self._log(self._scan, message, scan.stamp)
 
+    @_timed
     def on_frame(self, frame: CameraFrame) -> None:
         self._log_image(frame.camera_id, frame.image, frame.stamp, frame.arrival_stamp)
 
+    @_timed
     def on_detection(self, detection: CameraDetection, result: UpdateResult | None) -> None:
         from foxglove import messages as fm
 
@@ -336,9 +356,13 @@ class EpisodeMcap(RuntimeListener):
         self._log(self._tf, fm.FrameTransforms(transforms=[transform]), t)
 
     # ------------------------------------------------------------------ per step
+    @_timed
     def record_step(self, action: Any, reward: float | None, info: Mapping[str, Any] | None) -> None:
-        """The state after a step (or after the reset, with ``action`` None): poses, particles,
-        reward terms and status, at the env's time."""
+        """The state after a step: poses, particles, reward terms and status, at the env's time."""
+        self._record_state(action, reward, info)
+
+    def _record_state(self, action: Any, reward: float | None, info: Mapping[str, Any] | None) -> None:
+        """Poses, particles, reward terms (``reward`` None: none yet) and status, at the env's time."""
         from foxglove import messages as fm
 
         env, t = self.env, self.env.time
@@ -375,6 +399,7 @@ class EpisodeMcap(RuntimeListener):
         }
         self._log(self._status, status, t)
 
+    @_timed
     def close(self) -> None:
         """Finish the file."""
         if self._writer is not None:

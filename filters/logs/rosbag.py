@@ -14,7 +14,8 @@ written as ROS 2 bags; through ``rosbags`` (pure Python, no ROS installation).
 * optionally the ground truth, ``geometry_msgs/msg/PoseStamped``,
   ``geometry_msgs/msg/PoseWithCovarianceStamped`` or ``nav_msgs/msg/Odometry``
   [``/ground_truth``]: each scan is scored against the truth pose nearest its stamp, which must
-  lie within ``truth_tolerance`` of it — kept apart from the messages, for scoring only.
+  lie within ``truth_tolerance`` of it (scans of equal stamps take truth poses of equal stamps
+  in the bag's order) — kept apart from the messages, for scoring only.
 
 Messages are taken in the bag's order (its receive times) and stamped with their header stamps,
 which must not go back in time on any topic. A missing topic, a topic of another type, a header
@@ -290,10 +291,15 @@ def _truth_at_scans(
     times = np.asarray(stamps)
     table = np.asarray(poses)
     out = np.empty((len(scans), 3))
+    used = -1
     for k, scan in enumerate(scans):
         i = int(np.searchsorted(times, scan.stamp))
         near = [j for j in (i - 1, i) if 0 <= j < times.size]
         j = min(near, key=lambda j: abs(times[j] - scan.stamp))
+        # Scans of equal stamps (a log's clamped clock) take the truth poses of equal stamps in order.
+        if j <= used and used + 1 < times.size and times[used + 1] == times[j]:
+            j = used + 1
+        used = j
         if abs(times[j] - scan.stamp) > topics.truth_tolerance:
             raise BagLogError(
                 f"{path}: topic {topics.truth}: no pose within {topics.truth_tolerance} s of scan {k + 1} "
