@@ -67,7 +67,7 @@ def test_an_episode_is_recorded_as_video_and_mcap(tmp_path: Path, mode: str) -> 
         render_mode="rgb_array",
         config={"time_limit": SHORT, "cameras": {"mode": mode}, "success": {"position_m": 1e-6}},
     )
-    recorder = RecordEpisodes(env, tmp_path / "video", tmp_path / "mcap", name="ep")
+    recorder = RecordEpisodes(env, tmp_path / "video", tmp_path / "mcap", name="ep", camera_images=True)
     steps = _run(recorder)
     frame = recorder.render()
     recorder.close()
@@ -150,6 +150,8 @@ def test_each_episode_gets_its_own_files(tmp_path: Path) -> None:
     recorder.close()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run-1.mcap", "run.mcap"]
     assert env.unwrapped.robot.listener is env.unwrapped  # the runtime's own listener is back
+    channels = describe(tmp_path / "run.mcap")["channels"]  # geometric mode: detections, no images
+    assert set(channels) == set(topics_of(env.unwrapped.camera_ids, images=False))
 
 
 @pytest.mark.parametrize("env_id", sorted(ENV_SPECS))

@@ -51,7 +51,8 @@ class RecordEpisodes(gym.Wrapper):
         video_dir: folder of the MP4s (None: no video).
         mcap_dir: folder of the MCAPs (None: no MCAP).
         name: the files' stem; episodes after the first add ``-1``, ``-2``, ….
-        camera_images: geometric mode: render the reporting cameras' views into the MCAP.
+        camera_images: geometric mode: render the reporting cameras' views into the MCAP (off by
+            default: the robot receives no images there, and rendering them is costly).
         fps: the video's frame rate (default: the env's ``render_fps``).
     """
 
@@ -61,7 +62,7 @@ class RecordEpisodes(gym.Wrapper):
         video_dir: str | Path | None = None,
         mcap_dir: str | Path | None = None,
         name: str = "episode",
-        camera_images: bool = True,
+        camera_images: bool = False,
         fps: float | None = None,
     ) -> None:
         super().__init__(env)

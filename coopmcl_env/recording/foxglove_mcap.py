@@ -21,7 +21,7 @@ topic                     schema             what
 ``/estimate/particles``   PosesInFrame       every particle, each step
 ``/odometry``             PoseInFrame        the odometry frame's pose (``odom``), each increment
 ``/scan``                 LaserScan          each scan, in ``base_link``
-``/camera/<id>/image``    CompressedImage    each camera frame (JPEG); see ``camera_images``
+``/camera/<id>/image``    CompressedImage    each camera frame (JPEG); geometric mode: see below
 ``/camera/<id>/annotations`` ImageAnnotations   the marker the detector found, on the image
 ``/camera/<id>/detection`` JSON              each report: seen or not, pixel, confidence, folded in
 ``/reward``               JSON               the step's reward terms and their sum
@@ -29,8 +29,10 @@ topic                     schema             what
 ========================  =================  =======================================================
 
 In image mode the camera images are the frames the robot received. In geometric mode the robot
-receives detections only; ``camera_images=True`` (the default) then renders each reporting
-camera's view noise-free at the report, for display only, as the video's insets do.
+receives detections only, and so does the recording by default (no ``/camera/<id>/image``):
+rendering a view per report costs more than all the rest of the recording (docs/watching.md).
+``camera_images=True`` renders them anyway, noise-free at each report, for display only, as the
+video's insets do.
 """
 
 from __future__ import annotations
@@ -66,9 +68,10 @@ MCAP_TOPICS: tuple[str, ...] = (
     "/reward",
     "/status",
 )
-"""The topics of every recording; each camera adds ``/camera/<id>/{view,image,annotations,detection}``."""
+"""The topics of every recording; each camera adds ``/camera/<id>/{view,annotations,detection}``
+and, with images, ``/camera/<id>/image``."""
 
-CAMERA_TOPICS: tuple[str, ...] = ("view", "image", "annotations", "detection")
+CAMERA_TOPICS: tuple[str, ...] = ("view", "annotations", "detection")
 
 _CAMERA_RGBA = [(66, 135, 245), (245, 130, 48), (60, 180, 75), (145, 30, 180)]
 
@@ -146,7 +149,9 @@ class EpisodeMcap(RuntimeListener):
         jpeg_quality: JPEG quality of the camera images.
     """
 
-    def __init__(self, path: str | Path, env: CoopMCLEnv, camera_images: bool = True, jpeg_quality: int = 80) -> None:
+    def __init__(
+        self, path: str | Path, env: CoopMCLEnv, camera_images: bool = False, jpeg_quality: int = 80
+    ) -> None:
         import foxglove
         from foxglove import channels as ch
         from foxglove.mcap import MCAPWriteOptions
@@ -155,6 +160,7 @@ class EpisodeMcap(RuntimeListener):
         self.env = env
         self.image_mode = env.config["cameras"]["mode"] == "image"
         self.render_cameras = bool(camera_images) and not self.image_mode
+        self.images = self.image_mode or self.render_cameras
         self.jpeg_quality = int(jpeg_quality)
         self.messages = 0
         self.busy_s = 0.0  # wall time spent in the hooks, encoding and writing
@@ -183,7 +189,8 @@ class EpisodeMcap(RuntimeListener):
         self._detections: dict[str, Any] = {}
         for cid in env.camera_ids:
             self._views[cid] = ch.GridChannel(f"/camera/{cid}/view", context=ctx)
-            self._images[cid] = ch.CompressedImageChannel(f"/camera/{cid}/image", context=ctx)
+            if self.images:
+                self._images[cid] = ch.CompressedImageChannel(f"/camera/{cid}/image", context=ctx)
             self._annotations[cid] = ch.ImageAnnotationsChannel(f"/camera/{cid}/annotations", context=ctx)
             self._detections[cid] = foxglove.Channel(
                 f"/camera/{cid}/detection", schema=_DETECTION_SCHEMA, context=ctx
@@ -481,9 +488,10 @@ def _plain(value: Any) -> Any:
     return array.item() if array.ndim == 0 else array.tolist()
 
 
-def topics_of(camera_ids: tuple[str, ...]) -> list[str]:
-    """Every topic of a recording of an env with these cameras."""
-    return [*MCAP_TOPICS, *(f"/camera/{cid}/{kind}" for cid in camera_ids for kind in CAMERA_TOPICS)]
+def topics_of(camera_ids: tuple[str, ...], images: bool = True) -> list[str]:
+    """Every topic of a recording of an env with these cameras (``images``: with camera images)."""
+    kinds = (*CAMERA_TOPICS, "image") if images else CAMERA_TOPICS
+    return [*MCAP_TOPICS, *(f"/camera/{cid}/{kind}" for cid in camera_ids for kind in kinds)]
 
 
 def describe(path: str | Path) -> dict[str, Any]:
