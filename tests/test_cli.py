@@ -15,7 +15,7 @@ def test_subcommands_are_the_built_jobs():
     parser = build_parser()
     choices = next(a for a in parser._actions if a.dest == "command").choices
     jobs = {"reproduce", "study", "evaluate", "benchmark", "train", "curves", "demo", "calibrate-points",
-            "replay-log", "bench"}
+            "replay-log", "convert-log", "bench"}
     assert set(choices) == jobs
 
 

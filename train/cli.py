@@ -14,6 +14,7 @@ from train import (
     bench,
     benchmark,
     calibrate_points,
+    convert_log,
     demo,
     evaluate,
     learning_curves,
@@ -23,7 +24,10 @@ from train import (
     train_ppo,
 )
 
-JOBS = (reproduce, study, evaluate, benchmark, train_ppo, learning_curves, demo, calibrate_points, replay_log, bench)
+JOBS = (
+    reproduce, study, evaluate, benchmark, train_ppo, learning_curves, demo, calibrate_points, replay_log, convert_log,
+    bench,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
