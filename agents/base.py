@@ -107,6 +107,18 @@ def available_policies() -> list[str]:
     return sorted(POLICIES)
 
 
+def policy_interface(name: str, env_id: str, **options: Any) -> dict[str, Any]:
+    """The env config a policy needs on top of a floor's (e.g. goal actions and the observation
+    it was trained on): its factory's ``env_interface(env_id, **options)``, or nothing. A floor
+    (map, sensors, cameras) is then evaluated with each policy in the interface it acts through,
+    and starts stay paired by seed."""
+    names = available_policies()
+    if name not in POLICIES:
+        raise ValueError(f"unknown policy {name!r}; choose from {', '.join(names)}")
+    interface = getattr(POLICIES[name], "env_interface", None)
+    return dict(interface(env_id, **options)) if interface is not None else {}
+
+
 def make_policy(name: str, env: gym.Env, **options: Any) -> Policy:
     """The policy ``name`` for ``env``; an unknown name is a ``ValueError`` listing the valid ones."""
     names = available_policies()

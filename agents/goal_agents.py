@@ -53,6 +53,11 @@ class GoalPathFollower(Policy):
         # The path follower's clearance, so that both plan the same routes.
         self.plan = NamedPathRoute(state, CostGrid(state.grid, radius=state.robot_radius + 0.08), path, self.name)
 
+    @classmethod
+    def env_interface(cls, env_id: str, **options: Any) -> dict[str, Any]:
+        """Goal actions on any Localize floor."""
+        return {"action": {"type": "goal"}}
+
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
         self.plan.reset()

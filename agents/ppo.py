@@ -30,10 +30,11 @@ SHIPPED: dict[str, Path] = {
 CURRICULUM_MODEL = POLICY_DIR / "ppo_curriculum_localize.zip"
 
 
-def shipped_model(env: gym.Env) -> Path:
+def shipped_model(env: gym.Env | str) -> Path:
     """The shipped model for ``env``'s id (a ``ValueError`` naming the id if there is none)."""
-    env_id = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
-    env_id = env_id.split(":", 1)[-1]
+    if not isinstance(env, str):
+        env = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
+    env_id = env.split(":", 1)[-1]
     for prefix, path in SHIPPED.items():
         if env_id.startswith(prefix):
             return path
@@ -54,6 +55,33 @@ def hold_steps(model: Any) -> int:
     """k of the ``coopmcl_env.wrappers.HoldAction`` the model was trained in (1 if none)."""
     options = trained_wrapper_options(model, "HoldAction")
     return 1 if options is None else int(options.get("steps", 2))
+
+
+def trained_env_id(path: Path) -> str | None:
+    """The env id a ``coopmcl train`` model was trained on, read from its zip without loading it
+    (None for a model without that record or a file that is not such a zip)."""
+    import json
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as archive:
+            data = json.loads(archive.read("data"))
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+        return None
+    env_id = data.get("coopmcl_env_id")
+    return env_id if isinstance(env_id, str) else None
+
+
+def trained_interface(path: Path) -> dict[str, Any]:
+    """The action and observation config of the variant a model was trained on: what a floor's
+    env takes on for the model to act in it (nothing for a model of the default interface)."""
+    from coopmcl_env.registration import ENV_SPECS
+
+    env_id = trained_env_id(path)
+    if env_id not in ENV_SPECS:
+        return {}
+    variant = ENV_SPECS[env_id][1]
+    return {key: variant[key] for key in ("action", "observation") if key in variant}
 
 
 def load_model(path: Path) -> Any:
@@ -113,6 +141,15 @@ class PPOPolicy(Policy):
         self._held: Any = None
         self._age = 0
 
+    @classmethod
+    def env_interface(cls, env_id: str, path: str | Path | None = None, **options: Any) -> dict[str, Any]:
+        """The interface (action, observation) the model was trained in."""
+        return trained_interface(Path(path) if path is not None else cls.default_model(env_id))
+
+    @classmethod
+    def default_model(cls, env_id: str) -> Path:
+        return shipped_model(env_id)
+
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
         self._held, self._age = None, 0
@@ -139,6 +176,10 @@ class CurriculumPPOPolicy(PPOPolicy):
 
     def __init__(self, env: gym.Env, path: str | Path | None = None, deterministic: bool | None = None) -> None:
         super().__init__(env, path if path is not None else CURRICULUM_MODEL, deterministic)
+
+    @classmethod
+    def default_model(cls, env_id: str) -> Path:
+        return CURRICULUM_MODEL
 
 
 register_policy("ppo", PPOPolicy)

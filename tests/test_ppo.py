@@ -359,3 +359,24 @@ def test_sigterm_saves_a_checkpoint_and_resume_finishes(tmp_path):
     finished = train(hyperparams=hyper, out=out, timesteps=stopped_at + 64, resume=True, vec="dummy", eval_freq=0,
                      progress=False, config={"time_limit": 4.0})
     assert finished["timesteps"] == stopped_at + 64 and not finished["interrupted"]
+
+
+def test_a_goal_model_brings_its_interface_to_any_floor(tmp_path):
+    """A model trained on the Goal variant acts on a floor of another id through the action and
+    observation it was trained in; the floor's map and sensors stay the floor's."""
+    from stable_baselines3 import PPO
+
+    from agents.base import policy_interface
+    from train.evaluate import run_episode
+
+    path = tmp_path / "goal.zip"
+    model = PPO("MlpPolicy", gym.make("coopmcl_env:CoopMCL-Localize-Goal-v0"), n_steps=64, batch_size=64,
+                device="cpu")
+    model.coopmcl_env_id = "CoopMCL-Localize-Goal-v0"
+    model.save(path)
+    goal_interface = {"action": {"type": "goal"}, "observation": {"type": "hypotheses"}}
+    assert policy_interface("ppo", "CoopMCL-Localize-Depth-v0", path=path) == goal_interface
+    assert policy_interface("path-follower-goals", "CoopMCL-Localize-v0") == {"action": {"type": "goal"}}
+    assert policy_interface("lookahead", "CoopMCL-Localize-v0") == {}
+    record = run_episode("ppo", "CoopMCL-Localize-Depth-v0", 0, {"time_limit": 3.0}, {"path": path})
+    assert record["env"] == "CoopMCL-Localize-Depth-v0" and record["steps"] >= 1
