@@ -57,9 +57,9 @@ def hold_steps(model: Any) -> int:
     return 1 if options is None else int(options.get("steps", 2))
 
 
-def trained_env_id(path: Path) -> str | None:
-    """The env id a ``coopmcl train`` model was trained on, read from its zip without loading it
-    (None for a model without that record or a file that is not such a zip)."""
+def _trained_record(path: Path) -> dict[str, Any]:
+    """The attributes ``coopmcl train`` saved in a model zip, read without loading the model
+    (empty for a file that is not such a zip)."""
     import json
     import zipfile
 
@@ -67,17 +67,21 @@ def trained_env_id(path: Path) -> str | None:
         with zipfile.ZipFile(path) as archive:
             data = json.loads(archive.read("data"))
     except (OSError, KeyError, ValueError, zipfile.BadZipFile):
-        return None
-    env_id = data.get("coopmcl_env_id")
-    return env_id if isinstance(env_id, str) else None
+        return {}
+    return data if isinstance(data, dict) else {}
 
 
 def trained_interface(path: Path) -> dict[str, Any]:
-    """The action and observation config of the variant a model was trained on: what a floor's
-    env takes on for the model to act in it (nothing for a model of the default interface)."""
+    """The action and observation config a model was trained in: what a floor's env takes on
+    for the model to act in it (nothing for a model of the default interface). Models saved
+    before the interface was recorded fall back to their env id's variant."""
     from coopmcl_env.registration import ENV_SPECS
 
-    env_id = trained_env_id(path)
+    record = _trained_record(path)
+    interface = record.get("coopmcl_interface")
+    if isinstance(interface, dict):
+        return interface
+    env_id = record.get("coopmcl_env_id")
     if env_id not in ENV_SPECS:
         return {}
     variant = ENV_SPECS[env_id][1]

@@ -378,5 +378,11 @@ def test_a_goal_model_brings_its_interface_to_any_floor(tmp_path):
     assert policy_interface("ppo", "CoopMCL-Localize-Depth-v0", path=path) == goal_interface
     assert policy_interface("path-follower-goals", "CoopMCL-Localize-v0") == {"action": {"type": "goal"}}
     assert policy_interface("lookahead", "CoopMCL-Localize-v0") == {}
+    # What coopmcl train records in a model: the variant's sections with --config's over them.
+    from train.train_ppo import training_interface
+
+    assert training_interface("CoopMCL-Localize-Goal-v0", {"reward": {"collision": 0.1}}) == goal_interface
+    assert training_interface("CoopMCL-Localize-Depth-v0", goal_interface) == goal_interface
+    assert training_interface("CoopMCL-Localize-v0", None) == {}
     record = run_episode("ppo", "CoopMCL-Localize-Depth-v0", 0, {"time_limit": 3.0}, {"path": path})
     assert record["env"] == "CoopMCL-Localize-Depth-v0" and record["steps"] >= 1

@@ -218,7 +218,7 @@ def train(
     eval_env = None
     interrupted = False
     try:
-        model = _model(spec, venv, env_id, run_dir, checkpoint, saved, seed, stochastic)
+        model = _model(spec, venv, env_id, run_dir, checkpoint, saved, seed, stochastic, config)
         imitation = (saved or {}).get("imitation")
         if expert is not None and checkpoint is None:
             imitation = _warm_start(model, expert, spec, config, expert_episodes, expert_epochs, seed, n_envs,
@@ -315,6 +315,7 @@ def _model(
     saved: dict[str, Any] | None,
     seed: int,
     stochastic: bool,
+    config: dict[str, Any] | None = None,
 ) -> Any:
     """A new PPO model, or the checkpoint's, with what a policy needs to act saved inside it."""
     from stable_baselines3 import PPO
@@ -334,11 +335,27 @@ def _model(
     # on, and the wrappers a policy must reproduce when it acts (HoldAction's k).
     model.coopmcl_env_id = env_id
     model.coopmcl_wrappers = spec.raw.get("env_wrapper") or []
+    # The action and observation it acts through (the variant's, with --config's over them), so
+    # that it can act on a floor of another id (agents.ppo.trained_interface).
+    model.coopmcl_interface = training_interface(env_id, config)
     # How the policy is meant to act: by the mode of its action distribution, or by sampling
     # it (a policy can learn a mixture whose mode alone is poor, e.g. "always turn").
     model.coopmcl_deterministic = not stochastic if checkpoint is None else getattr(
         model, "coopmcl_deterministic", True)
     return model
+
+
+def training_interface(env_id: str, config: dict[str, Any] | None) -> dict[str, Any]:
+    """The ``action`` and ``observation`` sections that the variant ``env_id`` and ``config`` set."""
+    from coopmcl_env.registration import ENV_SPECS
+
+    variant = ENV_SPECS[env_id][1]
+    out: dict[str, Any] = {}
+    for key in ("action", "observation"):
+        section = {**variant.get(key, {}), **(config or {}).get(key, {})}
+        if section:
+            out[key] = section
+    return out
 
 
 def _warm_start(

@@ -44,3 +44,28 @@ CoopMCL-Localize-Goal-v0:
   clip_range: 0.1
   vf_coef: 0.5
   max_grad_norm: 0.5
+
+# The depth camera's variant through goal actions, warm-started from the path follower there:
+#   coopmcl train --env CoopMCL-Localize-Depth-v0 --hyperparams train/hyperparams/ppo_imitation.yml \
+#       --expert path-follower-goals --config '{"action": {"type": "goal"}, "observation": {"type": "hypotheses"}}'
+# (the model records that interface and brings it to any floor it is evaluated on).
+CoopMCL-Localize-Depth-v0:
+  n_envs: 2
+  n_timesteps: !!float 2.0e5
+  policy: MlpPolicy
+  policy_kwargs: "dict(net_arch=dict(pi=[128, 128], vf=[128, 128]))"
+  env_wrapper:
+    - coopmcl_env.wrappers.ShapedReward:
+        time_cost: 0.2
+        success_bonus: 5.0
+        sample_error: 1.0
+  n_steps: 256
+  batch_size: 128
+  n_epochs: 4
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: !!float 1.0e-4
+  ent_coef: 0.003
+  clip_range: 0.1
+  vf_coef: 0.5
+  max_grad_norm: 0.5
