@@ -60,8 +60,10 @@ def test_the_file_is_rl_zoo3_format():
     document = yaml.safe_load(DEFAULT_HYPERPARAMS.read_text())
     for env_id, entry in document.items():
         assert env_id in ENV_SPECS
-        # rl-zoo3 evaluates policy_kwargs as a string and imports a dotted policy path.
-        assert isinstance(entry["policy_kwargs"], str) and "." in entry["policy"]
+        # rl-zoo3 evaluates policy_kwargs as a string, and takes an SB3 policy alias or imports a
+        # dotted policy path.
+        assert isinstance(entry["policy_kwargs"], str)
+        assert entry["policy"] in {"MlpPolicy", "MultiInputPolicy"} or "." in entry["policy"]
         assert set(entry) - {"n_envs", "n_timesteps", "policy", "policy_kwargs", "env_wrapper"} <= ppo_arguments()
 
 
