@@ -52,10 +52,10 @@ class LocalizeEnv(CoopMCLEnv):
     ``action.type = "continuous"``: ``Box(-1, 1, (2,), float32)``, (v, ω) scaled by the same
     speeds (negative v reverses). An action outside the space or a NaN raises ``ValueError``.
 
-    ``action.type = "goal"`` (``CoopMCL-Localize-Goal-v0``): ``Discrete(9)`` — each action is a
+    ``action.type = "goal"`` (``CoopMCL-Localize-Goal-v0``): ``Discrete(17)`` — each action is a
     goal relative to the robot's estimated pose, from ``action.goals`` ([heading offset °,
-    distance m]): 1.5 m at the headings 0, ±45, ±90, ±135 and 180°, and [360, 0], a full turn in
-    place. The goal is fixed in the map frame from the filter's estimate when the step starts and
+    distance m]): 1 m at sixteen headings 22.5° apart (0, 22.5, …, 180, −157.5, …, −22.5), and
+    [360, 0], a full turn in place. The goal is fixed in the map frame from the filter's estimate when the step starts and
     driven by the robot's own controller (pure pursuit, routed on its map around walls, through
     the laser shield); the step lasts until the goal is reached (``action.goal_tolerance``), the
     shield blocks it (``action.goal_blocked_ticks``), ``action.goal_timeout_s`` passes, or the
@@ -153,7 +153,8 @@ class LocalizeEnv(CoopMCLEnv):
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version. Revised before any release: the Goal variant's goal table from eight
+      headings of 1.5 m to sixteen of 1 m, and its observation the ``"hypotheses"`` vector.
     """
 
     @classmethod
