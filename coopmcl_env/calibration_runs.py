@@ -27,7 +27,6 @@ import argparse
 import datetime as _dt
 import hashlib
 import json
-import logging
 import math
 import sys
 import time
@@ -45,7 +44,7 @@ from coopmcl_env.world.office import OFFICE_SCENARIO_PATH
 from coopmcl_env.world.scenario import Scenario, load_scenario, scenario_to_dict
 from coopmcl_env.world.simulator import World, WorldConfig
 from coopmcl_env.world.visibility import visible_floor_mask
-from filters.cache import user_cache_dir
+from filters.cache import distrust, entry_lock, user_cache_dir
 from filters.calibration.self_calibration import (
     PROVISIONAL_P_D,
     PROVISIONAL_SIGMA,
@@ -63,8 +62,6 @@ from filters.navigation.shield import LaserShield
 from filters.navigation.zigzag import ZigZagCalibrator, ZigZagConfig
 from filters.perception import CameraPerception
 from filters.runtime import RobotRuntime, RuntimeListener
-
-log = logging.getLogger(__name__)
 
 #: Bump when the protocol changes: cached results of an older protocol are recomputed.
 #: 2: the zig-zag plans its legs by expected pairs per second; the tracking runs without recovery.
@@ -432,35 +429,55 @@ def robot_camera_models(
     """The robot's calibrated cameras of ``scenario`` by camera id, computed once and cached.
 
     Looked up in order: the files shipped beside the scenario (``<map dir>/calibration/<id>.json``,
-    used when their recorded scenario hash matches — the built-in office ships them), the cache
-    (``cache_dir``, default :func:`filters.cache.user_cache_dir`;
-    ``<hash>/seed<seed>-<mode>/<id>.json``), else :func:`self_calibrate` runs and its result is
-    stored in the cache.
+    used when their checksum holds and their recorded scenario hash and protocol match — the
+    built-in office ships them), the cache (``cache_dir``, default
+    :func:`filters.cache.user_cache_dir`; ``<hash>/seed<seed>-<mode>/<id>.json``, used when its
+    checksum holds and it records the same scenario hash, protocol, seed and mode), else
+    :func:`self_calibrate` runs and its result is stored in the cache. A file that fails those
+    checks or cannot be parsed is a :class:`filters.cache.CacheWarning` naming it, then the
+    camera is recalibrated. Concurrent processes calibrate a camera once: the cache entry's lock
+    (:func:`filters.cache.entry_lock`) makes the others wait and read its result.
     """
     scenario = _as_scenario(scenario)
     key = scenario_hash(scenario)
     shipped = shipped_calibration_dir(scenario)
     cache = Path(cache_dir) if cache_dir is not None else user_cache_dir()
     cached_dir = cache / key / f"seed{int(seed)}-{camera_mode}"
+    recorded = {"scenario_hash": key, "protocol_version": PROTOCOL_VERSION}
     out: dict[str, CalibratedCamera] = {}
     for spec in scenario.cameras:
-        model = None
-        for folder in (shipped, cached_dir):
-            path = folder / f"{spec.id}.json"
-            if path.is_file():
-                candidate = CalibratedCamera.load(path, scenario.grid)
-                prov = candidate.provenance
-                if prov.get("scenario_hash") == key and prov.get("protocol_version") == PROTOCOL_VERSION:
-                    model = candidate
-                    break
-                log.warning("%s: made for another scenario or protocol version; recalibrating", path)
+        model = _trusted_calibration(shipped / f"{spec.id}.json", scenario, recorded)
         if model is None:
-            if progress is not None:
-                progress(f"self-calibrating camera {spec.id!r} of scenario {scenario.name!r} (seed {seed})")
-            model, _ = self_calibrate(scenario, spec.id, seed, camera_mode)
-            model.save(cached_dir / f"{spec.id}.json")
+            cached_path = cached_dir / f"{spec.id}.json"
+            with entry_lock(cached_path):
+                model = _trusted_calibration(
+                    cached_path, scenario, {**recorded, "seed": int(seed), "camera_mode": camera_mode}
+                )
+                if model is None:
+                    if progress is not None:
+                        progress(f"self-calibrating camera {spec.id!r} of scenario {scenario.name!r} (seed {seed})")
+                    model, _ = self_calibrate(scenario, spec.id, seed, camera_mode)
+                    model.save(cached_path)
         out[spec.id] = model
     return out
+
+
+def _trusted_calibration(path: Path, scenario: Scenario, recorded: dict[str, Any]) -> CalibratedCamera | None:
+    """The calibrated camera in ``path`` when the file exists, its checksum holds and its
+    provenance records ``recorded``; else None, with a warning naming the file if it exists."""
+    if not path.exists():
+        return None
+    try:
+        model = CalibratedCamera.load(path, scenario.grid, require_checksum=True)
+    except ValueError as err:
+        distrust(path, str(err).removeprefix(f"{path}: "))
+        return None
+    provenance = model.provenance
+    for field, want in recorded.items():
+        if provenance.get(field) != want:
+            distrust(path, f"made for {field} {provenance.get(field)!r}, not {want!r}")
+            return None
+    return model
 
 
 def exact_camera_models(scenario: Scenario, mcl_config: MCLConfig | None = None) -> dict[str, CalibratedCamera]:

@@ -24,12 +24,13 @@ Implements :class:`filters.mcl.camera_interface.CameraModel`:
 
 Persistence: one small JSON per camera (:meth:`CalibratedCamera.save` / :meth:`CalibratedCamera.load`)
 holding the calibration, σ, P_D, the marker height, the number of pairs, the errors measured and
-the provenance (seed, date, scenario) — the map is not stored; the loader is handed it.
+the provenance (seed, date, scenario) — the map is not stored; the loader is handed it — and a
+checksum of all that (:func:`filters.cache.with_json_checksum`), which loading verifies, so an
+edited or damaged file is refused by name instead of silently changing the robot's cameras.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -39,6 +40,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from filters.cache import read_json_entry, write_json_entry
 from filters.calibration.tsai import TsaiCalibration
 from filters.camera_model import TsaiCamera
 from filters.json_values import strict_json
@@ -389,6 +391,12 @@ class CalibratedCamera:
             raise ValueError(f"calibrated camera: missing key {err.args[0]!r}") from None
         except (TypeError, ValueError) as err:
             raise ValueError(f"calibrated camera: bad value ({err})") from None
+        n_pairs = data.get("n_pairs")
+        if n_pairs is not None and (isinstance(n_pairs, bool) or not isinstance(n_pairs, int) or n_pairs < 0):
+            raise ValueError(f"calibrated camera: 'n_pairs' must be an integer >= 0, got {n_pairs!r}")
+        for key in ("errors", "provenance"):
+            if not isinstance(data.get(key) or {}, Mapping):
+                raise ValueError(f"calibrated camera: {key!r} must be a mapping, got {data.get(key)!r}")
         return cls(
             camera_id,
             calibration,
@@ -396,31 +404,30 @@ class CalibratedCamera:
             marker_height,
             sigma,
             p_d,
-            n_pairs=data.get("n_pairs"),
+            n_pairs=n_pairs,
             errors=data.get("errors") or {},
             provenance=data.get("provenance") or {},
         )
 
     def save(self, path: str | Path) -> Path:
-        """Write the model as one small JSON file; returns the path."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(self.to_dict(), indent=2, sort_keys=False) + "\n", encoding="utf-8")
-        return path
+        """Write the model as one small JSON file with its checksum, atomically; returns the path."""
+        return write_json_entry(Path(path), self.to_dict())
 
     @classmethod
-    def load(cls, path: str | Path, grid: OccupancyGrid) -> CalibratedCamera:
-        """Read a file written by :meth:`save`; errors name the file."""
+    def load(cls, path: str | Path, grid: OccupancyGrid, *, require_checksum: bool = False) -> CalibratedCamera:
+        """Read a file written by :meth:`save`; every problem is a ``ValueError`` naming the file.
+
+        A file whose content does not match its recorded checksum is refused (to accept a hand
+        edit, delete its ``checksum`` field); one without a checksum is accepted unless
+        ``require_checksum`` (the caches require one)."""
         path = Path(path)
-        try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except OSError as err:
-            raise ValueError(f"{path}: cannot read the calibrated camera ({err.strerror})") from None
-        except json.JSONDecodeError as err:
-            raise ValueError(f"{path}: not valid JSON (line {err.lineno}: {err.msg})") from None
+        data, problem = read_json_entry(path, required=require_checksum)
+        if data is None:
+            problem = problem or "cannot read the calibrated camera (no such file)"
+            if "does not match its checksum" in problem and not require_checksum:
+                problem += "; to accept a hand edit, delete its 'checksum' field"
+            raise ValueError(f"{path}: {problem}")
         try:
             return cls.from_dict(data, grid)
         except ValueError as err:
             raise ValueError(f"{path}: {err}") from None
-
-

@@ -38,7 +38,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from filters.cache import load_array, save_array, user_cache_dir
+from filters.cache import cached_array, user_cache_dir
 from filters.maps import KernelGrid
 
 __all__ = [
@@ -481,22 +481,26 @@ class RangeTable:
         cell_index = np.full(grid.shape, -1, dtype=np.int32)
         cell_index[free_rows, free_cols] = np.arange(free_rows.size, dtype=np.int32)
         table_shape = (free_rows.size, n_headings)
-        disk_path = None
-        if disk_cache:
-            key = _table_key(grid, self.resolution, self.origin, self.max_range, n_headings)
-            disk_path = user_cache_dir() / "range-tables" / f"{key}.npy"
-        table = load_array(disk_path, table_shape, np.uint16) if disk_path is not None else None
-        #: Where the table came from: ``"built"`` or the cache file it was mapped from.
-        self.source = "built" if table is None else str(disk_path)
-        if table is None:
-            table = np.empty(table_shape, dtype=np.uint16)
+
+        def build() -> NDArray[np.uint16]:
+            built = np.empty(table_shape, dtype=np.uint16)
             _build_table(
                 (grid, self.origin[0], self.origin[1], self.resolution),
                 (free_rows.astype(np.int64), free_cols.astype(np.int64)),
-                heading_angles, self.max_range, table,
+                heading_angles, self.max_range, built,
             )
-            if disk_path is not None:
-                save_array(disk_path, table)
+            return built
+
+        #: Where the table came from: ``"built"`` or the cache file it was mapped from.
+        self.source = "built"
+        if disk_cache:
+            key = _table_key(grid, self.resolution, self.origin, self.max_range, n_headings)
+            disk_path = user_cache_dir() / "range-tables" / f"{key}.npy"
+            table, mapped = cached_array(disk_path, key, table_shape, np.dtype(np.uint16), build)
+            if mapped:
+                self.source = str(disk_path)
+        else:
+            table = build()
         self.build_seconds = time.perf_counter() - started
         if table.flags.writeable:
             table.flags.writeable = False
@@ -530,7 +534,9 @@ class RangeTable:
         The key hashes the blocked cells' bytes, so two grids loaded from the same file share a
         table and an edited map gets its own. With ``disk_cache`` (the default) the table is also
         kept in the user cache (:func:`filters.cache.user_cache_dir`) and memory-mapped by later
-        processes — vectorised envs and experiment workers then skip the seconds-long build.
+        processes — vectorised envs and experiment workers then skip the seconds-long build. A
+        cached file is used only when its bytes match its checksum (:func:`filters.cache.cached_array`:
+        a damaged one is rebuilt with a warning naming it), and concurrent processes build it once.
         """
         blocked = np.ascontiguousarray(grid.blocked, dtype=np.bool_)
         name = getattr(grid, "name", "map")

@@ -33,11 +33,9 @@ read them like any other floor.
 from __future__ import annotations
 
 import math
-import os
-import shutil
-import tempfile
 from pathlib import Path
 
+from filters.cache import cached_folder, user_cache_dir
 from filters.maps import OccupancyGrid, save_map
 
 from .camera import CameraSpec
@@ -118,27 +116,17 @@ def corridor_scenario(grid: OccupancyGrid, map_path: Path) -> Scenario:
 
 def corridor_scenario_path(cache_dir: str | Path | None = None) -> Path:
     """The corridor's scenario YAML (beside its map), written on first use into ``cache_dir``
-    (default: the user cache) through a temporary folder renamed into place, so that two
-    processes asking at once both get complete files."""
+    (default: the user cache, which ``COOPMCL_CACHE_DIR`` moves) with a checksum manifest
+    (:func:`filters.cache.cached_folder`): damaged or edited files are written again, with a
+    warning naming the file, and two processes asking at once write them once."""
     if cache_dir is None:
-        from filters.cache import user_cache_dir
-
         cache_dir = user_cache_dir() / NAME / f"v{VERSION}"
-    folder = Path(cache_dir)
-    path = folder / f"{NAME}.scenario.yaml"
-    if path.is_file():
-        return path
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{NAME}-", dir=folder.parent))
-    try:
+
+    def generate(staging: Path) -> None:
         grid = build_corridor_grid()
         map_path = save_map(grid, staging / f"{NAME}.yaml")
-        save_scenario(corridor_scenario(grid, map_path), staging / path.name)
-        try:
-            os.rename(staging, folder)
-        except OSError:  # another process was first: its files are the same
-            if not path.is_file():
-                raise
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
-    return path
+        # the scenario names its map relative to itself, so the folder can be renamed
+        save_scenario(corridor_scenario(grid, map_path), staging / f"{NAME}.scenario.yaml")
+
+    folder = cached_folder(Path(cache_dir), f"{NAME} v{VERSION}", generate)
+    return folder / f"{NAME}.scenario.yaml"

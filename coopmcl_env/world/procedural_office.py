@@ -28,16 +28,14 @@ repeated, door and furniture alike.
 
 from __future__ import annotations
 
-import os
 import re
-import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from coopmcl_env.assets import PROCEDURAL_PREFIX
+from filters.cache import cached_folder, user_cache_dir
 from filters.maps import OccupancyGrid, save_map
 
 from .office import Rect, rasterise
@@ -216,9 +214,10 @@ def procedural_map_path(name: str, cache_dir: str | Path | None = None) -> Path:
     """The map_server YAML of the office ``procedural-office-<seed>`` (or
     ``procedural-office-twins-<seed>``, :data:`TWIN_SHAPE`), generated on first use.
 
-    Written into ``cache_dir`` (default: the user cache, ``…/coopmcl/procedural/v<version>``)
-    through a temporary folder renamed into place, so that two processes asking at once both get
-    a complete map.
+    Written into ``cache_dir`` (default: the user cache, ``…/coopmcl/procedural/v<version>``,
+    which ``COOPMCL_CACHE_DIR`` moves) with a checksum manifest
+    (:func:`filters.cache.cached_folder`): a damaged or edited map is generated again, with a
+    warning naming the file, and two processes asking at once generate it once.
     """
     match = NAME_PATTERN.match(name)
     if match is None:
@@ -227,23 +226,11 @@ def procedural_map_path(name: str, cache_dir: str | Path | None = None) -> Path:
             f"or '{PROCEDURAL_PREFIX}twins-<seed>'"
         )
     if cache_dir is None:
-        from filters.cache import user_cache_dir
-
         cache_dir = user_cache_dir() / "procedural" / f"v{GENERATOR_VERSION}"
-    folder = Path(cache_dir) / name
-    path = folder / f"{name}.yaml"
-    if path.is_file():
-        return path
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{name}-", dir=folder.parent))
-    try:
-        shape = SHAPES[match.group(1) or ""]
+    shape = SHAPES[match.group(1) or ""]
+
+    def generate(staging: Path) -> None:
         save_map(generate_office(int(match.group(2)), shape, name), staging / f"{name}.yaml")
-        try:
-            os.rename(staging, folder)
-        except OSError:  # another process was first: its files are the same
-            if not path.is_file():
-                raise
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
-    return path
+
+    folder = cached_folder(Path(cache_dir) / name, f"{name} generator v{GENERATOR_VERSION}", generate)
+    return folder / f"{name}.yaml"
