@@ -186,6 +186,11 @@ class SkillPPOPolicy(Policy):
 
     SHIPPED: ClassVar[Path] = POLICY_DIR / "ppo_skills_localize.zip"
 
+    @classmethod
+    def model_path(cls, env_id: str) -> Path:
+        """The model this policy loads for ``env_id`` when no path is given."""
+        return cls.SHIPPED
+
     def __init__(self, env: gym.Env, path: str | Path | None = None, deterministic: bool | None = None) -> None:
         super().__init__()
         self.path = Path(path) if path is not None else self.SHIPPED

@@ -268,8 +268,81 @@ def test_missing_or_foreign_model_files_are_named(tmp_path):
         PPOPolicy(env, path=tmp_path / "nowhere.zip")
     junk = tmp_path / "junk.zip"
     junk.write_bytes(b"not a zip")
-    with pytest.raises(ValueError, match=r"junk.zip cannot be loaded"):
+    with pytest.raises(ValueError, match=r"junk.zip is not a readable zip"):
         PPOPolicy(env, path=junk)
+
+
+def test_the_manifest_matches_the_shipped_policies():
+    """Whoever replaces a shipped zip must regenerate agents/policies/SHA256SUMS."""
+    from agents.ppo import MANIFEST_NAME, POLICY_DIR, file_sha256, read_manifest
+
+    recorded = read_manifest()
+    shipped = {path.name: file_sha256(path) for path in POLICY_DIR.glob("*.zip")}
+    assert recorded == shipped, f"regenerate {POLICY_DIR / MANIFEST_NAME}: python -m agents.ppo --write-manifest"
+
+
+@pytest.fixture
+def policy_dir(tmp_path, monkeypatch):
+    """A copy of the shipped Localize policy and the manifest, standing in for agents/policies."""
+    import shutil
+
+    import agents.ppo as ppo
+
+    folder = tmp_path / "policies"
+    folder.mkdir()
+    shutil.copy(SHIPPED["CoopMCL-Localize"], folder / "ppo_localize.zip")
+    monkeypatch.setattr(ppo, "POLICY_DIR", folder)
+    ppo.write_manifest(folder)
+    return folder
+
+
+def _flip_a_byte(path: Path, where: float = 0.5) -> None:
+    data = bytearray(path.read_bytes())
+    data[int(len(data) * where)] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+def test_a_damaged_shipped_policy_is_refused_by_its_checksum(policy_dir):
+    from agents.ppo import load_model, write_manifest
+
+    path = policy_dir / "ppo_localize.zip"
+    assert load_model(path) is not None
+    _flip_a_byte(path)
+    with pytest.raises(ValueError, match=r"ppo_localize\.zip: its SHA-256 checksum differs .*SHA256SUMS"):
+        load_model(path)
+    path.write_bytes(path.read_bytes()[:1000])
+    with pytest.raises(ValueError, match="checksum differs"):
+        load_model(path)
+    (policy_dir / "SHA256SUMS").write_text("")
+    with pytest.raises(ValueError, match=r"ppo_localize\.zip is not listed in .*SHA256SUMS.*--write-manifest"):
+        load_model(path)
+    write_manifest(policy_dir)  # replaced on purpose and re-listed: now the zip itself is checked
+    with pytest.raises(ValueError, match="not a readable zip"):
+        load_model(path)
+
+
+@pytest.mark.parametrize("damage", ["truncated", "flipped"])
+def test_a_damaged_model_outside_the_folder_is_a_clear_error(tmp_path, damage):
+    from agents.ppo import load_model
+    from train.cli import main
+
+    path = tmp_path / "mine.zip"
+    data = SHIPPED["CoopMCL-Localize"].read_bytes()
+    path.write_bytes(data[: len(data) // 2] if damage == "truncated" else data)
+    if damage == "flipped":
+        _flip_a_byte(path, 0.3)  # inside policy.pth's compressed bytes
+    with pytest.raises(ValueError, match=r"mine\.zip (is not a readable zip|is damaged)"):
+        load_model(path)
+    with pytest.raises(SystemExit, match=r"--policy ppo: PPO policy file .*mine\.zip"):
+        main(["evaluate", "--policy", "ppo", "--ppo-model", str(path), "--episodes", "1"])
+
+
+def test_a_damaged_checkpoint_is_refused_on_resume(tmp_path):
+    env = gym.make("coopmcl_env:CoopMCL-Localize-v0")
+    path = tmp_path / "ppo_64_steps.zip"
+    path.write_bytes(SHIPPED["CoopMCL-Localize"].read_bytes()[:5000])
+    with pytest.raises(TrainingError, match=r"ppo_64_steps\.zip is not a readable zip"):
+        check_compatible(path, env, "CoopMCL-Localize-v0", None)
 
 
 @pytest.mark.parametrize("env_id", ["CoopMCL-Localize-v0", "CoopMCL-Calibrate-v0"])

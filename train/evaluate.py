@@ -356,6 +356,24 @@ def parse_request(args: argparse.Namespace) -> tuple[list[str], list[str], dict[
     return policies, envs, config
 
 
+def check_model_files(policies: list[str], envs: list[str], options: dict[str, dict[str, Any]]) -> None:
+    """Every model file the learned policies of the request will load is intact (and a shipped
+    one matches its checksum), before any worker starts: ``SystemExit`` naming the file if not."""
+    from agents.base import POLICIES
+    from agents.ppo import check_model_file
+
+    for name in policies:
+        if name not in LEARNED_POLICIES:
+            continue
+        given = (options.get(name) or {}).get("path")
+        try:
+            paths = {Path(given)} if given else {POLICIES[name].model_path(env_id) for env_id in envs}
+            for path in sorted(paths):
+                check_model_file(path)
+        except (ValueError, FileNotFoundError) as exc:
+            raise SystemExit(f"--policy {name}: {exc}") from exc
+
+
 def privileged_policy(name: str) -> bool:
     """Whether the registered policy ``name`` reads the simulator's truth (``train.oracle``)."""
     from agents.base import POLICIES
@@ -380,6 +398,7 @@ def run(args: argparse.Namespace) -> int:
         if not Path(args.ppo_model).is_file():
             raise SystemExit(f"--ppo-model {args.ppo_model}: no such file")
         options[learned[0]] = {"path": args.ppo_model}
+    check_model_files(policies, envs, options)
     report = evaluate(policies, envs, config, args.episodes, args.seed, args.jobs, log_path, options)
     if plots is not None and report["episodes"]:
         draw_curves(report, plots)

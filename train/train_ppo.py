@@ -92,6 +92,12 @@ def check_compatible(model_path: Path, env: Any, env_id: str, saved_env_id: str 
     """Refuse a checkpoint of another env id or another observation/action space, by name."""
     from stable_baselines3.common.save_util import load_from_zip_file
 
+    from agents.ppo import check_model_file
+
+    try:
+        check_model_file(model_path)
+    except ValueError as exc:
+        raise TrainingError(f"--resume: {exc}; delete it to resume from the checkpoint before") from exc
     data, _, _ = load_from_zip_file(model_path, device="cpu", load_data=True)
     if data is None:
         raise TrainingError(f"checkpoint {model_path} is not an SB3 model file")
