@@ -83,6 +83,14 @@ def test_schedule_and_wrapper_are_interpreted(tmp_path):
         ({"policy_kwargs": "dict(net_arch=[64]"}, "does not evaluate"),
         ({"env_wrapper": [{"coopmcl_env.wrappers.ShapedReward": {"cost": 1}}]}, "has no argument 'cost'"),
         ({"n_envs": 0}, "n_envs must be an integer >= 1"),
+        ({"n_steps": "lots"}, "n_steps must be an integer, got 'lots' (str)"),
+        ({"n_steps": 64.0}, "n_steps must be an integer, got 64.0"),
+        ({"gamma": "high"}, "gamma must be a number, got 'high'"),
+        ({"normalize_advantage": "yes"}, "normalize_advantage must be true or false, got 'yes'"),
+        ({"target_kl": [0.1]}, "target_kl must be a number or null, got [0.1]"),
+        ({"learning_rate": None}, "learning_rate must be a number or 'lin_<number>', got None"),
+        ({"rollout_buffer_kwargs": "big"}, "rollout_buffer_kwargs must be a mapping or null"),
+        ({"rollout_buffer_class": "RolloutBuffer"}, "rollout_buffer_class must be a class or null"),
     ],
 )
 def test_bad_hyperparameters_are_refused_by_name(tmp_path, change, message):
@@ -90,6 +98,12 @@ def test_bad_hyperparameters_are_refused_by_name(tmp_path, change, message):
     with pytest.raises(HyperparameterError) as err:
         load_hyperparams("CoopMCL-Localize-v0", path)
     assert message in str(err.value) and str(path) in str(err.value)
+
+
+def test_a_value_ppo_refuses_is_named_with_the_file(tmp_path):
+    path = _write(tmp_path, {"CoopMCL-Localize-v0": {**TINY, "n_steps": 0}})
+    with pytest.raises(TrainingError, match=rf"{path} \[CoopMCL-Localize-v0\]: PPO refuses these hyper-parameters"):
+        train(hyperparams=path, vec="dummy", out=tmp_path / "run", eval_freq=0, progress=False, timesteps=64)
 
 
 def test_missing_file_and_missing_entry(tmp_path):

@@ -149,7 +149,83 @@ def _interpret(env_id: str, source: Path, where: str, entry: dict[str, Any]) -> 
             if kind != "lin" or initial is None:
                 raise HyperparameterError(f"{where}: {key} {value!r} must be a number or 'lin_<number>'")
             entry[key] = linear_schedule(initial)
+    _check_types(entry, where)
     return TrainingSpec(env_id, source, n_envs, int(n_timesteps), policy, entry, wrappers, raw)
+
+
+def _check_types(ppo_kwargs: dict[str, Any], where: str) -> None:
+    """Each PPO argument of the entry is of the type ``stable_baselines3.PPO`` declares for it
+    (``n_steps: "lots"`` is refused here, by key, not by a traceback inside PPO)."""
+    from stable_baselines3 import PPO
+
+    parameters = inspect.signature(PPO.__init__).parameters
+    for key, value in ppo_kwargs.items():
+        annotation = parameters[key].annotation if key in parameters else inspect.Parameter.empty
+        expected = _type_description(annotation)
+        if expected is not None and not _matches(value, annotation):
+            raise HyperparameterError(f"{where}: {key} must be {expected}, got {value!r} ({type(value).__name__})")
+
+
+def _alternatives(annotation: Any) -> tuple[Any, ...]:
+    import types
+    import typing
+
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        return typing.get_args(annotation)
+    return (annotation,)
+
+
+def _matches(value: Any, annotation: Any) -> bool:
+    """Whether ``value`` fits ``annotation`` (a union of the plain types PPO's arguments use;
+    an annotation this does not understand accepts anything)."""
+    import collections.abc
+    import typing
+
+    for option in _alternatives(annotation):
+        origin = typing.get_origin(option) or option
+        if option is type(None) and value is None:
+            return True
+        if option is bool and isinstance(value, bool):
+            return True
+        if option is int and isinstance(value, int) and not isinstance(value, bool):
+            return True
+        if option is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+            return True
+        if option is str and isinstance(value, str):
+            return True
+        if origin is dict and isinstance(value, dict):
+            return True
+        if origin is collections.abc.Callable and callable(value):
+            return True
+        if origin is type and isinstance(value, type):
+            return True
+        if option not in (type(None), bool, int, float, str) and origin not in (dict, collections.abc.Callable, type):
+            return True  # an annotation not checked here
+    return False
+
+
+def _type_description(annotation: Any) -> str | None:
+    """How a hyper-parameter file spells a value of ``annotation`` (None: not checked)."""
+    import collections.abc
+    import typing
+
+    if annotation is inspect.Parameter.empty:
+        return None
+    words = {type(None): "null", bool: "true or false", int: "an integer", float: "a number", str: "a string"}
+    described = []
+    for option in _alternatives(annotation):
+        origin = typing.get_origin(option) or option
+        if option in words:
+            described.append(words[option])
+        elif origin is dict:
+            described.append("a mapping")
+        elif origin is collections.abc.Callable:
+            described.append("'lin_<number>'")
+        elif origin is type:
+            described.append("a class")
+        else:
+            return None
+    return " or ".join(described)
 
 
 #: The torch activation classes a ``policy_kwargs`` string may name (``nn.ReLU``, ``th.nn.Tanh``).

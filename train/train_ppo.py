@@ -332,10 +332,16 @@ def _model(
     else:
         # PPO's seed also re-seeds the envs (seed + i at their next reset): keep them in the
         # training range, away from the evaluation seeds.
-        model = PPO(
-            spec.policy, venv, seed=TRAIN_SEED_BASE + 1000 * seed, verbose=0, device="cpu",
-            tensorboard_log=str(run_dir / "tb"), **spec.ppo_kwargs,
-        )
+        try:
+            model = PPO(
+                spec.policy, venv, seed=TRAIN_SEED_BASE + 1000 * seed, verbose=0, device="cpu",
+                tensorboard_log=str(run_dir / "tb"), **spec.ppo_kwargs,
+            )
+        except (TypeError, ValueError, AssertionError, KeyError) as exc:
+            # a value of the right type that PPO still refuses (n_steps: 0, a policy_kwargs key)
+            raise TrainingError(
+                f"{spec.source} [{env_id}]: PPO refuses these hyper-parameters ({type(exc).__name__}: {exc})"
+            ) from exc
     # Saved inside every zip (SB3 stores the model's attributes): what a checkpoint was trained
     # on, and the wrappers a policy must reproduce when it acts (HoldAction's k).
     model.coopmcl_env_id = env_id
