@@ -664,6 +664,54 @@ def test_cli_errors_name_file_and_line_and_exit_2(tmp_path, capsys):
     assert "few.txt: Tsai's coplanar method needs at least 5 points, got 3" in capsys.readouterr().err
 
 
+
+def test_cli_refuses_pixels_outside_the_image_by_line(tmp_path, capsys):
+    lines = DATA_FILE.read_text().splitlines()
+    first_point = next(i for i, line in enumerate(lines) if not line.startswith("#"))
+    for offset in (0, 7):
+        fields = lines[first_point + offset].split()
+        fields[3] = str(float(fields[3]) + 5000.0)
+        lines[first_point + offset] = " ".join(fields)
+    far = tmp_path / "far.txt"
+    far.write_text("\n".join(lines) + "\n")
+    assert _cli(["calibrate-points", str(far), "--json", "--width", "320", "--height", "240"]) == 2
+    err = capsys.readouterr()
+    assert f"far.txt:{first_point + 1}, {first_point + 8}: pixel outside the 320x240 image" in err.err
+    assert err.out == ""
+    # the same pixels inside a larger image are accepted (the check is the image's, not a constant)
+    assert _cli(["calibrate-points", str(DATA_FILE), "--json", "--width", "640", "--height", "480",
+                 "--cx", "159.5", "--cy", "119.5"]) == 0
+    capsys.readouterr()
+
+
+def test_cli_refuses_a_degenerate_fit(tmp_path, capsys):
+    """An affine (orthographic) view determines no focal length: Tsai's fit runs off to f ~ 1e6
+    mm, which is refused instead of printed."""
+    rng = np.random.default_rng(3)
+    world = rng.uniform(0.0, 2000.0, size=(200, 2))
+    pixels = world @ np.array([[0.12, 0.03], [-0.02, 0.09]]).T + 30.0
+    rows = np.c_[world, np.zeros(200), pixels]
+    affine = tmp_path / "affine.txt"
+    affine.write_text("\n".join(" ".join(f"{v:.6f}" for v in row) for row in rows) + "\n")
+    assert _cli(["calibrate-points", str(affine), "--json"]) == 2
+    err = capsys.readouterr()
+    assert "affine.txt: degenerate fit: f = " in err.err and "mm (a lens has 0 < f <= 100000 mm)" in err.err
+    assert err.out == ""
+
+
+def test_a_degenerate_fit_names_the_worst_lines():
+    import dataclasses
+
+    points = read_points(DATA_FILE)
+    calibration = calibrate_coplanar(points.world, points.pixels, CONSTANTS)
+    points.pixels[5] += 100.0
+    with pytest.raises(ValueError, match=rf"cd\.txt:{points.line_numbers[5]}: degenerate fit: .*RMS"):
+        calibrate_points.check_fit(dataclasses.replace(calibration, rms_px=1e4), points, 320, 240, str(DATA_FILE))
+    with pytest.raises(ValueError, match="mean_px not finite"):
+        calibrate_points.check_fit(dataclasses.replace(calibration, mean_px=math.nan), points, 320, 240,
+                                   str(DATA_FILE))
+
+
 if __name__ == "__main__":
     write_synthetic_cd_file()
     write_synthetic_wide_file()

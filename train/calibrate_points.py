@@ -21,6 +21,12 @@ option     default   meaning
 ``dpx = dx·Ncx/Nfx`` and ``dpy = dy``, so ``--dpx`` sets ``dx = dpx·Nfx/Ncx`` (Ncx, Nfx kept)
 and ``--dpy`` sets ``dy = dpy``; an explicit ``--dx``/``--dy`` that disagrees is overridden
 (with a note on stderr). Exit codes: 0 success, 2 bad input (file, options or calibration).
+
+Refused as bad input, by file and line: a pixel more than :data:`PIXEL_MARGIN` px outside the
+``--width`` × ``--height`` image (a point the camera cannot have seen, or the wrong image size);
+and a degenerate fit — a non-finite parameter, a focal length that is not positive or above
+:data:`MAX_FOCAL_MM`, or a reprojection RMS larger than the image's diagonal — that the points
+cannot determine (an almost affine view, points bunched in a small part of the image).
 """
 
 from __future__ import annotations
@@ -31,6 +37,8 @@ import math
 import sys
 from typing import Any
 
+import numpy as np
+
 from filters.calibration import (
     CalibrationInputError,
     CameraConstants,
@@ -39,9 +47,16 @@ from filters.calibration import (
     calibrate_coplanar,
     read_points,
 )
+from filters.calibration.points_file import PointsData
 
 JSON_KEYS = ("f", "kappa1", "Tx", "Ty", "Tz", "Rx", "Ry", "Rz", "Cx", "Cy", "rms_px", "mean_px", "max_px")
 EXIT_BAD_INPUT = 2
+#: Pixels further than this outside the image are refused (a detection cannot lie there).
+PIXEL_MARGIN = 1.0
+#: Focal lengths above this (mm) are a degenerate fit, not a lens (a 1,000 mm lens is a telescope).
+MAX_FOCAL_MM = 1e5
+#: File lines named in one message, at most.
+LINES_SHOWN = 10
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -87,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         constants = constants_from_args(args)
         points = read_points(args.file)
+        check_pixels_in_image(points, args.width, args.height, args.file)
         try:
             calibration = calibrate_coplanar(
                 points.world,
@@ -103,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
                 more = f", … ({len(err.rows)} in all)" if len(err.rows) > 10 else ""
                 raise ValueError(f"{args.file}:{lines}{more}: {err.reason}") from None
             raise ValueError(f"{args.file}: {err.reason}") from None
+        check_fit(calibration, points, args.width, args.height, args.file)
     except (PointsFileError, ValueError) as err:
         print(f"calibrate-points: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -112,6 +129,58 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(format_table(calibration, args.file))
     return 0
+
+
+def _lines(points: PointsData, rows: Any) -> str:
+    rows = [int(r) for r in rows]
+    shown = ", ".join(str(points.line_numbers[r]) for r in rows[:LINES_SHOWN])
+    return shown + (f", … ({len(rows)} in all)" if len(rows) > LINES_SHOWN else "")
+
+
+def check_pixels_in_image(points: PointsData, width: int, height: int, source: str) -> None:
+    """Refuse pixels more than :data:`PIXEL_MARGIN` outside the ``width`` × ``height`` image:
+    a ``ValueError`` naming the file's lines."""
+    x, y = points.pixels[:, 0], points.pixels[:, 1]
+    low = -0.5 - PIXEL_MARGIN
+    outside = ~((x >= low) & (x <= width - 0.5 + PIXEL_MARGIN) & (y >= low) & (y <= height - 0.5 + PIXEL_MARGIN))
+    if outside.any():
+        rows = np.flatnonzero(outside)
+        first = points.pixels[rows[0]]
+        raise ValueError(
+            f"{source}:{_lines(points, rows)}: pixel outside the {width}x{height} image (the first: Xf {first[0]:g}, "
+            f"Yf {first[1]:g}); is it the camera's image size (--width, --height)?"
+        )
+
+
+def check_fit(calibration: TsaiCalibration, points: PointsData, width: int, height: int, source: str) -> None:
+    """Refuse a degenerate fit (non-finite, f not in (0, :data:`MAX_FOCAL_MM`] mm, or an RMS
+    error beyond the image's diagonal): a ``ValueError`` naming the file and, when some points
+    fit far worse than the rest, their lines."""
+    values = {key: float(getattr(calibration, key)) for key in JSON_KEYS}
+    diagonal = math.hypot(width, height)
+    problem = None
+    bad = [key for key, value in values.items() if not math.isfinite(value)]
+    if bad:
+        problem = f"{', '.join(bad)} not finite"
+    elif not 0.0 < values["f"] <= MAX_FOCAL_MM:
+        problem = f"f = {values['f']:.4g} mm (a lens has 0 < f <= {MAX_FOCAL_MM:g} mm)"
+    elif values["rms_px"] > diagonal:
+        problem = f"a reprojection RMS of {values['rms_px']:.4g} px, more than the image's diagonal"
+    if problem is None:
+        return
+    where = source
+    with np.errstate(all="ignore"):
+        world = np.asarray(points.world, dtype=np.float64)
+        error = np.hypot(*(calibration.camera.project(world) - points.pixels).T)
+    if np.all(np.isfinite(error)) and error.max() > 10.0:
+        worst = np.argsort(error)[::-1][: min(LINES_SHOWN, int(np.sum(error > 10.0)))]
+        where = f"{source}:{_lines(points, worst)}"
+        problem += f"; the worst-fitting points are {max(error):.4g} px off"
+    raise ValueError(
+        f"{where}: degenerate fit: {problem}. The points do not determine the camera: an almost affine view "
+        "(a far camera, a narrow field), points bunched in a small part of the image, or wrong pixel sizes "
+        "(--dx, --dy, --ncx, --nfx)"
+    )
 
 
 def constants_from_args(args: argparse.Namespace) -> CameraConstants:
