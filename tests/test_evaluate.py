@@ -184,3 +184,31 @@ def test_interrupt_keeps_the_finished_episodes(monkeypatch):
     report = evaluate.evaluate(["a"], ["CoopMCL-Localize-v0"], None, 5, 0, 1)
     assert report["interrupted"] and report["episodes_finished"] == 2
     assert report["summary"]["a @ CoopMCL-Localize-v0"]["episodes"] == 2
+
+
+def _episode_or_die(task: tuple) -> dict:
+    """A stand-in for one episode in a worker process: seed 2's worker is killed (SIGKILL)."""
+    import os
+    import signal
+    import time
+
+    policy, _, seed, _, _ = task
+    if seed == 2:
+        time.sleep(0.5)  # let the first episodes finish first
+        os.kill(os.getpid(), signal.SIGKILL)
+    return _record(policy, seed, 5.0)
+
+
+def test_a_killed_worker_stops_the_run_with_a_message_and_the_finished_episodes_kept(tmp_path, monkeypatch, capsys):
+    from train.cli import main
+
+    monkeypatch.setattr(evaluate, "_task", _episode_or_die)
+    out = tmp_path / "eval.json"
+    code = main(["evaluate", "--policy", "lookahead", "--episodes", "6", "--jobs", "2", "--json", str(out)])
+    err = capsys.readouterr().err
+    assert code == 1
+    assert "coopmcl evaluate: worker process " in err and "was killed by signal 9 (SIGKILL)" in err
+    log = tmp_path / "eval.json.episodes.jsonl"
+    finished = [json.loads(line) for line in log.read_text().splitlines()]
+    assert f"the {len(finished)} finished episodes are in {log}" in err
+    assert {r["seed"] for r in finished} <= {0, 1, 3, 4, 5} and 2 not in {r["seed"] for r in finished}

@@ -255,6 +255,43 @@ def test_a_model_of_another_observation_space_is_refused(tmp_path):
         PPOPolicy(calibrate, path=path)
 
 
+def test_a_killed_env_worker_saves_a_checkpoint_and_stops_with_a_message(tmp_path, monkeypatch):
+    """SubprocVecEnv with a worker killed mid-rollout: no hang in close(), a checkpoint of the
+    model as it is, and a TrainingError naming the worker; --resume continues from there."""
+    import os
+    import signal
+    import time
+
+    from stable_baselines3.common import callbacks as sb3_callbacks
+
+    class KillWorkerOne(sb3_callbacks.CheckpointCallback):
+        def _on_step(self) -> bool:
+            if self.n_calls == 20:
+                env = self.training_env
+                while not hasattr(env, "processes"):
+                    env = env.venv
+                os.kill(env.processes[1].pid, signal.SIGKILL)
+            return super()._on_step()
+
+    monkeypatch.setattr(sb3_callbacks, "CheckpointCallback", KillWorkerOne)
+    hyper = _write(tmp_path, {"CoopMCL-Localize-v0": {**TINY, "n_envs": 2, "n_steps": 32, "batch_size": 64}})
+    out = tmp_path / "run"
+    started = time.monotonic()
+    message = (r"env worker 1 of 2 \(pid \d+\) was killed by signal 9 \(SIGKILL\) at [\d,]+ steps; "
+               r"saved .*ppo_\d+_steps\.zip: continue the run with --resume")
+    with pytest.raises(TrainingError, match=message):
+        train(hyperparams=hyper, vec="subproc", out=out, timesteps=100_000, save_freq=10_000, eval_freq=0,
+              progress=False, config={"time_limit": 4.0})
+    assert time.monotonic() - started < 60, "the dead worker must not leave the run waiting"
+    record = json.loads((out / "run.json").read_text())
+    assert record["interrupted"] and "env worker 1 of 2" in record["segments"][-1]["worker_died"]
+    assert latest_checkpoint(out).name == f"ppo_{record['timesteps']}_steps.zip"
+    monkeypatch.undo()
+    resumed = train(hyperparams=hyper, vec="dummy", out=out, timesteps=record["timesteps"] + 64, resume=True,
+                    eval_freq=0, progress=False, config={"time_limit": 4.0})
+    assert resumed["timesteps"] == record["timesteps"] + 64 and not resumed["interrupted"]
+
+
 def test_seeded_training_is_reproducible(tmp_path):
     hyper = _write(tmp_path, {"CoopMCL-Localize-v0": {**TINY, "n_steps": 64}})
     params = []

@@ -22,6 +22,7 @@ from train import (
     study,
     train_ppo,
 )
+from train.jobs import WorkerDiedError
 
 JOBS = (reproduce, study, evaluate, benchmark, train_ppo, learning_curves, demo, calibrate_points, replay_log, bench)
 
@@ -45,6 +46,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except WorkerDiedError as exc:
+        print(f"coopmcl {args.command}: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

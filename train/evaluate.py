@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from train.jobs import progress_bar, run_tasks, writable_dir
+from train.jobs import WorkerDiedError, progress_bar, run_tasks, writable_dir
 from train.reporting import add_json_option, emit, format_table, strict_json
 from train.statistics import empirical_quantile, mean_ci, median_ci, sign_test
 
@@ -481,6 +481,9 @@ def run_episodes(
         interrupted = run_tasks(function, tasks, jobs, keep)
         if interrupted:
             print(f"\ninterrupted: reporting the {len(records)} finished episodes", file=sys.stderr)
+    except WorkerDiedError as exc:
+        kept = f"; the {len(records)} finished episodes are in {log_path}" if log_path is not None else ""
+        raise WorkerDiedError(f"{exc}{kept}") from None
     finally:
         if log is not None:
             log.close()

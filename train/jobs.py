@@ -1,13 +1,16 @@
 """What the long command-line jobs (``evaluate``, ``reproduce``) share: an output folder checked
 before the work starts, a progress bar, and tasks run here or in spawned processes with each
-result handed over as it finishes, so that Ctrl-C keeps the finished ones."""
+result handed over as it finishes, so that Ctrl-C — or a worker process that dies — keeps the
+finished ones."""
 
 from __future__ import annotations
 
 import multiprocessing
+import signal
 import sys
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -38,23 +41,63 @@ def progress_bar(total: int, desc: str, unit: str) -> Any:
     return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr)
 
 
+class WorkerDiedError(RuntimeError):
+    """A worker process died under a job (killed, out of memory); the message names it. What the
+    job received before stands."""
+
+
+def describe_exit(exitcode: int | None) -> str:
+    """How a process ended, from its ``exitcode`` (negative: the signal that killed it)."""
+    if exitcode is None:
+        return "is gone"
+    if exitcode < 0:
+        try:
+            name = signal.Signals(-exitcode).name
+        except ValueError:
+            name = "an unknown signal"
+        return f"was killed by signal {-exitcode} ({name})"
+    return f"exited with code {exitcode}"
+
+
+def _dead_workers(workers: dict[int, Any]) -> str:
+    """The workers of a broken pool that died first: the pool itself stops the others with
+    SIGTERM, so those are named only when no worker ended otherwise."""
+    ended = {pid: process.exitcode for pid, process in workers.items() if process.exitcode not in (None, 0)}
+    first = {pid: code for pid, code in ended.items() if code != -signal.SIGTERM} or ended
+    if not first:
+        return "a worker process died"
+    return "; ".join(f"worker process {pid} {describe_exit(code)}" for pid, code in sorted(first.items()))
+
+
 def run_tasks(
     function: Callable[[Task], Result], tasks: Sequence[Task], jobs: int, keep: Callable[[Result], None]
 ) -> bool:
     """``function`` on every task, here when ``jobs`` is 1, else in ``jobs`` spawned processes;
     ``keep`` receives each result as it finishes. Returns whether Ctrl-C stopped the run (the
-    tasks not started are cancelled; what ``keep`` received stands)."""
+    tasks not started are cancelled; what ``keep`` received stands). A worker that dies raises
+    :class:`WorkerDiedError` naming it, after the pool has stopped the others."""
     try:
         if jobs == 1:
             for task in tasks:
                 keep(function(task))
         else:
             context = multiprocessing.get_context("spawn")  # numba's threads do not survive fork
+            finished = 0
             with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
                 futures = [pool.submit(function, task) for task in tasks]
+                # the worker processes, kept to name the one that dies (the pool forgets them)
+                workers = dict(getattr(pool, "_processes", None) or {})
                 try:
                     for future in as_completed(futures):
-                        keep(future.result())
+                        result = future.result()
+                        finished += 1
+                        keep(result)
+                except BrokenProcessPool:
+                    for future in futures:
+                        future.cancel()
+                    raise WorkerDiedError(
+                        f"{_dead_workers(workers)}, so the run stopped after {finished} of {len(tasks)} tasks"
+                    ) from None
                 except KeyboardInterrupt:
                     for future in futures:
                         future.cancel()

@@ -10,7 +10,8 @@ A run lives in one folder (``--out``, default ``runs/<env id>``)::
     model.zip                the policy at the end of the budget
 
 ``--resume`` continues from the newest checkpoint to the same total budget, so an interrupted
-run loses at most the steps since that checkpoint (Ctrl-C or SIGTERM itself writes one). The checkpoint
+run loses at most the steps since that checkpoint (Ctrl-C or SIGTERM itself writes one, and so
+does an env worker process that dies: the run then stops with a message naming it). The checkpoint
 must come from the same env id and observation and action spaces; anything else is refused by
 name. A run is reproducible from its seed when it is not interrupted: training envs are seeded
 ``TRAIN_SEED_BASE + 1000·seed + i``, the evaluation episodes ``EVAL_SEED_BASE + 1000·seed + k``,
@@ -260,9 +261,11 @@ def train(
             "interrupted": interrupted,
         })
         record_path.write_text(json.dumps(record, indent=2, default=str) + "\n")
-        return record
     finally:
         _close(venv, eval_env, interrupted)
+    if "worker_died" in segment:
+        raise TrainingError(segment["worker_died"])
+    return record
 
 
 def _checked_options(
@@ -388,6 +391,7 @@ def _learn(
     start_steps = int(model.num_timesteps)
     remaining = max(total - start_steps, 0)
     interrupted = False
+    worker_died = None
     started = time.perf_counter()
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
@@ -399,6 +403,15 @@ def _learn(
         path = run_dir / "checkpoints" / f"ppo_{model.num_timesteps}_steps.zip"
         model.save(path)
         print(f"interrupted: saved {path}", file=sys.stderr)
+    except (EOFError, ConnectionResetError, BrokenPipeError):
+        # an env worker's pipe broke: name the dead worker, keep the model as it is
+        worker_died = dead_env_workers(model.get_env(), wait_s=0.5)
+        if worker_died is None:
+            raise
+        interrupted = True
+        path = run_dir / "checkpoints" / f"ppo_{model.num_timesteps}_steps.zip"
+        model.save(path)
+        worker_died += f" at {model.num_timesteps:,} steps; saved {path}: continue the run with --resume"
     finally:
         signal.signal(signal.SIGTERM, previous)
     wall = time.perf_counter() - started
@@ -407,13 +420,35 @@ def _learn(
         model.save(run_dir / "model.zip")
     segment = {"from_steps": start_steps, "to_steps": int(model.num_timesteps), "wall_s": round(wall, 1),
                "interrupted": interrupted}
+    if worker_died is not None:
+        segment["worker_died"] = worker_died
     return segment, round(done / wall, 1) if wall > 0 and done else None
 
 
+def dead_env_workers(venv: Any, wait_s: float = 0.0) -> str | None:
+    """Which worker processes of a ``SubprocVecEnv`` have died, and how (None: all alive, or not
+    a vector env of worker processes), waiting up to ``wait_s`` for each to be reaped. Unwraps
+    SB3's vec-env wrappers."""
+    while venv is not None and not hasattr(venv, "processes") and hasattr(venv, "venv"):
+        venv = venv.venv
+    processes = getattr(venv, "processes", None)
+    if not processes:
+        return None
+    from train.jobs import describe_exit
+
+    dead = []
+    for index, process in enumerate(processes):
+        if process.exitcode is None and wait_s > 0:
+            process.join(timeout=wait_s)  # a killed worker's pipe can close just before it is reaped
+        if process.exitcode is not None:
+            dead.append(f"env worker {index} of {len(processes)} (pid {process.pid}) {describe_exit(process.exitcode)}")
+    return "; ".join(dead) if dead else None
+
+
 def _close(venv: Any, eval_env: Any, interrupted: bool) -> None:
-    if interrupted and hasattr(venv, "processes"):
-        # After an interrupt the workers' pipes may hold half a message: stop them instead of
-        # asking them to close (which can wait forever).
+    if (interrupted or dead_env_workers(venv) is not None) and hasattr(venv, "processes"):
+        # After an interrupt, or with a worker dead, the workers' pipes may hold half a message:
+        # stop them instead of asking them to close (which can wait forever).
         for process in venv.processes:
             process.terminate()
         venv.closed = True
