@@ -230,21 +230,7 @@ def train(
         if expert is not None and checkpoint is None:
             imitation = _warm_start(model, expert, spec, config, expert_episodes, expert_epochs, seed, n_envs,
                                     run_dir)
-        record = {
-            "env_id": env_id,
-            "config": config,
-            "seed": seed,
-            "hyperparams_file": str(spec.source),
-            "hyperparams": spec.raw,
-            "timesteps_target": total,
-            "n_envs": n_envs,
-            "vec": type(venv).__name__,
-            "command": command,
-            "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "torch": th.__version__},
-            "deterministic": model.coopmcl_deterministic,
-            "segments": (saved or {}).get("segments", []),
-            "imitation": imitation,
-        }
+        record = _run_record(env_id, config, seed, spec, total, n_envs, venv, command, model, saved, imitation)
         callbacks = [CheckpointCallback(max(save_freq // n_envs, 1), str(run_dir / "checkpoints"), name_prefix="ppo")]
         if eval_freq > 0:
             eval_env = make_vec_env(spec, config, 1, EVAL_SEED_BASE + 1000 * seed, "dummy")
@@ -266,6 +252,39 @@ def train(
     if "worker_died" in segment:
         raise TrainingError(segment["worker_died"])
     return record
+
+
+def _run_record(
+    env_id: str,
+    config: dict[str, Any] | None,
+    seed: int,
+    spec: TrainingSpec,
+    total: int,
+    n_envs: int,
+    venv: Any,
+    command: str,
+    model: Any,
+    saved: dict[str, Any] | None,
+    imitation: dict[str, Any] | None,
+) -> dict[str, Any]:
+    """What ``run.json`` records of a run before this segment's training."""
+    import torch as th
+
+    return {
+        "env_id": env_id,
+        "config": config,
+        "seed": seed,
+        "hyperparams_file": str(spec.source),
+        "hyperparams": spec.raw,
+        "timesteps_target": total,
+        "n_envs": n_envs,
+        "vec": type(venv).__name__,
+        "command": command,
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "torch": th.__version__},
+        "deterministic": model.coopmcl_deterministic,
+        "segments": (saved or {}).get("segments", []),
+        "imitation": imitation,
+    }
 
 
 def _checked_options(
