@@ -85,6 +85,14 @@ def test_schedule_and_wrapper_are_interpreted(tmp_path):
         ({"policy_kwargs": "dict(net_arch=[64]"}, "does not evaluate"),
         ({"env_wrapper": [{"coopmcl_env.wrappers.ShapedReward": {"cost": 1}}]}, "has no argument 'cost'"),
         ({"n_envs": 0}, "n_envs must be an integer >= 1"),
+        ({"n_steps": "lots"}, "n_steps must be an integer, got 'lots' (str)"),
+        ({"n_steps": 64.0}, "n_steps must be an integer, got 64.0"),
+        ({"gamma": "high"}, "gamma must be a number, got 'high'"),
+        ({"normalize_advantage": "yes"}, "normalize_advantage must be true or false, got 'yes'"),
+        ({"target_kl": [0.1]}, "target_kl must be a number or null, got [0.1]"),
+        ({"learning_rate": None}, "learning_rate must be a number or 'lin_<number>', got None"),
+        ({"rollout_buffer_kwargs": "big"}, "rollout_buffer_kwargs must be a mapping or null"),
+        ({"rollout_buffer_class": "RolloutBuffer"}, "rollout_buffer_class must be a class or null"),
     ],
 )
 def test_bad_hyperparameters_are_refused_by_name(tmp_path, change, message):
@@ -92,6 +100,12 @@ def test_bad_hyperparameters_are_refused_by_name(tmp_path, change, message):
     with pytest.raises(HyperparameterError) as err:
         load_hyperparams("CoopMCL-Localize-v0", path)
     assert message in str(err.value) and str(path) in str(err.value)
+
+
+def test_a_value_ppo_refuses_is_named_with_the_file(tmp_path):
+    path = _write(tmp_path, {"CoopMCL-Localize-v0": {**TINY, "n_steps": 0}})
+    with pytest.raises(TrainingError, match=rf"{path} \[CoopMCL-Localize-v0\]: PPO refuses these hyper-parameters"):
+        train(hyperparams=path, vec="dummy", out=tmp_path / "run", eval_freq=0, progress=False, timesteps=64)
 
 
 def test_missing_file_and_missing_entry(tmp_path):
@@ -243,6 +257,43 @@ def test_a_model_of_another_observation_space_is_refused(tmp_path):
         PPOPolicy(calibrate, path=path)
 
 
+def test_a_killed_env_worker_saves_a_checkpoint_and_stops_with_a_message(tmp_path, monkeypatch):
+    """SubprocVecEnv with a worker killed mid-rollout: no hang in close(), a checkpoint of the
+    model as it is, and a TrainingError naming the worker; --resume continues from there."""
+    import os
+    import signal
+    import time
+
+    from stable_baselines3.common import callbacks as sb3_callbacks
+
+    class KillWorkerOne(sb3_callbacks.CheckpointCallback):
+        def _on_step(self) -> bool:
+            if self.n_calls == 20:
+                env = self.training_env
+                while not hasattr(env, "processes"):
+                    env = env.venv
+                os.kill(env.processes[1].pid, signal.SIGKILL)
+            return super()._on_step()
+
+    monkeypatch.setattr(sb3_callbacks, "CheckpointCallback", KillWorkerOne)
+    hyper = _write(tmp_path, {"CoopMCL-Localize-v0": {**TINY, "n_envs": 2, "n_steps": 32, "batch_size": 64}})
+    out = tmp_path / "run"
+    started = time.monotonic()
+    message = (r"env worker 1 of 2 \(pid \d+\) was killed by signal 9 \(SIGKILL\) at [\d,]+ steps; "
+               r"saved .*ppo_\d+_steps\.zip: continue the run with --resume")
+    with pytest.raises(TrainingError, match=message):
+        train(hyperparams=hyper, vec="subproc", out=out, timesteps=100_000, save_freq=10_000, eval_freq=0,
+              progress=False, config={"time_limit": 4.0})
+    assert time.monotonic() - started < 60, "the dead worker must not leave the run waiting"
+    record = json.loads((out / "run.json").read_text())
+    assert record["interrupted"] and "env worker 1 of 2" in record["segments"][-1]["worker_died"]
+    assert latest_checkpoint(out).name == f"ppo_{record['timesteps']}_steps.zip"
+    monkeypatch.undo()
+    resumed = train(hyperparams=hyper, vec="dummy", out=out, timesteps=record["timesteps"] + 64, resume=True,
+                    eval_freq=0, progress=False, config={"time_limit": 4.0})
+    assert resumed["timesteps"] == record["timesteps"] + 64 and not resumed["interrupted"]
+
+
 def test_seeded_training_is_reproducible(tmp_path):
     hyper = _write(tmp_path, {"CoopMCL-Localize-v0": {**TINY, "n_steps": 64}})
     params = []
@@ -270,8 +321,81 @@ def test_missing_or_foreign_model_files_are_named(tmp_path):
         PPOPolicy(env, path=tmp_path / "nowhere.zip")
     junk = tmp_path / "junk.zip"
     junk.write_bytes(b"not a zip")
-    with pytest.raises(ValueError, match=r"junk.zip cannot be loaded"):
+    with pytest.raises(ValueError, match=r"junk.zip is not a readable zip"):
         PPOPolicy(env, path=junk)
+
+
+def test_the_manifest_matches_the_shipped_policies():
+    """Whoever replaces a shipped zip must regenerate agents/policies/SHA256SUMS."""
+    from agents.ppo import MANIFEST_NAME, POLICY_DIR, file_sha256, read_manifest
+
+    recorded = read_manifest()
+    shipped = {path.name: file_sha256(path) for path in POLICY_DIR.glob("*.zip")}
+    assert recorded == shipped, f"regenerate {POLICY_DIR / MANIFEST_NAME}: python -m agents.ppo --write-manifest"
+
+
+@pytest.fixture
+def policy_dir(tmp_path, monkeypatch):
+    """A copy of the shipped Localize policy and the manifest, standing in for agents/policies."""
+    import shutil
+
+    import agents.ppo as ppo
+
+    folder = tmp_path / "policies"
+    folder.mkdir()
+    shutil.copy(SHIPPED["CoopMCL-Localize"], folder / "ppo_localize.zip")
+    monkeypatch.setattr(ppo, "POLICY_DIR", folder)
+    ppo.write_manifest(folder)
+    return folder
+
+
+def _flip_a_byte(path: Path, where: float = 0.5) -> None:
+    data = bytearray(path.read_bytes())
+    data[int(len(data) * where)] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+def test_a_damaged_shipped_policy_is_refused_by_its_checksum(policy_dir):
+    from agents.ppo import load_model, write_manifest
+
+    path = policy_dir / "ppo_localize.zip"
+    assert load_model(path) is not None
+    _flip_a_byte(path)
+    with pytest.raises(ValueError, match=r"ppo_localize\.zip: its SHA-256 checksum differs .*SHA256SUMS"):
+        load_model(path)
+    path.write_bytes(path.read_bytes()[:1000])
+    with pytest.raises(ValueError, match="checksum differs"):
+        load_model(path)
+    (policy_dir / "SHA256SUMS").write_text("")
+    with pytest.raises(ValueError, match=r"ppo_localize\.zip is not listed in .*SHA256SUMS.*--write-manifest"):
+        load_model(path)
+    write_manifest(policy_dir)  # replaced on purpose and re-listed: now the zip itself is checked
+    with pytest.raises(ValueError, match="not a readable zip"):
+        load_model(path)
+
+
+@pytest.mark.parametrize("damage", ["truncated", "flipped"])
+def test_a_damaged_model_outside_the_folder_is_a_clear_error(tmp_path, damage):
+    from agents.ppo import load_model
+    from train.cli import main
+
+    path = tmp_path / "mine.zip"
+    data = SHIPPED["CoopMCL-Localize"].read_bytes()
+    path.write_bytes(data[: len(data) // 2] if damage == "truncated" else data)
+    if damage == "flipped":
+        _flip_a_byte(path, 0.3)  # inside policy.pth's compressed bytes
+    with pytest.raises(ValueError, match=r"mine\.zip (is not a readable zip|is damaged)"):
+        load_model(path)
+    with pytest.raises(SystemExit, match=r"--policy ppo: PPO policy file .*mine\.zip"):
+        main(["evaluate", "--policy", "ppo", "--ppo-model", str(path), "--episodes", "1"])
+
+
+def test_a_damaged_checkpoint_is_refused_on_resume(tmp_path):
+    env = gym.make("coopmcl_env:CoopMCL-Localize-v0")
+    path = tmp_path / "ppo_64_steps.zip"
+    path.write_bytes(SHIPPED["CoopMCL-Localize"].read_bytes()[:5000])
+    with pytest.raises(TrainingError, match=r"ppo_64_steps\.zip is not a readable zip"):
+        check_compatible(path, env, "CoopMCL-Localize-v0", None)
 
 
 @pytest.mark.parametrize("env_id", ["CoopMCL-Localize-v0", "CoopMCL-Calibrate-v0"])

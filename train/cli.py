@@ -23,6 +23,7 @@ from train import (
     study,
     train_ppo,
 )
+from train.jobs import WorkerDiedError
 
 JOBS = (
     reproduce, study, evaluate, benchmark, train_ppo, learning_curves, demo, calibrate_points, replay_log, convert_log,
@@ -49,6 +50,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except WorkerDiedError as exc:
+        print(f"coopmcl {args.command}: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

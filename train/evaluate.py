@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from train.jobs import progress_bar, run_tasks, writable_dir
+from train.jobs import WorkerDiedError, progress_bar, run_tasks, writable_dir
 from train.reporting import add_json_option, emit, format_table, strict_json
 from train.statistics import empirical_quantile, mean_ci, median_ci, sign_test
 
@@ -397,6 +397,24 @@ def parse_request(args: argparse.Namespace) -> tuple[list[str], list[str], dict[
     return policies, envs, config
 
 
+def check_model_files(policies: list[str], envs: list[str], options: dict[str, dict[str, Any]]) -> None:
+    """Every model file the learned policies of the request will load is intact (and a shipped
+    one matches its checksum), before any worker starts: ``SystemExit`` naming the file if not."""
+    from agents.base import POLICIES
+    from agents.ppo import check_model_file
+
+    for name in policies:
+        if name not in LEARNED_POLICIES:
+            continue
+        given = (options.get(name) or {}).get("path")
+        try:
+            paths = {Path(given)} if given else {POLICIES[name].model_path(env_id) for env_id in envs}
+            for path in sorted(paths):
+                check_model_file(path)
+        except (ValueError, FileNotFoundError) as exc:
+            raise SystemExit(f"--policy {name}: {exc}") from exc
+
+
 def privileged_policy(name: str) -> bool:
     """Whether the registered policy ``name`` reads the simulator's truth (``train.oracle``)."""
     from agents.base import POLICIES
@@ -427,6 +445,7 @@ def run(args: argparse.Namespace) -> int:
         if not Path(args.ppo_model).is_file():
             raise SystemExit(f"--ppo-model {args.ppo_model}: no such file")
         options[learned[0]] = {"path": args.ppo_model}
+    check_model_files(policies, envs, options)
     report = evaluate(policies, envs, config, args.episodes, args.seed, args.jobs, log_path, options, recording)
     if plots is not None and report["episodes"]:
         draw_curves(report, plots)
@@ -514,6 +533,9 @@ def run_episodes(
         interrupted = run_tasks(function, tasks, jobs, keep)
         if interrupted:
             print(f"\ninterrupted: reporting the {len(records)} finished episodes", file=sys.stderr)
+    except WorkerDiedError as exc:
+        kept = f"; the {len(records)} finished episodes are in {log_path}" if log_path is not None else ""
+        raise WorkerDiedError(f"{exc}{kept}") from None
     finally:
         if log is not None:
             log.close()

@@ -55,9 +55,9 @@ class LocalizeEnv(CoopMCLEnv):
     ``action.type = "goal"`` (``CoopMCL-Localize-Goal-v0``): ``Discrete(17)`` — each action is a
     goal relative to the robot's estimated pose, from ``action.goals`` ([heading offset °,
     distance m]): 1 m at sixteen headings 22.5° apart (0, 22.5, …, 180, −157.5, …, −22.5), and
-    [360, 0], a full turn in place. The goal is fixed in the map frame from the filter's estimate when the step starts and
-    driven by the robot's own controller (pure pursuit, routed on its map around walls, through
-    the laser shield); the step lasts until the goal is reached (``action.goal_tolerance``), the
+    [360, 0], a full turn in place. The goal is fixed in the map frame from the filter's estimate
+    when the step starts and driven by the robot's own controller (pure pursuit, routed on its map
+    around walls, through the laser shield); the step lasts until the goal is reached (``action.goal_tolerance``), the
     shield blocks it (``action.goal_blocked_ticks``), ``action.goal_timeout_s`` passes, or the
     episode ends. ``info["goal_outcome"]`` says which ("reached", "blocked", "timeout",
     "episode_end"), ``info["goal_ticks"]`` how many ticks it took.
