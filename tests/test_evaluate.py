@@ -192,7 +192,7 @@ def _episode_or_die(task: tuple) -> dict:
     import signal
     import time
 
-    policy, _, seed, _, _ = task
+    policy, _, seed, *_ = task
     if seed == 2:
         time.sleep(0.5)  # let the first episodes finish first
         os.kill(os.getpid(), signal.SIGKILL)

@@ -48,8 +48,11 @@ def test_every_env_id_has_an_entry_that_builds_ppo(env_id):
     spec = load_hyperparams(env_id)
     env = spec.wrap(gym.make(f"coopmcl_env:{env_id}"))
     model = PPO(spec.policy, env, device="cpu", **spec.ppo_kwargs)
-    assert isinstance(model.policy, BeliefPolicy)
-    assert isinstance(model.policy.features_extractor, BeliefExtractor)
+    if isinstance(env.observation_space, gym.spaces.Dict):  # the belief raster: its CNN
+        assert isinstance(model.policy, BeliefPolicy)
+        assert isinstance(model.policy.features_extractor, BeliefExtractor)
+    else:  # the hypotheses vector: an MLP
+        assert spec.policy == "MlpPolicy"
     assert model.n_steps * spec.n_envs % model.batch_size == 0, "batches must tile the rollout"
     assert 0 < model.lr_schedule(1.0) <= 1e-3
     assert spec.n_timesteps >= 100_000
