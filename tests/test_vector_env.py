@@ -304,9 +304,14 @@ def test_vector_info_arrays_are_typed_by_all_the_envs_values():
 
 
 # ---------------------------------------------------------------------- equivalence with the single env
-def _replay_next_step(env_id: str, n: int, seed: int, steps: int, mask_at: int) -> None:
-    vec = make_vec(env_id, n, config=TEN_STEPS)
-    singles = [gym.make(f"coopmcl_env:{env_id}", config=TEN_STEPS) for _ in range(n)]
+def replay_side_by_side(
+    env_id: str, n: int, config: dict, seed: int, steps: int, mask_at: int, masked: np.ndarray
+) -> int:
+    """Step a vector env and ``n`` single envs side by side with random actions, a masked reset
+    of the envs in ``masked`` at step ``mask_at`` and the next-step autoresets, comparing every
+    observation, reward, flag and info bit for bit. Returns how many episodes ended."""
+    vec = make_vec(env_id, n, config=config)
+    singles = [gym.make(f"coopmcl_env:{env_id}", config=config) for _ in range(n)]
     obs, info = vec.reset(seed=seed)
     for i, env in enumerate(singles):
         want_obs, want_info = env.reset(seed=seed + i)
@@ -316,10 +321,9 @@ def _replay_next_step(env_id: str, n: int, seed: int, steps: int, mask_at: int) 
     pending = np.zeros(n, dtype=bool)  # ended: the vector env resets it at its next step
     ends = 0
     for t in range(steps):
-        if t == mask_at:  # offset the episodes of the odd envs, so that they end apart
-            mask = np.arange(n) % 2 == 1 if n > 1 else np.ones(1, dtype=bool)
-            obs, info = vec.reset(options={"reset_mask": mask})
-            for i in np.flatnonzero(mask):
+        if t == mask_at:
+            obs, info = vec.reset(options={"reset_mask": masked})
+            for i in np.flatnonzero(masked):
                 want_obs, want_info = singles[i].reset()
                 assert_same_obs(row(obs, i), want_obs)
                 assert_env_info(info, i, want_info)
@@ -327,7 +331,7 @@ def _replay_next_step(env_id: str, n: int, seed: int, steps: int, mask_at: int) 
         actions = rng.integers(0, vec.single_action_space.n, size=n)
         obs, rewards, terminations, truncations, info = vec.step(actions)
         for i, env in enumerate(singles):
-            where = f"step {t}, env {i}"
+            where = f"{env_id}, step {t}, env {i}"
             if pending[i]:
                 want_obs, want_info = env.reset()
                 want = (0.0, False, False)
@@ -340,12 +344,16 @@ def _replay_next_step(env_id: str, n: int, seed: int, steps: int, mask_at: int) 
             assert_env_info(info, i, want_info, where)
             pending[i] = want[1] or want[2]
             ends += int(pending[i])
-    assert ends >= n  # every env went through an autoreset
+    vec.close()
+    return ends
 
 
 @pytest.mark.parametrize(("env_id", "n"), [("CoopMCL-Localize-v0", 1), ("CoopMCL-Localize-v0", 3)])
 def test_env_i_is_the_single_env_seeded_s_plus_i(env_id, n):
-    _replay_next_step(env_id, n, seed=3, steps=24, mask_at=4)
+    # the odd envs reset at step 4, so that their episodes end apart from the even ones'
+    odd = np.arange(n) % 2 == 1 if n > 1 else np.ones(1, dtype=bool)
+    ends = replay_side_by_side(env_id, n, TEN_STEPS, seed=3, steps=24, mask_at=4, masked=odd)
+    assert ends >= n  # every env went through an autoreset
 
 
 @pytest.mark.parametrize("env_id", ["CoopMCL-Localize-Occluded-v0", "CoopMCL-Calibrate-v0"])
