@@ -30,7 +30,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from train.evaluate import capped_time, privileged_policy, run_episode, run_episodes, wilson_interval
+from train.evaluate import (
+    capped_time,
+    parse_config_option,
+    privileged_policy,
+    run_episode,
+    run_episodes,
+    wilson_interval,
+)
 from train.jobs import writable_dir
 from train.reporting import add_json_option, emit, format_table, strict_json
 from train.statistics import empirical_quantile, mean_ci, median_ci, sign_test
@@ -457,14 +464,8 @@ def parse_request(args: argparse.Namespace) -> Request:
         raise SystemExit(f"--episodes must be >= 1, got {args.episodes}")
     if args.jobs < 1:
         raise SystemExit(f"--jobs must be >= 1, got {args.jobs}")
-    override = None
-    if args.config:
-        try:
-            override = json.loads(args.config)
-        except json.JSONDecodeError as exc:
-            raise SystemExit(f"--config: not valid JSON ({exc})") from exc
-        if not isinstance(override, dict):
-            raise SystemExit("--config: must be a JSON object")
+    override = parse_config_option(args.config)
+    if override is not None:
         for name in floors:
             floor = suite.floors[name]
             try:

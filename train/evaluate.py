@@ -380,14 +380,7 @@ def parse_request(args: argparse.Namespace) -> tuple[list[str], list[str], dict[
         raise SystemExit(f"--episodes must be >= 1, got {args.episodes}")
     if args.jobs < 1:
         raise SystemExit(f"--jobs must be >= 1, got {args.jobs}")
-    config = None
-    if args.config:
-        try:
-            config = json.loads(args.config)
-        except json.JSONDecodeError as exc:
-            raise SystemExit(f"--config: not valid JSON ({exc})") from exc
-        if not isinstance(config, dict):
-            raise SystemExit("--config: must be a JSON object")
+    config = parse_config_option(args.config)
     # Each env must accept the config (unknown keys refused with a suggestion) before any worker starts.
     for env_id in envs:
         try:
@@ -395,6 +388,19 @@ def parse_request(args: argparse.Namespace) -> tuple[list[str], list[str], dict[
         except ValueError as exc:
             raise SystemExit(f"--config for {env_id}: {exc}") from exc
     return policies, envs, config
+
+
+def parse_config_option(text: str | None) -> dict[str, Any] | None:
+    """``--config``'s JSON object (None when not given); a SystemExit with a message otherwise."""
+    if not text:
+        return None
+    try:
+        config = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise SystemExit(f"--config: not valid JSON ({exc})") from exc
+    if not isinstance(config, dict):
+        raise SystemExit("--config: must be a JSON object")
+    return config
 
 
 def check_model_files(policies: list[str], envs: list[str], options: dict[str, dict[str, Any]]) -> None:
