@@ -141,11 +141,11 @@ def office_intrinsics(cx: float, cy: float) -> TsaiIntrinsics:
     return TsaiIntrinsics(f=3.0, kappa1=5.0e-3, cx=cx, cy=cy, sx=1.0, ncx=320.0, nfx=320.0, dx=0.01, dy=0.01)
 
 
-def _office_camera(
+def office_camera(
     camera_id: str, position: tuple[float, float, float], yaw_deg: float, pitch_deg: float, cx: float, cy: float
 ) -> CameraSpec:
-    """One of the office's wall cameras: all are level (no roll), take 10 frames a second with
-    0.1 s latency and have the office intrinsics; they differ in pose and principal point."""
+    """A wall camera of the office's kind (the paper corridor's too): level (no roll), 10 frames
+    a second with 0.1 s latency, the office intrinsics; they differ in pose and principal point."""
     return CameraSpec(
         id=camera_id,
         position=position,
@@ -168,10 +168,10 @@ def office_scenario(grid: OccupancyGrid, map_path: Path) -> Scenario:
     }
     cameras = (
         # camera 1: on the corridor's north wall, looking east and down along the corridor past B
-        _office_camera("cam1", (6.15, CORRIDOR_Y[1] - 0.02, 2.8), yaw_deg=-20.0, pitch_deg=50.0, cx=162.3, cy=118.7),
+        office_camera("cam1", (6.15, CORRIDOR_Y[1] - 0.02, 2.8), yaw_deg=-20.0, pitch_deg=50.0, cx=162.3, cy=118.7),
         # camera 2: on the south face of the hall's nook partition, looking south-west at the
         # floor between the hall door and C
-        _office_camera("cam2", (23.3, 8.78, 2.7), yaw_deg=-155.0, pitch_deg=45.0, cx=158.1, cy=121.4),
+        office_camera("cam2", (23.3, 8.78, 2.7), yaw_deg=-155.0, pitch_deg=45.0, cx=158.1, cy=121.4),
     )
     people = (
         # along the corridor's south side, clear of the robot on the centre line

@@ -32,14 +32,12 @@ read them like any other floor.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 from filters.cache import cached_folder, user_cache_dir
 from filters.maps import OccupancyGrid, save_map
 
-from .camera import CameraSpec
-from .office import Rect, office_intrinsics, rasterise
+from .office import Rect, office_camera, rasterise
 from .scenario import Scenario, save_scenario
 
 NAME = "paper-corridor"
@@ -77,30 +75,16 @@ def build_corridor_grid() -> OccupancyGrid:
     return rasterise(corridor_rectangles(), LENGTH_M, HEIGHT_M, RESOLUTION, NAME)
 
 
-def _camera(camera_id: str, position: tuple[float, float, float], yaw_deg: float, pitch_deg: float,
-            cx: float, cy: float) -> CameraSpec:
-    return CameraSpec(
-        id=camera_id,
-        position=position,
-        yaw=math.radians(yaw_deg),
-        pitch=math.radians(pitch_deg),
-        roll=0.0,
-        intrinsics=office_intrinsics(cx, cy),
-        rate_hz=10.0,
-        latency_s=0.1,
-    )
-
-
 def corridor_scenario(grid: OccupancyGrid, map_path: Path) -> Scenario:
     """Places A, B, C on the corridor's centre line, the path A → B → C and the two cameras."""
     centre_y = (CORRIDOR_Y[0] + CORRIDOR_Y[1]) / 2.0
     places = {"A": (2.0, centre_y, 0.0), "B": (8.0, centre_y, 0.0), "C": (14.5, centre_y, 0.0)}
     cameras = (
         # camera 1: on the north wall, looking east and down along the corridor past B
-        _camera("cam1", (6.15, CORRIDOR_Y[1] - 0.02, 2.8), yaw_deg=-20.0, pitch_deg=50.0, cx=162.3, cy=118.7),
+        office_camera("cam1", (6.15, CORRIDOR_Y[1] - 0.02, 2.8), yaw_deg=-20.0, pitch_deg=50.0, cx=162.3, cy=118.7),
         # camera 2: on the east end wall, looking west and down over C
-        _camera("cam2", (LENGTH_M - OUTER_WALL - 0.02, centre_y, 2.8), yaw_deg=180.0, pitch_deg=45.0,
-                cx=158.1, cy=121.4),
+        office_camera("cam2", (LENGTH_M - OUTER_WALL - 0.02, centre_y, 2.8), yaw_deg=180.0, pitch_deg=45.0,
+                      cx=158.1, cy=121.4),
     )
     return Scenario(
         map_path=map_path.resolve(),
