@@ -75,46 +75,31 @@ CAMERA_TOPICS: tuple[str, ...] = ("view", "annotations", "detection")
 
 _CAMERA_RGBA = [(66, 135, 245), (245, 130, 48), (60, 180, 75), (145, 30, 180)]
 
-_REWARD_SCHEMA = {
-    "type": "object",
-    "title": "coopmcl.Reward",
-    "properties": {
-        "total": {"type": "number"},
-        "terms": {"type": "object", "additionalProperties": {"type": "number"}},
-    },
-}
-_STATUS_SCHEMA = {
-    "type": "object",
-    "title": "coopmcl.Status",
-    "properties": {
-        "time_s": {"type": "number"},
-        "step": {"type": "integer"},
-        "entropy": {"type": "number"},
-        "pose_error_m": {"type": "number"},
-        "heading_error_deg": {"type": "number"},
-        "spread_m": {"type": "number"},
-        "ess": {"type": "number"},
-        "collisions": {"type": "integer"},
-        "is_success": {"type": "boolean"},
-        "action": {},
-        "command": {"type": "object", "properties": {"v": {"type": "number"}, "w": {"type": "number"}}},
-    },
-}
-_DETECTION_SCHEMA = {
-    "type": "object",
-    "title": "coopmcl.CameraDetection",
-    "properties": {
-        "camera_id": {"type": "string"},
-        "stamp_s": {"type": "number"},
-        "arrival_s": {"type": "number"},
-        "detected": {"type": "boolean"},
-        "pixel": {"type": ["array", "null"], "items": {"type": "number"}},
-        "floor_xy": {"type": ["array", "null"], "items": {"type": "number"}},
-        "confidence": {"type": "number"},
-        "folded": {"type": "boolean"},
-        "affected_particles": {"type": ["integer", "null"]},
-    },
-}
+
+def _object_schema(title: str | None, **properties: str | dict[str, Any]) -> dict[str, Any]:
+    """The JSON schema of an object (one of the recorder's message types when titled): each
+    property a JSON type by name (``"number"``) or a schema of its own."""
+    schema: dict[str, Any] = {"type": "object"} if title is None else {"type": "object", "title": title}
+    schema["properties"] = {name: {"type": t} if isinstance(t, str) else t for name, t in properties.items()}
+    return schema
+
+
+_NUMBERS_OR_NULL = {"type": ["array", "null"], "items": {"type": "number"}}
+_REWARD_SCHEMA = _object_schema(
+    "coopmcl.Reward", total="number", terms={"type": "object", "additionalProperties": {"type": "number"}}
+)
+_STATUS_SCHEMA = _object_schema(
+    "coopmcl.Status",
+    time_s="number", step="integer", entropy="number", pose_error_m="number", heading_error_deg="number",
+    spread_m="number", ess="number", collisions="integer", is_success="boolean", action={},
+    command=_object_schema(None, v="number", w="number"),
+)
+_DETECTION_SCHEMA = _object_schema(
+    "coopmcl.CameraDetection",
+    camera_id="string", stamp_s="number", arrival_s="number", detected="boolean",
+    pixel=_NUMBERS_OR_NULL, floor_xy=_NUMBERS_OR_NULL, confidence="number", folded="boolean",
+    affected_particles={"type": ["integer", "null"]},
+)
 
 
 def _timed(hook: Callable[..., None]) -> Callable[..., None]:
