@@ -41,6 +41,10 @@ from filters.runtime import RobotRuntime
 
 #: name → class of every defined :class:`ActionType` (filled as the classes are defined).
 ACTION_TYPES = Registry("action type")
+#: The (v, ω) of each world tick of one env step, as an action drives it.
+Ticks = Iterator[tuple[float, float]]
+#: The env's question, asked between ticks, whether the episode would end at this tick.
+EpisodeOver = Callable[[], bool]
 
 
 class ActionType(Registered, ABC):
@@ -75,13 +79,7 @@ class ActionType(Registered, ABC):
         """Refuse an action outside the space (``ValueError`` naming it), driving nothing."""
         self.command(action)
 
-    def ticks(
-        self,
-        action: Any,
-        robot: RobotRuntime,
-        repeat: int,
-        episode_over: Callable[[], bool] | None = None,
-    ) -> Iterator[tuple[float, float]]:
+    def ticks(self, action: Any, robot: RobotRuntime, repeat: int, episode_over: EpisodeOver | None = None) -> Ticks:
         """The (v, ω) of each world tick of one env step (default: the command, held ``repeat``
         ticks). The action is checked now, before any tick: a refused action changes nothing.
         ``episode_over`` is the env's question, asked between ticks, whether the episode would
@@ -275,13 +273,7 @@ class RelativeGoalAction(ActionType):
     def check(self, action: Any) -> None:
         _discrete_index(action, self.n)
 
-    def ticks(
-        self,
-        action: Any,
-        robot: RobotRuntime,
-        repeat: int,
-        episode_over: Callable[[], bool] | None = None,
-    ) -> Iterator[tuple[float, float]]:
+    def ticks(self, action: Any, robot: RobotRuntime, repeat: int, episode_over: EpisodeOver | None = None) -> Ticks:
         heading, distance = self.goals[_discrete_index(action, self.n)]
         over = _never if episode_over is None else episode_over
         self.last_outcome, self.last_ticks = None, 0
@@ -305,7 +297,7 @@ class RelativeGoalAction(ActionType):
             self._driver_map = grid
         return self._driver
 
-    def _outcome(self, ticks: int, reached: bool, blocked: bool, episode_over: Callable[[], bool]) -> str | None:
+    def _outcome(self, ticks: int, reached: bool, blocked: bool, episode_over: EpisodeOver) -> str | None:
         """How the goal ends after ``ticks`` ticks (None: it goes on); the env is asked last but
         one, so that a goal reached at the episode's last tick counts as reached."""
         if reached:
@@ -318,7 +310,7 @@ class RelativeGoalAction(ActionType):
             return "timeout"
         return None
 
-    def _turn(self, angle: float, episode_over: Callable[[], bool]) -> Iterator[tuple[float, float]]:
+    def _turn(self, angle: float, episode_over: EpisodeOver) -> Ticks:
         """Turn in place by ``angle`` (rad): whole ticks at up to ``angular_speed``."""
         n = max(1, math.ceil(abs(angle) / (self.turn_rate * self.dt) - 1e-9))
         w = angle / (n * self.dt)
@@ -332,9 +324,7 @@ class RelativeGoalAction(ActionType):
             yield 0.0, w
             ticks += 1
 
-    def _drive(
-        self, driver: GoalDriver, start: np.ndarray, robot: RobotRuntime, episode_over: Callable[[], bool]
-    ) -> Iterator[tuple[float, float]]:
+    def _drive(self, driver: GoalDriver, start: np.ndarray, robot: RobotRuntime, episode_over: EpisodeOver) -> Ticks:
         """Steer ``driver`` tick by tick from the tracked pose (see the class docstring)."""
         odometry_start = None if robot.last_odometry is None else robot.last_odometry.pose
         ticks = 0
