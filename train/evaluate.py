@@ -35,7 +35,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -43,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from train.jobs import WorkerDiedError, progress_bar, run_tasks, writable_dir
+from train.jobs import ResultLog, WorkerDiedError, writable_dir
 from train.reporting import add_json_option, emit, format_table, strict_json
 from train.statistics import empirical_quantile, mean_ci, median_ci, sign_test
 
@@ -522,32 +521,18 @@ def run_episodes(
     """``function`` (one task → one episode record) on every task in ``jobs`` processes, with a
     progress bar; each record is appended to ``log_path`` (JSONL) as it finishes. Returns the
     records in the order they finished and whether Ctrl-C stopped the run."""
-    records: list[dict[str, Any]] = []
-    log = log_path.open("w") if log_path is not None else None
-    bar = progress_bar(len(tasks), "episodes", "ep")
-
-    def keep(record: dict[str, Any]) -> None:
-        records.append(record)
-        if log is not None:
-            log.write(json.dumps(strict_json(record)) + "\n")
-            log.flush()
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix_str(f"{record['policy']} seed {record['seed']}: {'ok' if record['success'] else 'fail'}")
-
+    log = ResultLog(log_path, len(tasks), "episodes", "ep", line=strict_json, postfix=_progress_note)
     try:
-        interrupted = run_tasks(function, tasks, jobs, keep)
-        if interrupted:
-            print(f"\ninterrupted: reporting the {len(records)} finished episodes", file=sys.stderr)
+        interrupted = log.run(function, tasks, jobs)
     except WorkerDiedError as exc:
-        kept = f"; the {len(records)} finished episodes are in {log_path}" if log_path is not None else ""
+        kept = f"; the {len(log.results)} finished episodes are in {log_path}" if log_path is not None else ""
         raise WorkerDiedError(f"{exc}{kept}") from None
-    finally:
-        if log is not None:
-            log.close()
-        if bar is not None:
-            bar.close()
-    return records, interrupted
+    return log.results, interrupted
+
+
+def _progress_note(record: dict[str, Any]) -> str:
+    """The progress bar's note on the episode just finished."""
+    return f"{record['policy']} seed {record['seed']}: {'ok' if record['success'] else 'fail'}"
 
 
 def draw_curves(report: dict[str, Any], out: Path) -> list[Path]:

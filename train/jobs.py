@@ -1,10 +1,11 @@
-"""What the long command-line jobs (``evaluate``, ``reproduce``) share: an output folder checked
-before the work starts, a progress bar, and tasks run here or in spawned processes with each
-result handed over as it finishes, so that Ctrl-C — or a worker process that dies — keeps the
-finished ones."""
+"""What the long command-line jobs (``evaluate``, ``reproduce``, the studies) share: an output
+folder checked before the work starts, a progress bar, and tasks run here or in spawned processes
+with each result handed over as it finishes (and logged as a JSON line), so that Ctrl-C — or a
+worker process that dies — keeps the finished ones."""
 
 from __future__ import annotations
 
+import json
 import multiprocessing
 import signal
 import sys
@@ -12,7 +13,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Generic, TypeVar
 
 Task = TypeVar("Task")
 Result = TypeVar("Result")
@@ -105,3 +106,49 @@ def run_tasks(
     except KeyboardInterrupt:
         return True
     return False
+
+
+class ResultLog(Generic[Result]):
+    """The results of a run of tasks as they finish: kept in :attr:`results`, each appended to a
+    JSONL file (``path``; None: none) as ``line(result)`` and counted on a progress bar of
+    ``total`` ``noun`` (``postfix``: the bar's note on the latest result)."""
+
+    def __init__(
+        self,
+        path: Path | None,
+        total: int,
+        noun: str,
+        unit: str,
+        line: Callable[[Result], Any],
+        postfix: Callable[[Result], str] | None = None,
+    ) -> None:
+        self.results: list[Result] = []
+        self.noun = noun
+        self._line = line
+        self._postfix = postfix
+        self._file = path.open("w") if path is not None else None
+        self._bar = progress_bar(total, noun, unit)
+
+    def keep(self, result: Result) -> None:
+        self.results.append(result)
+        if self._file is not None:
+            self._file.write(json.dumps(self._line(result)) + "\n")
+            self._file.flush()
+        if self._bar is not None:
+            self._bar.update(1)
+            if self._postfix is not None:
+                self._bar.set_postfix_str(self._postfix(result))
+
+    def run(self, function: Callable[[Task], Result], tasks: Sequence[Task], jobs: int) -> bool:
+        """:func:`run_tasks` keeping every result here, then the file and the bar closed; whether
+        Ctrl-C stopped the run (said on stderr with the count of finished ones)."""
+        try:
+            interrupted = run_tasks(function, tasks, jobs, self.keep)
+            if interrupted:
+                print(f"\ninterrupted: reporting the {len(self.results)} finished {self.noun}", file=sys.stderr)
+        finally:
+            if self._file is not None:
+                self._file.close()
+            if self._bar is not None:
+                self._bar.close()
+        return interrupted

@@ -31,7 +31,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -49,7 +48,7 @@ from coopmcl_env.world.procedural_office import NAME_PATTERN as PROCEDURAL_PATTE
 from coopmcl_env.world.scenario import Scenario, add_cameras, load_scenario, save_scenario, scenario_for_map
 from coopmcl_env.world.visibility import visible_floor_mask
 from train.experiments import RunRecorder, run_once
-from train.jobs import progress_bar, run_tasks, writable_dir
+from train.jobs import ResultLog, writable_dir
 from train.reporting import emit, strict_json
 from train.statistics import (
     Interval,
@@ -327,25 +326,9 @@ def study(plan: StudyPlan, out: Path) -> dict[str, Any]:
         for n in plan.particles
         for mode in MODES
     ]
-    results: list[dict[str, Any]] = []
-    log = (out / "runs.jsonl").open("w")
-    bar = progress_bar(len(tasks), "runs", "run")
-
-    def keep(result: dict[str, Any]) -> None:
-        log.write(json.dumps(strict_json(result)) + "\n")
-        log.flush()
-        if bar is not None:
-            bar.update(1)
-        results.append(result)
-
-    try:
-        interrupted = run_tasks(run_task, tasks, plan.jobs, keep)
-        if interrupted:
-            print(f"\ninterrupted: reporting the {len(results)} finished runs", file=sys.stderr)
-    finally:
-        log.close()
-        if bar is not None:
-            bar.close()
+    runs_log = ResultLog(out / "runs.jsonl", len(tasks), "runs", "run", line=strict_json)
+    interrupted = runs_log.run(run_task, tasks, plan.jobs)
+    results = runs_log.results
     report = summarise(results, layouts, plan, notes, interrupted, time.perf_counter() - started)
     write_outputs(report, results, layouts, out)
     return report

@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -28,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from train.experiments import CONFIGURATIONS, robot_cameras, run_task
-from train.jobs import progress_bar, run_tasks, writable_dir
+from train.jobs import ResultLog, writable_dir
 from train.reporting import strict_json
 from train.statistics import mean_ci, median_ci, time_to_stay_below
 
@@ -93,28 +92,17 @@ def reproduce(
     cameras = robot_cameras("office")
     options = {"duration_s": duration_s, "camera_mode": camera_mode, "n_particles": particles}
     tasks = [(c, seed, {**options, "snapshots": seed == 0}) for seed in range(runs) for c in configurations]
-    results: list[dict[str, Any]] = []
-    log = (out / "runs.jsonl").open("w")
-    bar = progress_bar(len(tasks), "runs", "run")
-
-    def keep(result: dict[str, Any]) -> None:
-        log.write(json.dumps({k: v for k, v in result.items() if k != "snapshots"}) + "\n")
-        log.flush()
-        if bar is not None:
-            bar.update(1)
-        results.append(result)
-
-    try:
-        interrupted = run_tasks(run_task, tasks, jobs, keep)
-        if interrupted:
-            print(f"\ninterrupted: reporting the {len(results)} finished runs", file=sys.stderr)
-    finally:
-        log.close()
-        if bar is not None:
-            bar.close()
+    runs_log = ResultLog(out / "runs.jsonl", len(tasks), "runs", "run", line=_without_snapshots)
+    interrupted = runs_log.run(run_task, tasks, jobs)
+    results = runs_log.results
     report = summarise(results, configurations, cameras, interrupted, time.perf_counter() - started, options)
     write_outputs(report, results, out)
     return report
+
+
+def _without_snapshots(result: dict[str, Any]) -> dict[str, Any]:
+    """A run's line of ``runs.jsonl``: the run without its belief snapshots."""
+    return {k: v for k, v in result.items() if k != "snapshots"}
 
 
 def summarise(
