@@ -18,6 +18,7 @@ from matplotlib.colors import ListedColormap, TwoSlopeNorm
 from coopmcl_env.world.scenario import load_scenario
 from coopmcl_env.world.visibility import visible_floor_mask
 from train.demo_plots import draw_map
+from train.reproduce_plots import draw_sample_error_band, finish_sample_error_figure
 from train.statistics import median_ci
 
 MODE_STYLE = {
@@ -90,25 +91,12 @@ def draw_figure10(path: Path, results: list[dict[str, Any]], document: dict[str,
                 and r["particles"] == cell["particles"] and r["mode"] == mode]
         if not runs:
             continue
-        length = min(len(r["sample_error"]) for r in runs)
-        times = np.asarray(runs[0]["times"][:length])
-        errors = np.array([r["sample_error"][:length] for r in runs])
-        bands = [median_ci(errors[:, k]) for k in range(length)]
-        ax.plot(times, [b.estimate for b in bands], color=colour, lw=2, label=f"{label} (n={len(runs)})")
-        ax.fill_between(times, [b.low for b in bands], [b.high for b in bands], color=colour, alpha=0.2)
-        detections = [r["first_detection_s"] for r in runs if r["first_detection_s"] is not None]
+        detections = draw_sample_error_band(ax, runs, median_ci, colour, label)
         if detections and mode == "positive":
             ax.axvspan(min(detections), max(detections), color=colour, alpha=0.07, label="first detections")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("sample error: mean distance of the samples from the true position [m]")
-    ax.set_title(f"{cell['floor']}, {cell['particles']} particles, {cell['cameras']} cameras "
-                 "(cf. the paper's Figure 10); median and 95 % interval")
-    ax.set_ylim(bottom=0)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    title = (f"{cell['floor']}, {cell['particles']} particles, {cell['cameras']} cameras "
+             "(cf. the paper's Figure 10); median and 95 % interval")
+    finish_sample_error_figure(fig, ax, path, title)
 
 
 CAMERA_COLOURS = ("tab:orange", "tab:purple", "tab:green", "tab:brown", "tab:pink", "tab:olive", "tab:cyan",

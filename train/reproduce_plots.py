@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -23,19 +24,34 @@ def draw_figure10(path: Path, results: list[dict[str, Any]], report: dict[str, A
     fig, ax = plt.subplots(figsize=(9, 5.2), dpi=120)
     for name in report["configurations"]:
         runs = [r for r in results if r["configuration"] == name]
-        length = min(len(r["sample_error"]) for r in runs)
-        times = np.asarray(runs[0]["times"][:length])
-        errors = np.array([r["sample_error"][:length] for r in runs])
-        bands = [mean_ci(errors[:, k]) for k in range(length)]
-        mean = np.array([b.estimate for b in bands])
-        ax.plot(times, mean, color=COLOURS.get(name), lw=2, label=f"{CONFIGURATIONS[name].label} (n={len(runs)})")
-        ax.fill_between(times, [b.low for b in bands], [b.high for b in bands], color=COLOURS.get(name), alpha=0.2)
-        detections = [r["first_detection_s"] for r in runs if r["first_detection_s"] is not None]
+        detections = draw_sample_error_band(ax, runs, mean_ci, COLOURS.get(name), CONFIGURATIONS[name].label)
         if detections and name == "positive":
             ax.axvspan(min(detections), max(detections), color="tab:blue", alpha=0.07)
+    finish_sample_error_figure(
+        fig, ax, path, "Localization error on the built-in office (cf. the paper's Figure 10); bands: 95 % CI"
+    )
+
+
+def draw_sample_error_band(
+    ax: plt.Axes, runs: list[dict[str, Any]], interval: Callable[[np.ndarray], Any], colour: str | None, label: str
+) -> list[float]:
+    """The runs' sample error against time (over their common length): the ``interval``'s
+    estimate as a line and its bounds as a band; returns the runs' first detection times."""
+    length = min(len(r["sample_error"]) for r in runs)
+    times = np.asarray(runs[0]["times"][:length])
+    errors = np.array([r["sample_error"][:length] for r in runs])
+    bands = [interval(errors[:, k]) for k in range(length)]
+    mean = np.array([b.estimate for b in bands])
+    ax.plot(times, mean, color=colour, lw=2, label=f"{label} (n={len(runs)})")
+    ax.fill_between(times, [b.low for b in bands], [b.high for b in bands], color=colour, alpha=0.2)
+    return [r["first_detection_s"] for r in runs if r["first_detection_s"] is not None]
+
+
+def finish_sample_error_figure(fig: plt.Figure, ax: plt.Axes, path: Path, title: str) -> None:
+    """Label a sample-error-against-time figure, title it, save it to ``path`` and close it."""
     ax.set_xlabel("time [s]")
     ax.set_ylabel("sample error: mean distance of the samples from the true position [m]")
-    ax.set_title("Localization error on the built-in office (cf. the paper's Figure 10); bands: 95 % CI")
+    ax.set_title(title)
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=9)
