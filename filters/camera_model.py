@@ -24,13 +24,32 @@ from numpy.typing import ArrayLike, NDArray
 from filters.validation import finite, positive, real, validated
 
 
+class PixelSizes:
+    """The effective size of a frame-buffer pixel (mm) that Tsai's model derives from the sensor
+    constants ``dx, dy, ncx, nfx``, for the classes that hold them."""
+
+    dx: float
+    dy: float
+    ncx: float
+    nfx: float
+
+    @property
+    def dpx(self) -> float:
+        """Effective x size of a frame-buffer pixel (mm)."""
+        return self.dx * self.ncx / self.nfx
+
+    @property
+    def dpy(self) -> float:
+        return self.dy
+
+
 @dataclass(frozen=True)
 @validated(
     positive("f", "sx", "ncx", "nfx", "dx", "dy"),
     finite("kappa1", "cx", "cy"),
     real("width", "height", expected="a positive integer", ok=lambda v: v > 0 and v == int(v)),
 )
-class TsaiIntrinsics:
+class TsaiIntrinsics(PixelSizes):
     """Camera constants (``ncx, nfx, dx, dy``, image size) and intrinsic parameters
     (``f, kappa1, cx, cy, sx``)."""
 
@@ -45,15 +64,6 @@ class TsaiIntrinsics:
     dy: float = 0.01
     width: int = 320
     height: int = 240
-
-    @property
-    def dpx(self) -> float:
-        """Effective x size of a frame-buffer pixel (mm)."""
-        return self.dx * self.ncx / self.nfx
-
-    @property
-    def dpy(self) -> float:
-        return self.dy
 
     # --------------------------------------------------------------- sensor <-> pixels
     def distorted_to_pixels(self, xd: NDArray[np.float64], yd: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -36,7 +36,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from filters.camera_model import TsaiCamera, TsaiIntrinsics, rotation_from_euler
+from filters.camera_model import PixelSizes, TsaiCamera, TsaiIntrinsics, rotation_from_euler
 
 #: The linear stage has 5 unknowns and one equation a point; the basic refinement has 8
 #: unknowns (R, T, f, κ1) and two equations a point, so 5 points suffice for both.
@@ -81,7 +81,7 @@ class CameraConstantsLike(Protocol):
 
 
 @dataclass(frozen=True)
-class CameraConstants:
+class CameraConstants(PixelSizes):
     """Known camera constants (Willson's ``Ncx, Nfx, dx, dy``, ``sx``, image size) and the image
     centre ``cx, cy`` (pixels, pixel centres at integers). Defaults: a 320×240 camera with
     0.01 mm square pixels, ``sx = 1`` and the centre at ((W−1)/2, (H−1)/2)."""
@@ -98,14 +98,6 @@ class CameraConstants:
 
     def __post_init__(self) -> None:
         self.intrinsics(f=1.0, kappa1=0.0)  # validates through TsaiIntrinsics
-
-    @property
-    def dpx(self) -> float:
-        return self.dx * self.ncx / self.nfx
-
-    @property
-    def dpy(self) -> float:
-        return self.dy
 
     def intrinsics(self, f: float, kappa1: float, cx: float | None = None, cy: float | None = None) -> TsaiIntrinsics:
         return _intrinsics_from(self, f, kappa1, cx, cy)
