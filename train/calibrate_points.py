@@ -39,15 +39,8 @@ from typing import Any
 
 import numpy as np
 
-from filters.calibration import (
-    CalibrationInputError,
-    CameraConstants,
-    PointsFileError,
-    TsaiCalibration,
-    calibrate_coplanar,
-    read_points,
-)
-from filters.calibration.points_file import PointsData
+from filters.calibration import CalibrationInputError, CameraConstants, TsaiCalibration, calibrate_coplanar
+from filters.calibration.points_file import PointsData, PointsFileError, read_points
 
 JSON_KEYS = ("f", "kappa1", "Tx", "Ty", "Tz", "Rx", "Ry", "Rz", "Cx", "Cy", "rms_px", "mean_px", "max_px")
 EXIT_BAD_INPUT = 2
