@@ -147,7 +147,7 @@ def rollout_fragment_length(args: argparse.Namespace) -> int:
     return max(1, math.ceil(args.batch_size / (max(1, args.num_env_runners) * args.num_envs_per_runner)))
 
 
-def env_to_module_pieces():
+def env_to_module_pieces() -> list[Any]:
     """The env-to-module connector pieces: :func:`scale_raster` (a no-op on a ``Box``), then
     RLlib's ``FlattenObservations``, which turns a ``Dict`` into the one vector the MLP takes."""
     from ray.rllib.connectors.env_to_module import FlattenObservations
