@@ -28,8 +28,10 @@ from agents.base import Policy, register_policy
 POLICY_DIR = Path(__file__).with_name("policies")
 #: The shipped models' SHA-256 checksums, in ``sha256sum``'s format (``sha256sum -c`` reads it).
 MANIFEST_NAME = "SHA256SUMS"
-#: env id prefix → the shipped model for it (the Localize variants share the Localize policy).
+#: env id prefix → the shipped model for it (first match: the depth camera variant has its own, the
+#: other Localize variants share the Localize policy).
 SHIPPED: dict[str, Path] = {
+    "CoopMCL-Localize-Depth": POLICY_DIR / "ppo_depth_localize.zip",
     "CoopMCL-Localize": POLICY_DIR / "ppo_localize.zip",
     "CoopMCL-Calibrate": POLICY_DIR / "ppo_calibrate.zip",
 }
@@ -152,20 +154,11 @@ def _trained_record(path: Path) -> dict[str, Any]:
 
 
 def trained_interface(path: Path) -> dict[str, Any]:
-    """The action and observation config a model was trained in: what a floor's env takes on
-    for the model to act in it (nothing for a model of the default interface). Models saved
-    before the interface was recorded fall back to their env id's variant."""
-    from coopmcl_env.registration import ENV_SPECS
-
-    record = _trained_record(path)
-    interface = record.get("coopmcl_interface")
-    if isinstance(interface, dict):
-        return interface
-    env_id = record.get("coopmcl_env_id")
-    if env_id not in ENV_SPECS:
-        return {}
-    variant = ENV_SPECS[env_id][1]
-    return {key: variant[key] for key in ("action", "observation") if key in variant}
+    """The action and observation config a model was trained in (``coopmcl_interface``, which
+    ``coopmcl train`` records): what a floor's env takes on for the model to act in it; nothing
+    for a model of the default interface or one without the record."""
+    interface = _trained_record(path).get("coopmcl_interface")
+    return interface if isinstance(interface, dict) else {}
 
 
 def load_model(path: Path) -> Any:

@@ -95,6 +95,11 @@ def _assert_same(a, b, where=""):
         assert a == b, where
 
 
+def _first_part(observation):
+    """The raster of a belief observation (a Dict), the whole of an array one (the hypotheses)."""
+    return observation["raster"] if isinstance(observation, dict) else observation
+
+
 # ---------------------------------------------------------------------- API checkers
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_gymnasium_check_env(env_id, calibration_dir):
@@ -132,7 +137,7 @@ def test_same_seed_same_rollout_bit_for_bit(env_id, calibration_dir):
     b = _rollout(make(env_id, calibration_dir), seed=7, steps=60)
     _assert_same(a, b)
     c = _rollout(make(env_id, calibration_dir), seed=8, steps=5)
-    assert not np.array_equal(a[0][0]["raster"], c[0][0]["raster"]) or a[0][1] != c[0][1]
+    assert not np.array_equal(_first_part(a[0][0]), _first_part(c[0][0])) or a[0][1] != c[0][1]
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
@@ -204,7 +209,7 @@ def test_sync_vector_env(env_id, calibration_dir):
     fn = functools.partial(gym.make, f"coopmcl_env:{env_id}", config=_config(calibration_dir, **FAST))
     vec = gym.vector.SyncVectorEnv([fn, fn])
     obs, _ = vec.reset(seed=[1, 2])
-    assert obs["raster"].shape[0] == 2
+    assert len(_first_part(obs)) == 2
     for _ in range(3):
         obs, reward, *_ = vec.step(vec.action_space.sample())
     assert reward.shape == (2,)
@@ -218,7 +223,7 @@ def test_async_vector_env(env_id, calibration_dir):
     obs, _ = vec.reset(seed=[1, 2])
     for _ in range(3):
         obs, reward, *_ = vec.step(vec.action_space.sample())
-    assert reward.shape == (2,) and obs["summary"].shape == (2, 14)
+    assert reward.shape == (2,) and len(_first_part(obs)) == 2
     vec.close()
 
 
@@ -232,7 +237,7 @@ def test_sb3_subproc_vec_env(env_id, calibration_dir):
     obs = vec.reset()
     for _ in range(3):
         obs, reward, *_ = vec.step(np.array([vec.action_space.sample() for _ in range(2)]))
-    assert reward.shape == (2,) and obs["raster"].shape[0] == 2
+    assert reward.shape == (2,) and len(_first_part(obs)) == 2
     vec.close()
 
 

@@ -110,6 +110,12 @@ def _assert_same_tree(x, y) -> None:
 
 
 # ---------------------------------------------------------------------- the API, every id
+def _clock_reads_zero(obs, rows) -> bool:
+    """The belief observation's clock (summary field 10) at 0 in ``rows``; the hypotheses vector
+    carries it among its frame-free fields, checked through ``info["time_s"]`` instead."""
+    return not isinstance(obs, dict) or bool(np.all(obs["summary"][rows, 10] == 0.0))
+
+
 def _check_vector_info(info: dict, n: int, top: bool = True) -> None:
     """Gymnasium's vector info layout: arrays over the envs, each with its ``_key`` mask."""
     if top:
@@ -148,7 +154,8 @@ def test_vector_env_api(env_id):
     assert_same_step((obs, info), (obs_same, info_same))  # same seed, same start (seeding)
     assert nxt.np_random_seed == (5, 6)
     _check_vector_info(info, n)
-    assert not np.array_equal(obs["summary"][0], obs["summary"][1])  # seeds 5 and 6 differ
+    rows = obs["summary"] if isinstance(obs, dict) else obs
+    assert not np.array_equal(rows[0], rows[1])  # seeds 5 and 6 differ
 
     nxt.action_space.seed(0)
     ended = np.zeros(n, dtype=bool)  # NEXT_STEP: ended at the last step, reset at this one
@@ -168,7 +175,7 @@ def test_vector_env_api(env_id):
         done = terminations | truncations
         if ended.any():  # NEXT_STEP: the step after the end is the reset, with reward 0
             assert np.all(rewards[ended] == 0.0) and not done[ended].any()
-            assert np.all(info["time_s"][ended] == 0.0) and np.all(obs["summary"][ended, 10] == 0.0)
+            assert np.all(info["time_s"][ended] == 0.0) and _clock_reads_zero(obs, ended)
             reset_seen |= ended
         same_done = same_terminations | same_truncations
         if same_done.any():  # SAME_STEP: the last observation and info in final_*, the new episode's in obs
@@ -176,7 +183,7 @@ def test_vector_env_api(env_id):
             assert np.array_equal(same_info["_final_info"], same_done)
             for i in np.flatnonzero(same_done):
                 assert same.single_observation_space.contains(same_info["final_obs"][i])
-                assert same_info["time_s"][i] == 0.0 and same_obs["summary"][i, 10] == 0.0
+                assert same_info["time_s"][i] == 0.0 and _clock_reads_zero(same_obs, [i])
                 assert same_info["final_info"]["time_s"][i] > 0.0
         else:
             assert "final_obs" not in same_info and "final_info" not in same_info
