@@ -16,7 +16,15 @@ Rows (medians of ``repeats`` timed runs, each on one core — numba's threads ar
   ``env.step`` / ``env.reset`` divided by the run's wall time (a ``DummyVecEnv`` of one env, so
   the two are measured on the same core).
 
-Targets: ≥ 2,000 steps/s geometric, ≥ 300 steps/s image, env ≤ 25 % of PPO's time.
+* ``vector[N=…]`` for N = 1, 8, 32, 128 (geometric mode): env steps/s of the native vector env
+  (:mod:`coopmcl_env.envs.vector`, stepped in batched compiled passes) beside Gymnasium's
+  ``SyncVectorEnv`` of N single envs and the single env, on the same trajectories, interleaved;
+  the step's compiled kernels' time alone (the limit of the design) and the memory per env at
+  the largest N (``--vector-only`` runs these rows alone).
+
+Targets: ≥ 2,000 steps/s geometric, ≥ 300 steps/s image, env ≤ 25 % of PPO's time; for the
+vector env at N = 32 (``targets``): ≥ 4,000 env steps/s, ≥ 2.5× ``SyncVectorEnv``, ≤ 1.3× the
+kernels' time.
 
 The cameras are the robot's own calibrated models, shipped for the built-in office.
 """
