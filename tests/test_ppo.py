@@ -401,12 +401,19 @@ def test_a_damaged_checkpoint_is_refused_on_resume(tmp_path):
         check_compatible(path, env, "CoopMCL-Localize-v0", None)
 
 
-@pytest.mark.parametrize("env_id", ["CoopMCL-Localize-v0", "CoopMCL-Calibrate-v0"])
+@pytest.mark.parametrize("env_id", ["CoopMCL-Localize-v0", "CoopMCL-Localize-Depth-v0", "CoopMCL-Calibrate-v0"])
 def test_shipped_policy_loads_and_drives_an_episode(env_id):
+    from agents.base import policy_interface
+    from train.evaluate import overlaid
+
     prefix = env_id.rsplit("-", 1)[0]
     assert SHIPPED[prefix].is_file(), f"the shipped policy {SHIPPED[prefix]} is missing"
     assert SHIPPED[prefix].stat().st_size < 5 * 2**20, "shipped policies stay small"
-    env = gym.make(f"coopmcl_env:{env_id}", config={"time_limit": 10.0})
+    # The Localize policies act through goals and the hypotheses vector, on any Localize floor.
+    interface = policy_interface("ppo", env_id)
+    assert interface == ({} if "Calibrate" in env_id else {"action": {"type": "goal"},
+                                                            "observation": {"type": "hypotheses"}})
+    env = gym.make(f"coopmcl_env:{env_id}", config=overlaid({"time_limit": 10.0}, interface))
     policy = make_policy("ppo", env)
     obs, _ = env.reset(seed=0)
     policy.reset(0)
