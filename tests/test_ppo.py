@@ -509,8 +509,11 @@ def test_a_goal_model_brings_its_interface_to_any_floor(tmp_path):
     model = PPO("MlpPolicy", gym.make("coopmcl_env:CoopMCL-Localize-Goal-v0"), n_steps=64, batch_size=64,
                 device="cpu")
     model.coopmcl_env_id = "CoopMCL-Localize-Goal-v0"
-    model.save(path)
+    model.save(tmp_path / "unrecorded.zip")  # no interface recorded: the default one
+    assert policy_interface("ppo", "CoopMCL-Localize-v0", path=tmp_path / "unrecorded.zip") == {}
     goal_interface = {"action": {"type": "goal"}, "observation": {"type": "hypotheses"}}
+    model.coopmcl_interface = goal_interface
+    model.save(path)
     assert policy_interface("ppo", "CoopMCL-Localize-Depth-v0", path=path) == goal_interface
     assert policy_interface("path-follower-goals", "CoopMCL-Localize-v0") == {"action": {"type": "goal"}}
     assert policy_interface("lookahead", "CoopMCL-Localize-v0") == {}
