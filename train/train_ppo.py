@@ -155,10 +155,12 @@ _SAME_NAMED_OPTIONS = (
 
 
 def run(args: argparse.Namespace) -> int:
+    from train.evaluate import parse_config_option
+
     try:
         result = train(
             env_id=args.env,
-            config=_json_config(args.config),
+            config=parse_config_option(args.config),
             progress=not args.no_progress,
             command=shlex.join(["coopmcl", *sys.argv[1:]]),
             **{name: getattr(args, name) for name in _SAME_NAMED_OPTIONS},
@@ -167,18 +169,6 @@ def run(args: argparse.Namespace) -> int:
         raise SystemExit(f"coopmcl train: {exc}") from exc
     print(json.dumps({k: result[k] for k in ("run_dir", "timesteps", "wall_s", "steps_per_s", "interrupted")}))
     return 130 if result["interrupted"] else 0
-
-
-def _json_config(text: str | None) -> dict[str, Any] | None:
-    if not text:
-        return None
-    try:
-        config = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise SystemExit(f"coopmcl train: --config is not valid JSON ({exc})") from exc
-    if not isinstance(config, dict):
-        raise SystemExit("coopmcl train: --config must be a JSON object")
-    return config
 
 
 def train(
