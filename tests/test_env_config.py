@@ -422,3 +422,16 @@ def test_map_without_scenario_gets_cameras_placed(tmp_path):
         shutil.copy(src.parent / f, tmp_path / f)
     env = LocalizeEnv(config={"map": str(tmp_path / "office.yaml"), **LASER_ONLY})
     assert len(env.camera_ids) == 2 and "auto" in env.scenario.name
+
+
+def test_overlay_config_sets_nested_keys_over_a_copy():
+    from coopmcl_env.envs.config import overlay_config
+
+    base = {"map": "office", "action": {"type": "discrete", "linear_speed": 0.3}}
+    out = overlay_config(base, {"action": {"type": "goal"}, "observation": {"type": "hypotheses"}})
+    assert out == {"map": "office", "action": {"type": "goal", "linear_speed": 0.3},
+                   "observation": {"type": "hypotheses"}}
+    assert base["action"]["type"] == "discrete"  # the base is not changed
+    out["action"]["linear_speed"] = 0.1
+    assert base["action"]["linear_speed"] == 0.3  # nor shared
+    assert overlay_config(None, None) == {} and overlay_config(base, None) == base

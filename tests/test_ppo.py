@@ -404,7 +404,7 @@ def test_a_damaged_checkpoint_is_refused_on_resume(tmp_path):
 @pytest.mark.parametrize("env_id", ["CoopMCL-Localize-v0", "CoopMCL-Localize-Depth-v0", "CoopMCL-Calibrate-v0"])
 def test_shipped_policy_loads_and_drives_an_episode(env_id):
     from agents.base import policy_interface
-    from train.evaluate import overlaid
+    from coopmcl_env.envs.config import overlay_config
 
     prefix = env_id.rsplit("-", 1)[0]
     assert SHIPPED[prefix].is_file(), f"the shipped policy {SHIPPED[prefix]} is missing"
@@ -413,7 +413,7 @@ def test_shipped_policy_loads_and_drives_an_episode(env_id):
     interface = policy_interface("ppo", env_id)
     assert interface == ({} if "Calibrate" in env_id else {"action": {"type": "goal"},
                                                             "observation": {"type": "hypotheses"}})
-    env = gym.make(f"coopmcl_env:{env_id}", config=overlaid({"time_limit": 10.0}, interface))
+    env = gym.make(f"coopmcl_env:{env_id}", config=overlay_config({"time_limit": 10.0}, interface))
     policy = make_policy("ppo", env)
     obs, _ = env.reset(seed=0)
     policy.reset(0)

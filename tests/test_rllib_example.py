@@ -128,8 +128,10 @@ def test_rllibs_info_lists_match_a_sync_vector_env_through_next_step_autoresets(
     autoreset: the native vector env's per-env infos (``_key`` masks, nested ``reward_terms``,
     a reset env's ``{}`` beside the others' terms) come out as a ``SyncVectorEnv``'s do, with
     the same observations, rewards and flags, across episode ends."""
+    from coopmcl_env.envs.config import overlay_config
+
     example = _load_example()
-    config = example._merge(example.DEFAULT_ENV_CONFIG, {"time_limit": 1.0})
+    config = overlay_config(example.DEFAULT_ENV_CONFIG, {"time_limit": 1.0})
 
     def make(mode: str):
         return DictInfoToList(gym.make_vec(example.DEFAULT_ENV_ID, num_envs=3, vectorization_mode=mode, config=config))

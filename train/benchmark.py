@@ -21,7 +21,6 @@ chooses; it was run once, and its choice and figures are recorded in the suite f
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import math
 import time
@@ -222,19 +221,11 @@ def _benchmark_task(task: tuple[str, int, tuple[Any, ...]]) -> dict[str, Any]:
     return record
 
 
-def _deep_merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
-    out = copy.deepcopy(dict(base))
-    for key, value in over.items():
-        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
-            out[key] = _deep_merge(out[key], value)
-        else:
-            out[key] = copy.deepcopy(value)
-    return out
-
-
 def floor_config(floor: Floor, override: Mapping[str, Any] | None, draw: int | None) -> dict[str, Any]:
     """The config an episode of ``floor`` runs with: the floor's, the user's override, the draw."""
-    config = _deep_merge(floor.config, override or {})
+    from coopmcl_env.envs.config import overlay_config
+
+    config = overlay_config(floor.config, override)
     if draw is not None:
         config["filter_seed"] = draw
     return config

@@ -72,9 +72,12 @@ def run_episode(
     """
     import train.oracle  # noqa: F401  (registers the privileged bounds)
     from agents.base import make_policy, policy_interface
+    from coopmcl_env.envs.config import overlay_config
 
     started = time.perf_counter()
-    config = overlaid(config, policy_interface(policy_name, env_id, **(policy_options or {})))
+    interface = policy_interface(policy_name, env_id, **(policy_options or {}))
+    if interface:
+        config = overlay_config(config, interface)
     env, recorder = _make_env(env_id, config, recording, f"{policy_name}_{env_id}_seed{seed}")
     try:
         policy = make_policy(policy_name, env, **(policy_options or {}))
@@ -129,18 +132,6 @@ def run_episode(
         return record
     finally:
         env.close()
-
-
-def overlaid(config: dict[str, Any] | None, overlay: dict[str, Any]) -> dict[str, Any] | None:
-    """``config`` with ``overlay``'s keys set over it, section by section (a policy's interface
-    over a floor's config)."""
-    if not overlay:
-        return config
-    out = dict(config or {})
-    for key, value in overlay.items():
-        nested = isinstance(value, dict) and isinstance(out.get(key), dict)
-        out[key] = overlaid(out[key], value) if nested else value
-    return out
 
 
 def _make_env(

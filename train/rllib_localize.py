@@ -85,13 +85,6 @@ def scale_raster(observation: Any) -> Any:
     return observation
 
 
-def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for key, value in override.items():
-        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
-    return out
-
-
 def _positive_int(text: str) -> int:
     value = int(text)
     if value < 1:
@@ -138,7 +131,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         parser.error(f"--config is not valid JSON: {exc}")
     if not isinstance(user_config, dict):
         parser.error("--config must be a JSON object")
-    args.env_config = _merge(DEFAULT_ENV_CONFIG, user_config)
+    from coopmcl_env.envs.config import overlay_config
+
+    args.env_config = overlay_config(DEFAULT_ENV_CONFIG, user_config)
     return args
 
 

@@ -73,6 +73,19 @@ def base_default_config() -> dict[str, Any]:
     }
 
 
+def overlay_config(base: Mapping[str, Any] | None, overlay: Mapping[str, Any] | None) -> dict[str, Any]:
+    """A new config: ``base`` with ``overlay``'s keys set over it, nested sections key by key (a
+    floor's config under a user's override, a policy's interface over a floor's). Unchecked:
+    the env checks the result when it is built."""
+    out = copy.deepcopy(dict(base or {}))
+    for key, value in (overlay or {}).items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+            out[key] = overlay_config(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
 def _dotted_keys(tree: Mapping[str, Any], prefix: str = "") -> list[str]:
     out = []
     for key, value in tree.items():
