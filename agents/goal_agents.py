@@ -16,9 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.base import Policy, register_policy
-from agents.scripted import NamedPathRoute
+from agents.scripted import NamedPathRoute, heaviest_cluster_pose
 from filters.geometry import wrap_angle
-from filters.mcl.estimates import cluster_estimate
 from filters.navigation.planner import CostGrid
 from filters.robot_state import RobotState
 
@@ -65,8 +64,7 @@ class GoalPathFollower(Policy):
     def act(self, observation: Any, robot_state: RobotState | None = None) -> Any:
         if robot_state is None:
             raise ValueError(f"policy {self.name!r} plans on the robot's state: pass env.unwrapped.robot_state()")
-        c = robot_state.filter_config
-        pose = cluster_estimate(robot_state.particles, robot_state.weights, c.cluster_bin_xy, c.cluster_bin_theta).mean
+        pose = heaviest_cluster_pose(robot_state)
         target = point_along(self.plan.route(pose), self.reach)
         offset = target - pose[:2]
         if float(np.hypot(*offset)) <= self.tolerance:

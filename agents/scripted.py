@@ -236,8 +236,7 @@ class BeliefNavigator(ScriptedPolicy):
         self._stall = []
 
     def believed_pose(self, state: RobotState) -> NDArray[np.float64]:
-        c = state.filter_config
-        return cluster_estimate(state.particles, state.weights, c.cluster_bin_xy, c.cluster_bin_theta).mean
+        return heaviest_cluster_pose(state)
 
     def needs_plan(self, state: RobotState, pose: NDArray[np.float64], every_s: float) -> bool:
         jumped = self._estimate is not None and float(np.hypot(*(pose[:2] - self._estimate[:2]))) > self.jump_m
@@ -300,6 +299,12 @@ class PathFollower(BeliefNavigator):
         if self.needs_plan(state, pose, self.replan_s):
             self.follow(self.plan.route(pose), state)
         return self.pursue(pose)
+
+
+def heaviest_cluster_pose(state: RobotState) -> NDArray[np.float64]:
+    """The believed pose the belief navigators plan from: the heaviest cluster's mean."""
+    c = state.filter_config
+    return cluster_estimate(state.particles, state.weights, c.cluster_bin_xy, c.cluster_bin_theta).mean
 
 
 class NamedPathRoute:

@@ -281,3 +281,24 @@ def test_the_native_vector_env_steps_goals():
     with pytest.raises(ValueError, match=r"actions\[1\] \(env 1\): action 9 is outside"):
         envs.step(np.array([0, 9]))
     envs.close()
+
+
+def test_the_path_follower_chooses_goals_and_needs_goal_actions():
+    from agents.base import make_policy
+    from agents.goal_agents import point_along
+
+    assert point_along(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 2.0]]), 1.5).tolist() == [1.0, 0.5]
+    assert point_along(np.array([[0.0, 0.0], [1.0, 0.0]]), 5.0).tolist() == [1.0, 0.0]
+    with pytest.raises(ValueError, match="needs goal actions"):
+        make_policy("path-follower-goals", gym.make("coopmcl_env:CoopMCL-Localize-v0"))
+    env = gym.make("coopmcl_env:CoopMCL-Localize-Goal-v0", config={"time_limit": 8.0})
+    policy = make_policy("path-follower-goals", env)
+    obs, _ = env.reset(seed=1)
+    policy.reset(1)
+    done = False
+    while not done:
+        action = policy.act(obs, env.unwrapped.robot_state())
+        assert env.action_space.contains(action)
+        obs, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+    assert info["time_s"] <= 8.0 + 1e-6
