@@ -163,10 +163,31 @@ def test_the_egocentric_raster_is_in_the_estimates_frame(context):
     assert raster[4, 0, 0] == 255 and raster[5, 0, 0] == 0  # outside the map: blocked, unseen
 
 
+# ---------------------------------------------------------------------- the map pose
+def test_the_map_pose_locates_the_estimate_on_the_map(context):
+    rng = np.random.default_rng(4)
+    plain = observation_type(context)
+    with_pose = observation_type(context, map_pose=True)
+    grid = context.grid
+    side = max(grid.width_m, grid.height_m)
+    corner = (grid.origin[0] - 0.5 * (side - grid.width_m), grid.origin[1] - 0.5 * (side - grid.height_m))
+    for estimate in ([5.0, 5.0, 0.3], [corner[0] + 0.25 * side, corner[1] + 0.75 * side, -2.0]):
+        belief = snapshot(cluster(rng, estimate, 100), mean=estimate)
+        vector = with_pose.observe(belief)
+        assert with_pose.space().contains(vector) and vector.shape == (plain.space().shape[0] + 4,)
+        assert np.array_equal(vector[:-4], plain.observe(belief))  # the other entries stay where they were
+        x, y, theta = estimate
+        expected = [2 * (x - corner[0]) / side - 1, 2 * (y - corner[1]) / side - 1, math.cos(theta), math.sin(theta)]
+        assert vector[-4:] == pytest.approx(expected, abs=1e-6)
+    assert with_pose.observe(snapshot(cluster(rng, (1.0, 1.0, 0.0), 10), mean=(1.0, 1.0, 0.0)))[-4] == pytest.approx(
+        2 * (1.0 - corner[0]) / side - 1, abs=1e-6)
+
+
 # ---------------------------------------------------------------------- config
 @pytest.mark.parametrize(
     ("key", "value"),
-    [("hypotheses", 0), ("relative_range_m", 0.0), ("egocentric_size", 4), ("egocentric_cell_m", -1.0)],
+    [("hypotheses", 0), ("relative_range_m", 0.0), ("egocentric_size", 4), ("egocentric_cell_m", -1.0),
+     ("map_pose", "yes")],
 )
 def test_a_bad_value_is_refused_naming_its_key(key, value):
     extra = {"egocentric_size": 36} if key == "egocentric_cell_m" else {}

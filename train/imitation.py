@@ -16,7 +16,9 @@ the learner never sees that state — it learns to act from the observation alon
 
 from __future__ import annotations
 
+import json
 import multiprocessing
+import os
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
@@ -25,18 +27,22 @@ import numpy as np
 from train.ppo_config import TrainingSpec
 
 
-def _episode(args: tuple[str, str, dict[str, Any] | None, list, int, float]) -> dict[str, Any]:
-    """One expert episode through the training wrappers: observations, actions, discounted returns."""
-    import gymnasium as gym
+def _episode(args: tuple[str, str, dict[str, Any] | None, list, int, float, str | None, float]) -> dict[str, Any]:
+    """One episode through the training wrappers (on this process's env, reset with the
+    episode's seed), labelled by the expert: observations, the
+    expert's actions, discounted returns.
 
+    With a ``learner`` (a saved PPO zip) the learner drives with probability ``1 - beta`` at each
+    step, and the expert only labels what it would have done (DAgger): the states are the ones
+    the learner's own mistakes lead to. The expert still sees every step, so that its own state
+    (a route's progress) follows the robot."""
     from agents.base import make_policy
 
-    expert, env_id, config, wrappers, seed, gamma = args
-    base = gym.make(f"coopmcl_env:{env_id}", config=config)
-    env = base
-    for cls, kwargs in wrappers:
-        env = cls(env, **kwargs)
+    expert, env_id, config, wrappers, seed, gamma, learner_path, beta = args
+    base, env = _env(env_id, config, wrappers)
     policy = make_policy(expert, base)
+    learner = None if learner_path is None else _learner(learner_path)
+    mixing = np.random.default_rng([seed, 1])  # which of the two drives: its own stream
     obs, _ = env.reset(seed=seed)
     policy.reset(seed)
     observations: dict[str, list] = {k: [] for k in _parts(obs)}
@@ -49,10 +55,12 @@ def _episode(args: tuple[str, str, dict[str, Any] | None, list, int, float]) -> 
         for key, value in _parts(obs).items():
             observations[key].append(value)
         actions.append(action)
+        if learner is not None and mixing.random() >= beta:
+            action, _ = learner.predict(obs, deterministic=True)
+            action = action.item() if np.ndim(action) == 0 else action
         obs, reward, terminated, truncated, info = env.step(action)
         rewards.append(reward)
         done = terminated or truncated
-    env.close()
     returns = np.zeros(len(rewards))
     running = 0.0
     for i in range(len(rewards) - 1, -1, -1):
@@ -65,6 +73,38 @@ def _episode(args: tuple[str, str, dict[str, Any] | None, list, int, float]) -> 
         "success": bool(info.get("is_success", False)),
         "time_s": float(info.get("time_s", 0.0)),
     }
+
+
+#: Per process, the env of each (id, config, wrappers), and the learner of each saved zip.
+_ENVS: dict[str, tuple[Any, Any]] = {}
+_LEARNERS: dict[tuple[str, float], Any] = {}
+
+
+def _env(env_id: str, config: dict[str, Any] | None, wrappers: list) -> tuple[Any, Any]:
+    """The base env and the wrapped one, built once per process: building an env renders its
+    cameras' static scenes, seconds that a seeded reset makes needless."""
+    import gymnasium as gym
+
+    key = json.dumps([env_id, config, [(f"{c.__module__}.{c.__qualname__}", k) for c, k in wrappers]],
+                     sort_keys=True, default=str)
+    if key not in _ENVS:
+        base = gym.make(f"coopmcl_env:{env_id}", config=config)
+        env = base
+        for cls, kwargs in wrappers:
+            env = cls(env, **kwargs)
+        _ENVS[key] = (base, env)
+    return _ENVS[key]
+
+
+def _learner(path: str) -> Any:
+    """The PPO model saved at ``path`` (loaded once per process and file version)."""
+    from stable_baselines3 import PPO
+
+    key = (path, os.stat(path).st_mtime)
+    if key not in _LEARNERS:
+        _LEARNERS.clear()
+        _LEARNERS[key] = PPO.load(path, device="cpu")
+    return _LEARNERS[key]
 
 
 #: The one key an array observation (not a ``Dict`` space's) is kept under.
@@ -84,9 +124,13 @@ def collect_demonstrations(
     seed_base: int,
     gamma: float,
     jobs: int = 1,
+    learner_path: str | None = None,
+    beta: float = 1.0,
 ) -> dict[str, Any]:
-    """``episodes`` seeded expert episodes (seeds ``seed_base`` …), concatenated."""
-    tasks = [(expert, spec.env_id, config, spec.env_wrappers, seed_base + i, gamma) for i in range(episodes)]
+    """``episodes`` seeded episodes (seeds ``seed_base`` …) labelled by ``expert``, concatenated;
+    driven by the expert alone, or mixed with a learner (see :func:`_episode`)."""
+    tasks = [(expert, spec.env_id, config, spec.env_wrappers, seed_base + i, gamma, learner_path, beta)
+             for i in range(episodes)]
     if jobs > 1:
         with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
             results = list(pool.map(_episode, tasks))
@@ -100,6 +144,16 @@ def collect_demonstrations(
         "success_rate": float(np.mean([r["success"] for r in results])),
         "median_time_s": float(np.median([r["time_s"] if r["success"] else np.inf for r in results])),
         "episodes": episodes,
+    }
+
+
+def aggregate(first: dict[str, Any], second: dict[str, Any]) -> dict[str, Any]:
+    """Two demonstration sets as one (DAgger's growing data set)."""
+    return {
+        "observations": {k: np.concatenate([first["observations"][k], second["observations"][k]])
+                         for k in first["observations"]},
+        "actions": np.concatenate([first["actions"], second["actions"]]),
+        "returns": np.concatenate([first["returns"], second["returns"]]),
     }
 
 

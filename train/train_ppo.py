@@ -135,6 +135,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--expert-episodes", type=int, default=200, help="expert episodes to clone (default 200)")
     parser.add_argument("--expert-epochs", type=int, default=8,
                         help="behaviour cloning passes over the demonstrations (default 8)")
+    parser.add_argument("--dagger-rounds", type=int, default=0,
+                        help="after cloning, rounds of DAgger: the clone drives, the expert labels (default 0)")
+    parser.add_argument("--dagger-episodes", type=int, default=None,
+                        help="episodes per DAgger round (default: --expert-episodes)")
     parser.add_argument("--stochastic", action="store_true",
                         help="evaluate (and later act) by sampling the policy, not by its mode")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1: see train())")
@@ -150,7 +154,7 @@ def _positive(name: str, value: int | None, allow_zero: bool = False) -> None:
 #: The ``coopmcl train`` options that :func:`train` takes under the same names.
 _SAME_NAMED_OPTIONS = (
     "hyperparams", "timesteps", "n_envs", "vec", "seed", "out", "resume", "save_freq", "eval_freq", "eval_episodes",
-    "threads", "expert", "stochastic", "expert_episodes", "expert_epochs",
+    "threads", "expert", "stochastic", "expert_episodes", "expert_epochs", "dagger_rounds", "dagger_episodes",
 )
 
 
@@ -188,6 +192,8 @@ def train(
     expert: str | None = None,
     expert_episodes: int = 200,
     expert_epochs: int = 8,
+    dagger_rounds: int = 0,
+    dagger_episodes: int | None = None,
     stochastic: bool = False,
     progress: bool = True,
     command: str = "",
@@ -199,6 +205,10 @@ def train(
     env_id = _checked_options(env_id, timesteps, n_envs, save_freq, eval_freq, eval_episodes, expert,
                               expert_episodes, threads)
     _positive("--expert-epochs", expert_epochs)
+    _positive("--dagger-rounds", dagger_rounds, allow_zero=True)
+    _positive("--dagger-episodes", dagger_episodes)
+    if dagger_rounds and expert is None:
+        raise TrainingError("--dagger-rounds needs --expert (the policy that labels the learner's states)")
     spec = load_hyperparams(env_id, hyperparams)
     _check_config(env_id, config)
     total = int(timesteps or spec.n_timesteps)
@@ -219,7 +229,7 @@ def train(
         imitation = (saved or {}).get("imitation")
         if expert is not None and checkpoint is None:
             imitation = _warm_start(model, expert, spec, config, expert_episodes, expert_epochs, seed, n_envs,
-                                    run_dir)
+                                    run_dir, dagger_rounds, dagger_episodes or expert_episodes)
         record = _run_record(env_id, config, seed, spec, total, n_envs, venv, command, model, saved, imitation)
         callbacks = [CheckpointCallback(max(save_freq // n_envs, 1), str(run_dir / "checkpoints"), name_prefix="ppo")]
         if eval_freq > 0:
@@ -392,18 +402,40 @@ def _warm_start(
     seed: int,
     n_envs: int,
     run_dir: Path,
+    dagger_rounds: int = 0,
+    dagger_episodes: int = 0,
 ) -> dict[str, Any]:
-    """Behaviour cloning of ``expert`` before PPO; the record of what was cloned."""
-    from train.imitation import clone, collect_demonstrations
+    """Behaviour cloning of ``expert`` before PPO, then ``dagger_rounds`` rounds of DAgger (Ross
+    et al.): the clone drives ``dagger_episodes`` new training episodes, mixed with the expert
+    with probability 1/2, 1/4, … per round, the expert labels every state, and the clone is fitted
+    again to all the labels so far. The record of what was cloned."""
+    from train.imitation import aggregate, clone, collect_demonstrations
 
     started = time.perf_counter()
-    demos = collect_demonstrations(expert, spec, config, episodes, TRAIN_SEED_BASE + 1000 * seed + 500,
-                                   model.gamma, jobs=n_envs)
+    seed_base = TRAIN_SEED_BASE + 1000 * seed + 500
+    demos = collect_demonstrations(expert, spec, config, episodes, seed_base, model.gamma, jobs=n_envs)
     fit = clone(model, demos, epochs=epochs, seed=seed)
     imitation = {"expert": expert, "episodes": episodes, "samples": len(demos["actions"]),
                  "expert_success_rate": demos["success_rate"], "expert_median_time_s": demos["median_time_s"],
-                 **fit, "wall_s": round(time.perf_counter() - started, 1)}
-    model.save(run_dir / "checkpoints" / "ppo_0_steps.zip")
+                 **fit, "dagger": []}
+    checkpoints = run_dir / "checkpoints"
+    seed_base += episodes
+    for round_ in range(1, dagger_rounds + 1):
+        learner = checkpoints / f"dagger_{round_ - 1}.zip"
+        model.save(learner)
+        beta = 0.5**round_
+        driven = collect_demonstrations(expert, spec, config, dagger_episodes, seed_base, model.gamma, jobs=n_envs,
+                                        learner_path=str(learner), beta=beta)
+        seed_base += dagger_episodes
+        demos = aggregate(demos, driven)
+        fit = clone(model, demos, epochs=epochs, seed=seed + round_)
+        imitation["dagger"].append({"round": round_, "beta": beta, "episodes": dagger_episodes,
+                                    "success_rate": driven["success_rate"], "median_time_s": driven["median_time_s"],
+                                    "samples": len(demos["actions"]), **fit})
+        print(f"DAgger round {round_}/{dagger_rounds} (expert share {beta:g}): the mixed drive localized "
+              f"{driven['success_rate']:.0%}; {len(demos['actions'])} labelled states")
+    imitation["wall_s"] = round(time.perf_counter() - started, 1)
+    model.save(checkpoints / "ppo_0_steps.zip")
     return imitation
 
 

@@ -427,7 +427,14 @@ class HypothesesObservation(ObservationType):
                                  collided, last linear and angular command
     L + B + 6 + 4c … + 3         camera slot c's reports, as the ``belief`` type's ``cameras``
     L + B + 6 + 4C …             the task's vector (T values), for tasks that have one (Calibrate)
+    … + T … + T + 3              with ``map_pose``: the estimate in the map's frame — x and y
+                                 scaled to [−1, 1] over the map's square window
+                                 (:func:`raster_window`), cos θ, sin θ
     ============================ =================================================================
+
+    ``map_pose`` (default off) is for policies trained on one floor: a route the robot's map
+    offers (the scenario's named path, a doorway) lies at fixed map coordinates, which the
+    robot-centred slots alone do not locate.
 
     With ``egocentric_size`` S > 0 the observation is a ``Dict``: ``vector`` (the box above)
     and ``raster``, (H + 2, S, S) uint8 with H = ``headings``, in the estimate's frame (row 0
@@ -450,6 +457,7 @@ class HypothesesObservation(ObservationType):
             "egocentric_size": 0,
             "egocentric_cell_m": 0.25,
             "headings": 4,
+            "map_pose": False,
         }
 
     def __init__(self, context: ObservationContext, config: Mapping[str, Any]) -> None:
@@ -461,8 +469,12 @@ class HypothesesObservation(ObservationType):
             raise ValueError(
                 f"config key 'observation.egocentric_size' must be 0 (off) or in [8, 512], got {self.raster_size}"
             )
+        if not isinstance(config["map_pose"], bool):
+            raise ValueError(f"config key 'observation.map_pose' must be true or false, got {config['map_pose']!r}")
+        self.map_pose = config["map_pose"]
         self.features = _Features(context, config)
         self._init_views(context)
+        self._window_origin, self._window_side = raster_window(context.grid)
         parts = self.features.spaces()
         summary = parts["summary"]
         bounds = [
@@ -474,6 +486,8 @@ class HypothesesObservation(ObservationType):
         ]
         if "task" in parts:
             bounds.append(np.stack([parts["task"].low, parts["task"].high], axis=1))
+        if self.map_pose:
+            bounds.append(np.tile([-1.0, 1.0], (4, 1)))
         low, high = np.concatenate(bounds).astype(np.float32).T
         self.low, self.high = np.ascontiguousarray(low), np.ascontiguousarray(high)
         self._hypotheses = np.zeros((self.n_hypotheses, len(HYPOTHESIS_FIELDS)))
@@ -518,7 +532,6 @@ class HypothesesObservation(ObservationType):
         offsets = self.raster_side / 2.0 - (np.arange(size) + 0.5) * cell
         # each pixel centre's (forward, left): row 0 ahead, column 0 to the left
         self._pixel_offsets = np.ascontiguousarray(np.stack(np.meshgrid(offsets, offsets, indexing="ij"), axis=-1))
-        self._window_origin, self._window_side = raster_window(context.grid)
         self._static = static_channels(context, max(8, math.ceil(self._window_side / cell)))
         self._raster = np.empty((self.headings + 2, size, size), dtype=np.uint8)
         self._relative_poses = np.empty((0, 3))
@@ -541,6 +554,8 @@ class HypothesesObservation(ObservationType):
         ]
         if f.n_task:
             parts.append(f.task(belief))
+        if self.map_pose:
+            parts.append(self.pose_on_map(belief))
         vector = np.concatenate(parts).astype(np.float32)
         vector = np.minimum(np.maximum(vector, self.low, out=vector), self.high, out=vector)
         if not self.raster_size:
@@ -554,6 +569,13 @@ class HypothesesObservation(ObservationType):
         _hypothesis_slots(modes.poses, modes.mass, modes.spread, mx, my, mt, 1.0 / self.range_m,
                           1.0 / MODE_RADIUS_M, 1.0 / MODE_HEADING_RAD, self._hypotheses)
         return self._hypotheses
+
+    def pose_on_map(self, belief: BeliefSnapshot) -> NDArray[np.float64]:
+        """(4,) the estimate's x, y scaled to [−1, 1] over the map's window, cos θ, sin θ."""
+        mx, my, mt = belief.mean.tolist()
+        scale = 2.0 / self._window_side
+        return np.array([(mx - self._window_origin[0]) * scale - 1.0, (my - self._window_origin[1]) * scale - 1.0,
+                         math.cos(mt), math.sin(mt)])
 
     def camera_views(self, belief: BeliefSnapshot) -> NDArray[np.float64]:
         """(C, 4) the camera view slots (:data:`CAMERA_VIEW_FIELDS`), unclipped."""
