@@ -23,10 +23,11 @@ Implements :class:`filters.mcl.camera_interface.CameraModel`:
   (:func:`filters.visibility.visible_floor_mask`), computed once at construction and read-only.
 
 Persistence: one small JSON per camera (:meth:`CalibratedCamera.save` / :meth:`CalibratedCamera.load`)
-holding the calibration, σ, P_D, the marker height, the number of pairs, the errors measured and
-the provenance (seed, date, scenario) — the map is not stored; the loader is handed it — and a
-checksum of all that (:func:`filters.cache.with_json_checksum`), which loading verifies, so an
-edited or damaged file is refused by name instead of silently changing the robot's cameras.
+holding the calibration, σ, P_D, the false-detection rate ε (when fitted), the marker height, the
+number of pairs, the errors measured and the provenance (seed, date, scenario) — the map is not
+stored; the loader is handed it — and a checksum of all that (:func:`filters.cache.with_json_checksum`),
+which loading verifies, so an edited or damaged file is refused by name instead of silently
+changing the robot's cameras.
 """
 
 from __future__ import annotations
@@ -137,6 +138,18 @@ def _marker_view_kernel(
     return n_seen
 
 
+def _checked_false_detection_rate(camera_id: str, rate: float | None) -> float | None:
+    """``rate`` as a float in [0, 1], or None (not fitted); a ``ValueError`` naming the camera otherwise."""
+    if rate is None:
+        return None
+    value = float(rate)
+    if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+        raise ValueError(
+            f"calibrated camera {camera_id!r}: false_detection_rate must be None or in [0, 1], got {rate!r}"
+        )
+    return value
+
+
 class CalibratedCamera:
     """The robot's model of one camera (a :class:`~filters.mcl.camera_interface.CameraModel`).
 
@@ -148,6 +161,8 @@ class CalibratedCamera:
         marker_height: height (m) of the marker's centre above the floor = the calibration plane.
         detection_sigma: (σx, σy) in metres of the joint detection model.
         detection_probability: P_D of the detector when the marker is visible.
+        false_detection_rate: ε, the share of the camera's detections that are not the robot
+            (fitted with σ; None: not fitted, as in models made before it was).
         n_pairs: number of (floor point, pixel) pairs the calibration used (for the record).
         errors: figures measured along the way (reprojection RMS, floor RMS, …), for the record.
         provenance: how this model was made (seed, date, scenario, command), for the record.
@@ -164,6 +179,7 @@ class CalibratedCamera:
         detection_sigma: Sequence[float],
         detection_probability: float,
         *,
+        false_detection_rate: float | None = None,
         n_pairs: int | None = None,
         errors: Mapping[str, Any] | None = None,
         provenance: Mapping[str, Any] | None = None,
@@ -190,6 +206,7 @@ class CalibratedCamera:
                 f"calibrated camera {camera_id!r}: detection_probability must be in [0, 1], "
                 f"got {detection_probability!r}"
             )
+        self._false_rate = _checked_false_detection_rate(camera_id, false_detection_rate)
         self._id = camera_id
         self._calibration = calibration
         self._grid = grid
@@ -255,6 +272,11 @@ class CalibratedCamera:
     def detection_probability(self) -> float:
         return self._p_d
 
+    @property
+    def false_detection_rate(self) -> float | None:
+        """ε: the share of this camera's detections that are not the robot (None: not fitted)."""
+        return self._false_rate
+
     def pixel_to_world(self, pixels: ArrayLike) -> NDArray[np.float64]:
         """(…, 2) marker pixels → (…, 2) robot (x, y): the pixel's ray meets the marker plane there.
         NaN for non-finite pixels and rays that do not come down to the plane."""
@@ -310,6 +332,11 @@ class CalibratedCamera:
         return self._region
 
     @property
+    def visible_floor_area(self) -> float:
+        """Area (m²) of :attr:`visible_region`: where a detection of this camera can put the robot."""
+        return float(np.count_nonzero(self._region)) * self._grid.resolution**2
+
+    @property
     def camera(self) -> TsaiCamera:
         """The calibrated camera in the floor frame (``c = R·w + T``, w on the map, z up)."""
         return self._camera
@@ -329,9 +356,11 @@ class CalibratedCamera:
         detection_probability: float,
         errors: Mapping[str, Any] | None = None,
         provenance: Mapping[str, Any] | None = None,
+        false_detection_rate: float | None = None,
     ) -> CalibratedCamera:
         """The same calibration with a (newly fitted) joint detection model; the visible region is
-        reused. ``errors`` / ``provenance`` are merged into the current ones."""
+        reused. ``errors`` / ``provenance`` are merged into the current ones; the false-detection
+        rate is kept unless one is given."""
         return CalibratedCamera(
             self._id,
             self._calibration,
@@ -339,6 +368,7 @@ class CalibratedCamera:
             self._h,
             detection_sigma,
             detection_probability,
+            false_detection_rate=self._false_rate if false_detection_rate is None else false_detection_rate,
             n_pairs=self.n_pairs,
             errors={**self.errors, **dict(errors or {})},
             provenance={**self.provenance, **dict(provenance or {})},
@@ -354,8 +384,9 @@ class CalibratedCamera:
 
     # ------------------------------------------------------------------ persistence
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-friendly data (the map and the visible region are not included)."""
-        return {
+        """Plain JSON-friendly data (the map and the visible region are not included; the
+        false-detection rate only when it was fitted, so older files read and write unchanged)."""
+        data = {
             "format": FILE_FORMAT,
             "version": FILE_VERSION,
             "camera_id": self._id,
@@ -368,6 +399,9 @@ class CalibratedCamera:
             "errors": strict_json(self.errors),
             "provenance": strict_json(self.provenance),
         }
+        if self._false_rate is not None:
+            data["false_detection_rate"] = self._false_rate
+        return data
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], grid: OccupancyGrid) -> CalibratedCamera:
@@ -387,6 +421,8 @@ class CalibratedCamera:
             marker_height = float(data["marker_height"])
             sigma = [float(s) for s in data["detection_sigma"]]
             p_d = float(data["detection_probability"])
+            false_rate = data.get("false_detection_rate")
+            false_rate = None if false_rate is None else float(false_rate)
         except KeyError as err:
             raise ValueError(f"calibrated camera: missing key {err.args[0]!r}") from None
         except (TypeError, ValueError) as err:
@@ -404,6 +440,7 @@ class CalibratedCamera:
             marker_height,
             sigma,
             p_d,
+            false_detection_rate=false_rate,
             n_pairs=n_pairs,
             errors=data.get("errors") or {},
             provenance=data.get("provenance") or {},

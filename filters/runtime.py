@@ -5,7 +5,8 @@
             odometry increment  →  filter.predict                         (motion model)
             laser scan          →  filter.update_laser                    (laser model)
             camera frame        →  the camera's perception  →  a detection
-            camera detection    →  filter.update_detection, if the evidence switches let it:
+            camera detection    →  refused if its stamp is impossible (see below); else
+                                   filter.update_detection, if the evidence switches let it:
                                    marker seen → positive; not seen → negative, with the
                                    occluded pixels left out unless occlusion is switched off
 
@@ -24,6 +25,12 @@ carries a pose forward between estimates.
 Camera reports are kept by camera index (:attr:`RobotRuntime.camera_ids`, cameras the robot has
 no calibrated model of included): whether a frame came in since :meth:`RobotRuntime.new_step`,
 whether the latest saw the marker, and the stamp and pixel of the latest that did.
+
+A camera report whose stamp the odometry cannot place is refused before anything else sees it:
+stamped later than the newest odometry by more than ``MCLConfig.detection_stamp_tolerance`` (a
+camera clock ahead of the robot's), or earlier than the oldest odometry the filter keeps (too
+late to apply). Refusals are counted per camera (:attr:`RobotRuntime.refused_detections`) and
+reported to :meth:`RuntimeListener.on_refused_detection`.
 """
 
 from __future__ import annotations
@@ -76,6 +83,10 @@ class RuntimeListener:
     def on_detection(self, detection: CameraDetection, result: UpdateResult | None) -> None:
         """After a camera report was used (or not, ``result`` None)."""
 
+    def on_refused_detection(self, detection: CameraDetection, reason: str) -> None:
+        """When a camera report is refused for an impossible stamp (``reason``: ``"future"`` or
+        ``"too_old"``); nothing else of the runtime sees it."""
+
 
 class ListenerFanout(RuntimeListener):
     """Several listeners as one: each hook calls the listeners in the order given (a recorder
@@ -103,6 +114,10 @@ class ListenerFanout(RuntimeListener):
     def on_detection(self, detection: CameraDetection, result: UpdateResult | None) -> None:
         for listener in self.listeners:
             listener.on_detection(detection, result)
+
+    def on_refused_detection(self, detection: CameraDetection, reason: str) -> None:
+        for listener in self.listeners:
+            listener.on_refused_detection(detection, reason)
 
 
 _NO_LISTENER = RuntimeListener()
@@ -158,6 +173,8 @@ class RobotRuntime:
         self.last_pixel: dict[str, NDArray[np.float64]] = {}
         self.positive_updates = 0
         self.negative_updates = 0
+        #: Camera reports refused for an impossible stamp since :meth:`clear`, by camera id.
+        self.refused_detections: dict[str, int] = {}
 
     def new_step(self) -> None:
         """Start a decision step: no camera has reported in it yet (:attr:`frame_now`)."""
@@ -186,11 +203,31 @@ class RobotRuntime:
             else:
                 raise ValueError(f"RobotRuntime.receive: unsupported message type {type(message).__name__}")
 
+    def stamp_problem(self, stamp: float) -> str | None:
+        """Why a camera report stamped ``stamp`` cannot be placed by the odometry — ``"future"``
+        (later than the newest odometry by more than the filter's ``detection_stamp_tolerance``)
+        or ``"too_old"`` (before the oldest odometry it keeps) — or None when it can (and before
+        the first odometry, when there is nothing to compare with)."""
+        span = self.filter.odometry_span
+        if span is None:
+            return None
+        oldest, newest = span
+        if stamp > newest + self.filter.config.detection_stamp_tolerance:
+            return "future"
+        if stamp < oldest - 1e-9:
+            return "too_old"
+        return None
+
     def _use(self, detection: CameraDetection) -> None:
         """Note a camera's report and fold it in as far as the evidence switches allow."""
         slot = self._slot.get(detection.camera_id)
         if slot is None:
             raise ValueError(f"RobotRuntime: a report of camera {detection.camera_id!r}, not one of {self.camera_ids}")
+        problem = self.stamp_problem(float(detection.stamp))
+        if problem is not None:
+            self.refused_detections[detection.camera_id] = self.refused_detections.get(detection.camera_id, 0) + 1
+            self.listener.on_refused_detection(detection, problem)
+            return
         self.frame_now[slot] = True
         self.detected[slot] = detection.detected
         if detection.detected:

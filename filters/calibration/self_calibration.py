@@ -18,9 +18,11 @@ through the camera's view, each frame in which the detector finds the marker giv
   :class:`filters.cameras.CalibratedCamera` stores the plane-frame result with h and applies
   the shift;
 * the joint detection model — :func:`fit_detection_model` (σx, σy of a zero-mean Gaussian by
-  maximum likelihood, σ² = mean(e²)) and :class:`DetectionProbabilityEstimator` (P_D =
-  detections / frames in which the calibrated model says the marker is visible, frames with the
-  marker's predicted pixel on foreground — occluded — left out).
+  maximum likelihood, σ² = mean(e²)), :func:`fit_false_detection_rate` (ε, the share of
+  detections that are not the robot: the weight of a uniform part beside that Gaussian, by EM)
+  and :class:`DetectionProbabilityEstimator` (P_D = detections / frames in which the calibrated
+  model says the marker is visible, frames with the marker's predicted pixel on foreground —
+  occluded — left out).
 
 Everything here reads messages and the robot's own estimates only.
 """
@@ -350,6 +352,52 @@ def fit_detection_model(camera_estimates: ArrayLike, robot_estimates: ArrayLike)
     if not np.all(sigma > 0):
         raise ValueError("detection model: the errors are all zero; σ would be 0")
     return float(sigma[0]), float(sigma[1])
+
+
+def fit_false_detection_rate(
+    camera_estimates: ArrayLike,
+    robot_estimates: ArrayLike,
+    sigma: tuple[float, float],
+    uniform_density: float,
+    iterations: int = 500,
+    tolerance: float = 1e-10,
+) -> tuple[float, tuple[float, float]]:
+    """(ε, (σx, σy)) of the mixture ``(1 − ε)·N(e; 0, diag σ²) + ε·u`` of the errors
+    ``e = camera − robot`` by maximum likelihood (EM from ``sigma``): ε is the share of the
+    detections that are not the robot — false detections — which the positive update's uniform
+    part stands for, σ the Gaussian's spread with them weighed out. ``uniform_density`` u (1/m²)
+    is one over the area the outliers spread over (the camera's visible floor)."""
+    cam = np.asarray(camera_estimates, dtype=np.float64).reshape(-1, 2)
+    rob = np.asarray(robot_estimates, dtype=np.float64).reshape(-1, 2)
+    if cam.shape != rob.shape or len(cam) < 2:
+        raise ValueError(
+            f"false-detection rate: need as many camera as robot estimates (at least 2), got {len(cam)} and {len(rob)}"
+        )
+    sx, sy = (float(v) for v in sigma)
+    if not (math.isfinite(sx) and math.isfinite(sy) and sx > 0 and sy > 0):
+        raise ValueError(f"false-detection rate: sigma must be two positive numbers, got {sigma!r}")
+    if not (math.isfinite(uniform_density) and uniform_density > 0):
+        raise ValueError(f"false-detection rate: uniform_density must be > 0, got {uniform_density!r}")
+    e = cam - rob
+    if not np.all(np.isfinite(e)):
+        raise ValueError("false-detection rate: non-finite estimates")
+    squared = e * e
+    epsilon = 0.5
+    for _ in range(int(iterations)):
+        gauss = np.exp(-0.5 * (squared[:, 0] / sx**2 + squared[:, 1] / sy**2)) / (2.0 * math.pi * sx * sy)
+        outlier = epsilon * uniform_density
+        share = outlier / (outlier + (1.0 - epsilon) * gauss)  # each detection's outlier responsibility
+        inlier = 1.0 - share
+        weight = float(inlier.sum())
+        updated = float(share.mean())
+        if weight > 0:
+            sx = max(math.sqrt(float(inlier @ squared[:, 0]) / weight), 1e-6)
+            sy = max(math.sqrt(float(inlier @ squared[:, 1]) / weight), 1e-6)
+        converged = abs(updated - epsilon) < tolerance
+        epsilon = updated
+        if converged:
+            break
+    return epsilon, (sx, sy)
 
 
 def detection_error_summary(camera_estimates: ArrayLike, robot_estimates: ArrayLike) -> dict[str, float]:

@@ -94,7 +94,15 @@ class MCLConfig:
         against the hypotheses the camera would have seen in the injection test: a belief
         collapsed onto a twin room inside a camera's view is lost on normalising alone, as every
         particle loses the same share (0 disables it); ``odometry_history``:
-        seconds of odometry kept to apply late detections.
+        seconds of odometry kept to apply late detections; ``detection_stamp_tolerance`` (s): a
+        camera report stamped later than the newest odometry by more than this, or earlier than
+        the odometry kept, is refused (:class:`filters.runtime.RobotRuntime` counts it): its
+        camera's clock is wrong, or it comes too late to be placed;
+        ``positive_outlier``: the positive update's uniform part is the camera's own fitted
+        false-detection rate ε (``CalibratedCamera.false_detection_rate``, at least
+        ``positive_outlier_min_epsilon``; ``detection_epsilon`` for a camera without one) spread
+        over that camera's visible floor, instead of ``detection_epsilon`` over the whole free
+        space.
     Resampling
         ``resample_threshold``: resample when N_eff < threshold · N; ``kld_sampling``,
         ``kld_min_particles``, ``kld_max_particles``, ``kld_epsilon``, ``kld_delta``,
@@ -163,6 +171,9 @@ class MCLConfig:
     detection_reset_bayes_factor: float = 1.0
     negative_reset_probability: float = 0.2
     odometry_history: float = 2.0
+    detection_stamp_tolerance: float = 0.2
+    positive_outlier: bool = False
+    positive_outlier_min_epsilon: float = 0.001
     # resampling
     resample_threshold: float = 0.5
     kld_sampling: bool = False
@@ -308,10 +319,11 @@ _FIELD_CHECKS: tuple[tuple[Callable[[MCLConfig, str], None], tuple[str, ...]], .
     (functools.partial(_integer, minimum=0), ("global_init_candidates",)),
     (functools.partial(_integer, minimum=4), ("range_table_headings",)),
     (_optional_positive_integer, ("scan_beams", "recovery_candidates", "recovery_pool")),
-    (_boolean, ("kld_sampling", "recovery")),
+    (_boolean, ("kld_sampling", "recovery", "positive_outlier")),
     (functools.partial(_number, minimum=0.0),  # finite and >= 0
      ("init_clearance", "alpha1", "alpha2", "alpha3", "alpha4", "foreground_max_width", "update_min_distance",
-      "update_min_angle", "detection_sigma_floor", "detection_reset_bayes_factor", "recovery_min_log_ratio")),
+      "update_min_angle", "detection_sigma_floor", "detection_reset_bayes_factor", "recovery_min_log_ratio",
+      "detection_stamp_tolerance")),
     (functools.partial(_number, minimum=0.0, strict=True),  # finite and > 0
      ("sigma_hit", "lambda_short", "max_range_bin", "range_quantum", "likelihood_field_max_distance",
       "foreground_min_jump", "odometry_history", "kld_epsilon", "kld_bin_xy", "kld_bin_theta", "entropy_bin_xy",
@@ -320,6 +332,7 @@ _FIELD_CHECKS: tuple[tuple[Callable[[MCLConfig, str], None], tuple[str, ...]], .
      ("z_hit", "z_short", "z_max", "z_rand", "laser_min_ess_fraction", "detection_epsilon",
       "max_detection_probability", "detection_reset_fraction", "negative_reset_probability", "resample_threshold",
       "recovery_max_fraction")),
-    (functools.partial(_number, minimum=0.0, maximum=1.0, strict=True), ("alpha_slow", "alpha_fast")),  # (0, 1]
+    (functools.partial(_number, minimum=0.0, maximum=1.0, strict=True),  # (0, 1]
+     ("alpha_slow", "alpha_fast", "positive_outlier_min_epsilon")),
     (functools.partial(_number, minimum=0.0, maximum=1.0, strict=True, open_above=True), ("kld_delta",)),  # (0, 1)
 )

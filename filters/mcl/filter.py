@@ -247,6 +247,13 @@ class CoopMCL:
         return int(self._poses.shape[0])
 
     @property
+    def odometry_span(self) -> tuple[float, float] | None:
+        """(oldest, newest) stamp of the odometry the filter keeps to place late camera reports in
+        time (``MCLConfig.odometry_history`` seconds); None before the first increment."""
+        first, last = self._history.earliest_stamp, self._history.latest_stamp
+        return None if first is None or last is None else (first, last)
+
+    @property
     def laser_model(self) -> LaserModel:
         """The laser model every scan is weighed with (built once from ``config.laser_model``)."""
         return self._laser
@@ -492,7 +499,8 @@ class CoopMCL:
             sigma = (max(fitted[0], floor), max(fitted[1], floor))
             # Bayes factor of the belief against a uniform one, for this detection
             bayes_factor = self._predictive_density(xy, where, sigma) * self._free_area
-            loglik = positive_detection_model(xy, where, sigma, self.config.detection_epsilon, 1.0 / self._free_area)
+            epsilon, uniform_density = self._positive_outlier(camera)
+            loglik = positive_detection_model(xy, where, sigma, epsilon, uniform_density)
             result = self._weigh(loglik, f"positive detection by camera {camera.camera_id!r}",
                                  affected=self.n_particles, injected=injected)
             if bayes_factor < self.config.detection_reset_bayes_factor and not result.recovered:
@@ -524,6 +532,19 @@ class CoopMCL:
             self._doubts.append(_CameraDoubt(camera, foreground, p_detect, result.log_likelihood))
             self._pending_injection = max(self._pending_injection, c.recovery_max_fraction)
         return result
+
+    def _positive_outlier(self, camera: CameraModel) -> tuple[float, float]:
+        """(ε, uniform density 1/m²) of the positive update's outlier part: ``detection_epsilon``
+        over the free space, or with ``MCLConfig.positive_outlier`` the camera's fitted
+        false-detection rate over its visible floor (see :class:`MCLConfig`)."""
+        c = self.config
+        if not c.positive_outlier:
+            return c.detection_epsilon, 1.0 / self._free_area
+        fitted = getattr(camera, "false_detection_rate", None)
+        epsilon = c.detection_epsilon if fitted is None else max(float(fitted), c.positive_outlier_min_epsilon)
+        area = getattr(camera, "visible_floor_area", None)
+        area = self._free_area if area is None or not area > 0 else float(area)
+        return min(epsilon, 1.0 - c.positive_outlier_min_epsilon), 1.0 / area
 
     def _positions_at(self, stamp: float) -> NDArray[np.float64]:
         """The particles' (x, y) at ``stamp`` (:func:`poses_at_stamp`). The cameras' frames of

@@ -48,6 +48,11 @@ class OdometryHistory:
         return self._stamps[-1] if self._stamps else None
 
     @property
+    def earliest_stamp(self) -> float | None:
+        """The oldest stamp the history can place a detection at (None before the first increment)."""
+        return self._stamps[0] if self._stamps else None
+
+    @property
     def latest_pose(self) -> NDArray[np.float64] | None:
         """The newest (chained) odometry pose, None before the first increment."""
         return self._poses[-1] if self._poses else None
