@@ -5,9 +5,10 @@
 camera first sees it, zig-zags through the view (:class:`filters.navigation.zigzag.ZigZagCalibrator`) until it
 holds 200 (estimated position, marker pixel) pairs at least 0.2 m apart, calibrates (Tsai,
 coplanar, in the marker plane), then drives through the view again to fit the joint detection
-model (σx, σy) and the detection probability. Everything the robot computes uses only messages
-and its own estimates (``filters/``); the truth is read here only to *score*: the floor error of
-the calibrated model over the camera's true view, and the MCL error of the pairs.
+model (σx, σy), the false-detection rate ε and the detection probability. Everything the robot
+computes uses only messages and its own estimates (``filters/``); the truth is read here only to
+*score*: the floor error of the calibrated model over the camera's true view, and the MCL error of
+the pairs.
 
 :func:`robot_camera_models` gives the envs and the experiments the robot's calibrated cameras of a
 scenario: from the files shipped beside the scenario (the built-in office:
@@ -40,6 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from coopmcl_env.world.appearance import DEFAULT_ROBOT
+from coopmcl_env.world.faults import FaultConfig
 from coopmcl_env.world.office import OFFICE_SCENARIO_PATH
 from coopmcl_env.world.scenario import Scenario, load_scenario, scenario_to_dict
 from coopmcl_env.world.simulator import World, WorldConfig
@@ -53,6 +55,7 @@ from filters.calibration.self_calibration import (
     PoseSynchroniser,
     data_sheet_constants,
     detection_error_summary,
+    fit_false_detection_rate,
 )
 from filters.cameras import CalibratedCamera
 from filters.mcl import CoopMCL, MCLConfig
@@ -97,6 +100,7 @@ def self_calibrate(
     zigzag: ZigZagConfig | None = None,
     expected_ranges: Any = None,
     score_step_m: float = 0.1,
+    faults: FaultConfig | None = None,
 ) -> tuple[CalibratedCamera, dict[str, Any]]:
     """Calibrate camera ``camera_id`` of ``scenario`` as the robot would; returns the robot's
     model and a report (pairs, spread, reprojection RMS, floor RMS over the view against the
@@ -107,11 +111,12 @@ def self_calibrate(
     then do not count toward P_D. ``start_pose``/``approach_path`` default to the scenario's
     first path (start at its first point, heading to the second). ``expected_ranges`` may be a
     shared :class:`filters.raycast.RangeTable` for the map to save building it per run.
+    ``faults``: the simulated world's faults during the run (default none).
     """
     wall_start = time.perf_counter()
     run = _CalibrationRun(
         _as_scenario(scenario), camera_id, seed, camera_mode, people, start_pose, approach_path,
-        mcl_config, expected_ranges,
+        mcl_config, expected_ranges, faults,
     )
     collector = PairCollector((run.width, run.height), target=target_pairs, min_spacing=min_spacing)
     agent = ZigZagCalibrator(run.grid, approach_path=run.approach_path, collector=collector, config=zigzag)
@@ -148,6 +153,7 @@ class _DetectionFit:
     errors: dict[str, Any]
     p_d: DetectionProbabilityEstimator
     gross: int
+    false_detection_rate: float
 
 
 class _CalibrationRun:
@@ -166,6 +172,7 @@ class _CalibrationRun:
         approach_path: NDArray[np.float64] | None,
         mcl_config: MCLConfig | None,
         expected_ranges: Any,
+        faults: FaultConfig | None = None,
     ) -> None:
         self.scenario, self.camera_id, self.seed = scenario, camera_id, int(seed)
         self.camera_mode, self.people = camera_mode, bool(people)
@@ -179,7 +186,10 @@ class _CalibrationRun:
             approach_path = default_path if approach_path is None else approach_path
         self.approach_path = approach_path
         start_pose = np.asarray(start_pose, dtype=np.float64).reshape(3)
-        self.world = World(scenario, WorldConfig(camera_mode=camera_mode, people=people, cameras=(camera_id,)))
+        world_config = WorldConfig(
+            camera_mode=camera_mode, people=people, cameras=(camera_id,), faults=faults or FaultConfig()
+        )
+        self.world = World(scenario, world_config)
         self.world.reset(rng, start_pose)
         # Position tracking from a known start, without augmented-MCL recovery: the random particles
         # it injects can only hurt a robot that knows where it started — one that explains a spoiled
@@ -256,11 +266,15 @@ class _CalibrationRun:
     def fit_detection_model(
         self, provisional: CalibratedCamera, agent: ZigZagCalibrator, detections: int, max_time_s: float
     ) -> _DetectionFit:
-        """Drive through the view again; σ of the calibrated model's detection error and P_D."""
+        """Drive through the view again; σ of the calibrated model's detection error, ε (the share
+        of detections that are not the robot, over every detection the model puts on the floor,
+        gross errors included) and P_D."""
         fit_start = self.world.time
         p_d = DetectionProbabilityEstimator()
         cam_xy: list[NDArray[np.float64]] = []
         rob_xy: list[NDArray[np.float64]] = []
+        all_cam: list[NDArray[np.float64]] = []
+        all_rob: list[NDArray[np.float64]] = []
         gross = 0
         detected = False
         estimate = self.mcl.estimate().mean
@@ -274,6 +288,9 @@ class _CalibrationRun:
                 detected = True
                 agent.collector.offer(pose_then[:2], det.marker_pixel)
                 where = provisional.pixel_to_world(det.marker_pixel)
+                if np.all(np.isfinite(where)):
+                    all_cam.append(where)
+                    all_rob.append(pose_then[:2])
                 if not np.all(np.isfinite(where)) or math.hypot(*(where - pose_then[:2])) > GROSS_ERROR_M:
                     gross += 1
                     continue
@@ -287,7 +304,11 @@ class _CalibrationRun:
             )
         errors = detection_error_summary(cam_xy, rob_xy)
         sigma = (errors["sigma_x"], errors["sigma_y"])
-        return _DetectionFit(sigma, p_d.value if p_d.frames else PROVISIONAL_P_D, errors, p_d, gross)
+        area = provisional.visible_floor_area
+        density = 1.0 / (area if area > 0 else float(np.count_nonzero(self.grid.free)) * self.grid.resolution**2)
+        epsilon, mixture_sigma = fit_false_detection_rate(all_cam, all_rob, sigma, density)
+        errors["mixture_sigma"] = list(mixture_sigma)
+        return _DetectionFit(sigma, p_d.value if p_d.frames else PROVISIONAL_P_D, errors, p_d, gross, epsilon)
 
     def fitted_model(
         self,
@@ -302,6 +323,7 @@ class _CalibrationRun:
         return provisional.with_detection_model(
             fit.sigma,
             fit.p_detect,
+            false_detection_rate=fit.false_detection_rate,
             errors={
                 "reprojection_rms_px": calibration.rms_px,
                 "floor_rms_m": score["floor_rms_m"],
@@ -363,6 +385,7 @@ class _CalibrationRun:
             "sigma_y": fit.sigma[1],
             "detection_error": fit.errors,
             "gross_detections": fit.gross,
+            "false_detection_rate": fit.false_detection_rate,
             **fit.p_d.summary(),
             "calibration": {k: calibration.to_dict()[k] for k in ("f", "kappa1", "Cx", "Cy", "Tx", "Ty", "Tz")},
             "truth": {"f": intr.f, "kappa1": intr.kappa1, "Cx": intr.cx, "Cy": intr.cy},

@@ -60,6 +60,11 @@ ENV_SPECS: dict[str, tuple[str, dict[str, Any]]] = {
         LOCALIZE,
         {"range_sensor": {"fov_deg": 60.0, "range_m": 5.0, "rays": 64}, "laser_beams": 32},
     ),
+    # A camera network (or a laser) that can be wrong: each episode draws one fault from its seed
+    # (coopmcl_env.world.faults: a camera moved, false detections, dropped frames, latency jitter,
+    # a camera clock offset or a laser blackout), its onset in the first 20 s, reported in
+    # info["fault"]. Cameras and filter as in the default.
+    "CoopMCL-Localize-Faulty-v0": (LOCALIZE, {"world": {"faults": {"draw_one_per_episode": True}}}),
     "CoopMCL-Calibrate-v0": (CALIBRATE, {}),
 }
 

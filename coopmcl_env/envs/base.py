@@ -36,6 +36,7 @@ from coopmcl_env.envs.observations import (
     make_observation,
 )
 from coopmcl_env.envs.shared import SharedRangeTable, shared_camera_models, shared_perception, shared_scenario
+from coopmcl_env.world.faults import FaultConfig, fault_info
 from coopmcl_env.world.laser import LaserConfig
 from coopmcl_env.world.robot import RobotConfig
 from coopmcl_env.world.scenario import scenario_path_for_map
@@ -173,6 +174,7 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
             if not isinstance(value, (int, float)) or isinstance(value, bool):
                 raise ValueError(f"config key 'reward.{key}' must be a number, got {value!r}")
         MCLConfig.from_dict({"n_particles": cfg["particles"], "laser_beams": cfg["laser_beams"], **cfg["filter"]})
+        FaultConfig.from_dict(cfg["world"]["faults"])
 
     @staticmethod
     def _check_clock(cfg: Mapping[str, Any]) -> None:
@@ -215,6 +217,22 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         sensor = cfg["range_sensor"]
         return LaserConfig(n_beams=sensor["rays"], fov=math.radians(sensor["fov_deg"]), max_range=sensor["range_m"])
 
+    @classmethod
+    def world_config(cls, cfg: Mapping[str, Any], robot: RobotConfig) -> WorldConfig:
+        """The simulated world of ``cfg`` (its ``world``, ``cameras`` and ``range_sensor`` keys)."""
+        cams = cfg["cameras"]
+        return WorldConfig(
+            dt=cfg["dt"],
+            robot=robot,
+            camera_mode=cams["mode"],
+            people=cfg["world"]["people"],
+            occluders=cfg["world"]["occluders"],
+            cameras=None if cams["ids"] is None else tuple(cams["ids"]),
+            lighting_sigma=cfg["world"]["lighting_sigma"],
+            laser=cls.laser_config(cfg),
+            faults=FaultConfig.from_dict(cfg["world"]["faults"]),
+        )
+
     # ------------------------------------------------------------------ construction
     def _build(self) -> None:
         c = self.config
@@ -234,16 +252,7 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         ):
             if value > limit:
                 raise ValueError(f"config key {name!r} = {value} exceeds the robot's limit {limit}")
-        world_config = WorldConfig(
-            dt=c["dt"],
-            robot=robot,
-            camera_mode=cams["mode"],
-            people=c["world"]["people"],
-            occluders=c["world"]["occluders"],
-            cameras=None if cams["ids"] is None else tuple(cams["ids"]),
-            lighting_sigma=c["world"]["lighting_sigma"],
-            laser=self.laser_config(c),
-        )
+        world_config = self.world_config(c, robot)
         other = self._share_world_with
         shared = None
         if other is not None and other.world.scenario is self.scenario and other.world.config == world_config:
@@ -580,8 +589,20 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
             "collided": self.collided,
             "reward_terms": dict(self.last_reward_terms),
         }
+        self._fault_info(info)
         info.update(self._task_info())
         return info
+
+    def _fault_info(self, info: dict[str, Any]) -> None:
+        """``info["fault"]``: the fault the episode drew (``world.faults.draw_one_per_episode``);
+        ``info["refused_detections"]``: the robot's refused camera reports by camera id, whenever
+        the world has faults or the robot refused one (absent otherwise, as before faults)."""
+        faults = self.world.faults
+        refused = self.robot.refused_detections
+        if faults is not None and faults.drawn is not None:
+            info["fault"] = fault_info(*faults.drawn)
+        if faults is not None or refused:
+            info["refused_detections"] = dict(refused)
 
     # ------------------------------------------------------------------ hooks
     def _reset_task(self, options: dict[str, Any]) -> None:

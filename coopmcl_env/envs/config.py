@@ -20,9 +20,10 @@ import numpy as np
 from coopmcl_env.envs.actions import action_defaults
 from coopmcl_env.envs.observations import observation_defaults
 
-#: Keys whose value is a free-form dict checked elsewhere (``filter`` by ``MCLConfig.from_dict``),
-#: merged key by key over the defaults' (or a variant's) dict.
-_FREE_FORM = frozenset({"filter"})
+#: Keys whose value is a free-form dict checked elsewhere (``filter`` by ``MCLConfig.from_dict``,
+#: ``world.faults`` by ``FaultConfig.from_dict``), merged key by key over the defaults' (or a
+#: variant's) dict.
+_FREE_FORM = frozenset({"filter", "faults"})
 #: Keys whose default is ``None`` and the types they accept otherwise.
 _NULLABLE: dict[str, tuple[type, ...]] = {
     "scenario": (str,),
@@ -51,7 +52,7 @@ def base_default_config() -> dict[str, Any]:
         "range_sensor": {"fov_deg": 180.0, "range_m": 8.0, "rays": 181},
         "filter": {},
         "filter_seed": None,
-        "world": {"people": True, "occluders": False, "lighting_sigma": 0.08},
+        "world": {"people": True, "occluders": False, "lighting_sigma": 0.08, "faults": {}},
         "cameras": {
             "enabled": True,
             "ids": None,

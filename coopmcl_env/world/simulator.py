@@ -20,6 +20,7 @@ scoring and rendering.
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import math
 from collections.abc import Sequence
@@ -29,6 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from coopmcl_env.world.camera import SimCamera, people_geometry_checked
+from coopmcl_env.world.faults import CameraMoved, EpisodeFaults, FaultConfig
 from coopmcl_env.world.laser import LaserConfig, LaserSimulator
 from coopmcl_env.world.odometry import OdometryConfig, OdometrySimulator
 from coopmcl_env.world.people import People
@@ -39,6 +41,8 @@ from filters.messages import CameraDetection, CameraFrame, LaserScan, OdometryIn
 CAMERA_MODES = ("image", "geometric")
 Message = OdometryIncrement | LaserScan | CameraFrame | CameraDetection
 _EPS = 1e-9
+#: Moved cameras a world keeps built (a few episodes' worth of the Faulty variant's moves).
+_MOVED_CAMERAS_KEPT = 4
 PeopleState = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.uint8]]
 """(positions (P, 2), radii (P,), heights (P,), colours BGR (P, 3)) of the people at one instant."""
 
@@ -86,6 +90,8 @@ class WorldConfig:
     experiment 4.3), ``cameras`` selects cameras by id (``None``: all of the scenario's, ``()``:
     none). ``lighting_sigma`` is the stationary standard deviation of each camera's global gain
     (an Ornstein–Uhlenbeck process with time constant ``lighting_tau_s``): clouds and lamps.
+    ``faults``: the camera network's and the laser's faults (:mod:`coopmcl_env.world.faults`;
+    default none).
     """
 
     dt: float = 0.1
@@ -100,6 +106,7 @@ class WorldConfig:
     lighting_sigma: float = 0.08
     lighting_tau_s: float = 20.0
     texture_seed: int = 0
+    faults: FaultConfig = field(default_factory=FaultConfig)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.dt) and self.dt > 0):
@@ -116,6 +123,8 @@ class WorldConfig:
             isinstance(self.cameras, str) or not all(isinstance(c, str) for c in self.cameras)
         ):
             raise ValueError(f"world.cameras must be None or a tuple of camera ids, got {self.cameras!r}")
+        if not isinstance(self.faults, FaultConfig):
+            raise ValueError(f"world.faults must be a FaultConfig, got {type(self.faults).__name__}")
 
 
 @dataclass(frozen=True)
@@ -164,15 +173,22 @@ class World:
             raise ValueError(f"world.cameras names {unknown}, which scenario {scenario.name!r} lacks (it has {known})")
         if share_from is not None and (share_from.scenario is not scenario or share_from.config != self.config):
             raise ValueError("World(share_from=...): that world has another scenario or config")
+        self._texture_seeds = {spec.id: self.config.texture_seed + i for i, spec in enumerate(scenario.cameras)}
         self.cameras: dict[str, SimCamera] = (
             dict(share_from.cameras)
             if share_from is not None
             else {
-                spec.id: SimCamera(spec, self.grid, texture_seed=self.config.texture_seed + i)
-                for i, spec in enumerate(scenario.cameras)
+                spec.id: SimCamera(spec, self.grid, texture_seed=self._texture_seeds[spec.id])
+                for spec in scenario.cameras
                 if spec.id in wanted
             }
         )
+        for kind, fault in self.config.faults.listed():
+            if fault.camera not in (None, "random", *self.cameras):
+                raise ValueError(
+                    f"world.faults.{kind}.camera is {fault.camera!r}, "
+                    f"not one of the world's cameras {sorted(self.cameras)}"
+                )
         specs = list(scenario.people) if self.config.people else []
         if self.config.occluders:
             specs += [o.as_person() for o in scenario.occluders]
@@ -185,6 +201,8 @@ class World:
         self._lighting = {cid: 1.0 for cid in self.cameras}
         self._queue: list[tuple[float, int, Message]] = []
         self._sequence = 0
+        self._faults: EpisodeFaults | None = None
+        self._moved_cameras: dict[tuple[str, CameraMoved], SimCamera] = {}
 
     # ------------------------------------------------------------------ episode
     def reset(self, rng: np.random.Generator, robot_pose: ArrayLike | None = None) -> tuple[Message, ...]:
@@ -198,6 +216,10 @@ class World:
         self._queue.clear()
         self._sequence = 0
         self._lighting = {cid: 1.0 for cid in self.cameras}
+        # Faults draw from a generator of their own, spawned only when there are faults: the
+        # episode's stream is then the same as without them (spawning draws nothing from it).
+        faults = self.config.faults
+        self._faults = EpisodeFaults(faults, tuple(self.cameras), rng) if faults.active else None
         if self.people is not None:
             self.people.reset(rng)
         if robot_pose is None:
@@ -285,6 +307,12 @@ class World:
         p = self.people
         return p.positions, p.radii, p.heights, p.colours
 
+    @property
+    def faults(self) -> EpisodeFaults | None:
+        """This episode's faults, their cameras resolved (None without faults) — the truth, for
+        scoring and reporting only."""
+        return self._faults
+
     def marker_in_view(self, camera_id: str) -> bool:
         xy, radii, heights, _ = self.people_state()
         return self.cameras[camera_id].marker_in_view(self._pose, xy, radii, heights)
@@ -333,9 +361,10 @@ class World:
         if true_ranges is None:
             xy, radii, _, _ = self.people_state() if people_now is None else people_now
             x, y, theta = self._pose.tolist()
-            messages.append(self.laser.scan_checked(x, y, theta, self._time, self._rng, xy, radii))
+            scan = self.laser.scan_checked(x, y, theta, self._time, self._rng, xy, radii)
         else:
-            messages.append(self.laser.scan_from_truth(true_ranges, self._time, self._rng))
+            scan = self.laser.scan_from_truth(true_ranges, self._time, self._rng)
+        messages.append(scan if self._faults is None else self._faults.on_scan(scan))
         period = 1.0 / self.config.laser.rate_hz
         # Scans fall on the tick grid: a laser slower than the tick skips ticks.
         self._next_laser = self._next_laser + period * max(1, math.floor((self._time - self._next_laser) / period + 1))
@@ -347,6 +376,7 @@ class World:
         tick (``people_now``: its :meth:`people_state`, if at hand) and carry its time as their
         stamp."""
         rng = self._rng
+        faults = self._faults
         xy, radii, heights, colours = self.people_state() if people_now is None else people_now
         people = None  # the (N, 4) geometry of the geometric mode, built on the first frame
         for cid, camera in self.cameras.items():
@@ -355,6 +385,10 @@ class World:
             stamp = self._time
             self._advance_lighting(cid)
             arrival = camera.spec.arrival_time(stamp)
+            if faults is not None:
+                moved = faults.camera_pose_moved(cid, stamp)
+                if moved is not None:
+                    camera = self._moved_camera(camera, moved)
             if self.config.camera_mode == "image":
                 message: Message = camera.capture(
                     stamp, self._pose, xy, radii, heights, colours, rng, lighting=self._lighting[cid]
@@ -363,8 +397,31 @@ class World:
                 if people is None:
                     people = people_geometry_checked(xy, radii, heights)
                 message = self._geometric_detection(camera, stamp, arrival, people)
+            if faults is not None:
+                delivered = faults.on_frame(message, arrival, (camera.width, camera.height))
+                if delivered is None:
+                    continue
+                message, arrival = delivered
             self._sequence += 1
             heapq.heappush(self._queue, (arrival, self._sequence, message))
+
+    def _moved_camera(self, camera: SimCamera, moved: CameraMoved) -> SimCamera:
+        """The simulated camera as it hangs after ``moved``: its mount shifted and turned, the
+        same texture (it is the same room), built once per move."""
+        key = (camera.spec.id, moved)
+        built = self._moved_cameras.get(key)
+        if built is None:
+            spec = camera.spec
+            x, y, z = spec.position
+            dx, dy = moved.offset_m
+            moved_spec = dataclasses.replace(
+                spec, position=(x + dx, y + dy, z), yaw=spec.yaw + math.radians(moved.rotation_deg)
+            )
+            built = SimCamera(moved_spec, self.grid, texture_seed=self._texture_seeds[spec.id])
+            if len(self._moved_cameras) >= _MOVED_CAMERAS_KEPT:
+                self._moved_cameras.pop(next(iter(self._moved_cameras)))
+            self._moved_cameras[key] = built
+        return built
 
     def _geometric_detection(
         self,
