@@ -41,6 +41,7 @@ def test_registry_has_the_ids_of_the_issue():
         "CoopMCL-Localize-PositiveNegative-v0",
         "CoopMCL-Localize-Occluded-v0",
         "CoopMCL-Localize-Depth-v0",
+        "CoopMCL-Localize-Faulty-v0",
     }
     assert expected <= set(ENV_IDS)
     coopmcl_env.register_envs()  # idempotent

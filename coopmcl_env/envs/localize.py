@@ -129,7 +129,9 @@ class LocalizeEnv(CoopMCLEnv):
 
     ``info`` also has ``pose_error_m``, ``heading_error_deg``, ``sample_error_m`` (the paper's
     error: the weighted mean distance of all particles from the true position), ``spread_m``,
-    ``entropy``, ``ess``, ``time_s``, ``collisions`` and ``collided``.
+    ``entropy``, ``ess``, ``time_s``, ``collisions`` and ``collided``; with ``world.faults``
+    configured (or once the robot has refused a camera report for an impossible stamp),
+    ``refused_detections`` (refused reports by camera id), and with a drawn fault ``fault``.
 
     ## Arguments
 
@@ -149,7 +151,8 @@ class LocalizeEnv(CoopMCLEnv):
     ``-Goal-v0`` (goal-level actions),
     ``-Depth-v0`` (a depth camera's range sensor instead of the laser: a Kinect-class camera's
     image rows read as one scan, 60° wide and 5 m deep, 64 rays of which the filter weighs 32;
-    cameras as in the default).
+    cameras as in the default), ``-Faulty-v0`` (each episode one fault of the camera network or
+    the laser drawn from its seed, :mod:`coopmcl_env.world.faults`, reported in ``info["fault"]``).
 
     ## Version History
 

@@ -43,6 +43,8 @@ CoopMCL-Localize-PositiveNegative-v0: *localize
 CoopMCL-Localize-Occluded-v0: *localize
 # The depth camera's range sensor changes what the robot sees, not the spaces: same settings.
 CoopMCL-Localize-Depth-v0: *localize
+# One fault per episode changes what the robot is told, not the spaces: same settings.
+CoopMCL-Localize-Faulty-v0: *localize
 
 # Goal-level actions (the Goal variant: sixteen headings of 1 m and a turn in place, seen through
 # the compact "hypotheses" vector, hence a plain MLP): a decision lasts seconds, not 0.1 s, so no
