@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from pathlib import Path
 
 import gymnasium as gym
@@ -58,6 +59,80 @@ def test_video_writer_pads_odd_frames_and_reads_back(tmp_path: Path) -> None:
         with pytest.raises(ValueError, match="size"):
             video.append(np.zeros((10, 10, 3), dtype=np.uint8))
     assert _video_facts(path) == (7, (46, 34))  # (width, height), padded to even
+
+
+@pytest.mark.parametrize("queue_frames", [0, 2])
+def test_video_writer_writes_every_frame_in_order(tmp_path: Path, queue_frames: int) -> None:
+    path = tmp_path / "frames.mp4"
+    frame = np.zeros((64, 80, 3), dtype=np.uint8)
+    shades = []
+    with VideoWriter(path, fps=10, queue_frames=queue_frames) as video:
+        for k in range(40):
+            frame[:] = 6 * k  # one array, changed after each append: the writer keeps its own copy
+            shades.append(6 * k)
+            video.append(frame)
+        assert video.frames == 40
+    assert _video_facts(path) == (40, (80, 64))
+    reader = imageio.get_reader(path)
+    try:
+        read = [float(np.mean(image)) for image in reader]
+    finally:
+        reader.close()
+    assert np.allclose(read, shades, atol=3)
+
+
+class _BrokenPipe:
+    """An ffmpeg pipe that takes ``good`` frames, then fails."""
+
+    def __init__(self, good: int) -> None:
+        self.good = good
+        self.closed = False
+
+    def send(self, frame: object) -> None:
+        if frame is None:
+            return
+        if self.good == 0:
+            raise BrokenPipeError("ffmpeg went away")
+        self.good -= 1
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def _failing_writer(path: Path, monkeypatch: pytest.MonkeyPatch, good: int) -> tuple[VideoWriter, list[_BrokenPipe]]:
+    pipes: list[_BrokenPipe] = []
+
+    def write_frames(*args: object, **kwargs: object) -> _BrokenPipe:
+        pipes.append(_BrokenPipe(good))
+        return pipes[-1]
+
+    import imageio_ffmpeg
+
+    monkeypatch.setattr(imageio_ffmpeg, "write_frames", write_frames)
+    return VideoWriter(path, fps=10, queue_frames=2), pipes
+
+
+def test_an_error_in_the_writer_thread_is_raised_at_close(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    video, pipes = _failing_writer(tmp_path / "broken.mp4", monkeypatch, good=4)
+    for _ in range(5):  # the fifth fails in the thread, after its append returned
+        video.append(np.zeros((8, 8, 3), dtype=np.uint8))
+    with pytest.raises(BrokenPipeError, match="ffmpeg went away") as raised:
+        video.close()
+    assert any("writer thread" in note for note in getattr(raised.value, "__notes__", []))
+    assert pipes[0].closed
+    video.close()  # raised once: closing again is a no-op
+
+
+def test_an_error_in_the_writer_thread_is_raised_by_the_next_append(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    video, _ = _failing_writer(tmp_path / "broken.mp4", monkeypatch, good=0)
+    video.append(np.zeros((8, 8, 3), dtype=np.uint8))
+    with pytest.raises(BrokenPipeError):
+        for _ in range(100):  # the thread fails on the first frame; an append after that raises it
+            video.append(np.zeros((8, 8, 3), dtype=np.uint8))
+            time.sleep(0.01)
+    video.close()  # raised already: not again
 
 
 @pytest.mark.parametrize("mode", ["geometric", "image"])

@@ -2,7 +2,8 @@
 MCAP files of everything the robot received and believed, on the simulated clock.
 
 * :class:`RecordEpisodes` — a Gymnasium wrapper that writes one file of each kind per episode;
-* :class:`VideoWriter` — H.264 MP4 frame by frame (imageio with imageio-ffmpeg's ffmpeg);
+* :class:`VideoWriter` — H.264 MP4 frame by frame (imageio with imageio-ffmpeg's ffmpeg), encoded on
+  a writer thread while the caller steps on;
 * :class:`EpisodeMcap` — one episode's MCAP with the Foxglove schemas (map, poses, particles,
   scans, camera images and detections, the cameras' calibrated views, rewards), fed by the
   robot's runtime as a :class:`filters.runtime.RuntimeListener` and by the wrapper after each step.

@@ -17,7 +17,10 @@ from filters.runtime import ListenerFanout
 @dataclass
 class RecordingCost:
     """Wall time spent recording one episode, by part (the env's own step time excluded):
-    rendering frames, encoding them, and the MCAP recorder (its runtime hooks included)."""
+    rendering frames, encoding them, and the MCAP recorder (its runtime hooks included).
+    ``encode_s`` is the caller's share of the encoding: handing the frames to the video's
+    writer thread and waiting for it to finish the file (ffmpeg's and the thread's own work
+    overlap with the steps)."""
 
     steps: int = 0
     render_s: float = 0.0
@@ -145,9 +148,9 @@ class RecordEpisodes(gym.Wrapper):
             self.cost.mcap_s = self._mcap.busy_s
             self._mcap = None
         if self._video is not None:
+            video, self._video = self._video, None  # not closed twice if closing raises
             started = time.perf_counter()
-            self._video.close()
-            self._video = None
+            video.close()  # raises what went wrong in its writer thread, if anything did
             self.cost.encode_s += time.perf_counter() - started
         self.costs.append(self.cost)
 
