@@ -174,6 +174,31 @@ def test_rgb_array_render(env_id, calibration_dir):
     assert env.render().shape == frame.shape  # fixed size
 
 
+def test_a_frame_shows_the_camera_images_and_the_particles(calibration_dir):
+    import cv2
+
+    env = make("CoopMCL-Localize-v0", calibration_dir, render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(0)
+    base = env.unwrapped
+    frame = env.render()
+    again = env.render()
+    assert again is not frame and np.array_equal(again, frame)  # a new array each call
+    renderer = base._renderer
+    top = 38 + renderer.map_h + 2
+    for k, cid in enumerate(base.camera_ids):
+        xy, radii, heights, colours = base.world.people_state()
+        image = base.world.cameras[cid].render(base.world.true_pose, xy, radii, heights, colours, stamp=base.time)
+        inset = cv2.resize(image, (renderer.inset_w, renderer.inset_h), interpolation=cv2.INTER_AREA)[:, :, ::-1]
+        x0 = k * (renderer.inset_w + 4)
+        below_label = slice(16, renderer.inset_h)
+        shown = frame[top : top + renderer.inset_h, x0 : x0 + renderer.inset_w]
+        assert np.array_equal(shown[below_label], inset[below_label]), cid
+    px = renderer.to_px(base.filter.poses[:, :2])
+    heaviest = px[np.argmax(base.filter.weights)]
+    assert tuple(frame[38 + heaviest[1], heaviest[0]]) == tuple(renderer.lut[255])  # drawn last, on top
+
+
 # ---------------------------------------------------------------------- processes and vector envs
 def _spawn_child(env_id: str, config: dict) -> tuple:
     """Runs in a spawned child: nothing of the parent's imports is there."""

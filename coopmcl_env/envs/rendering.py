@@ -39,6 +39,8 @@ if TYPE_CHECKING:
 _CAMERA_COLOURS = [(66, 135, 245), (245, 130, 48), (60, 180, 75), (145, 30, 180)]  # RGB
 _STATUS_H = 38
 _INSET_H = 120
+_SQUARE_COLS = np.array([[0], [1], [0], [1]])  # a particle's 2×2 px square: column and row offsets
+_SQUARE_ROWS = np.array([[0], [0], [1], [1]])
 
 
 def describe_action(action: Any) -> str:
@@ -51,7 +53,9 @@ def describe_action(action: Any) -> str:
 
 
 class Renderer:
-    """Draws frames of one env; the static background is built once."""
+    """Draws frames of one env. What does not change over its episodes (the map, the cameras'
+    calibrated views, the white margins) is drawn once into a background frame; each frame
+    starts as a copy of it and gets the moving parts drawn on top."""
 
     def __init__(self, env: CoopMCLEnv) -> None:
         self.env = env
@@ -78,7 +82,6 @@ class Renderer:
             ).astype(bool)
             colour = np.array(_CAMERA_COLOURS[k % len(_CAMERA_COLOURS)], dtype=np.float32)
             base[mask] = (0.7 * base[mask] + 0.3 * colour).astype(np.uint8)
-        self.background = base
         self.width = self.map_w
         n = len(env.camera_ids)
         self.inset_w = min(160, self.width // max(n, 1)) if self.insets else 0
@@ -86,6 +89,9 @@ class Renderer:
         self.height = _STATUS_H + self.map_h + (self.inset_h + 4 if self.insets else 0)
         self.width += self.width % 2
         self.height += self.height % 2
+        self.background = np.full((self.height, self.width, 3), 255, dtype=np.uint8)
+        """The whole frame's static part: white margins and header, the map with the views."""
+        self.background[_STATUS_H : _STATUS_H + self.map_h, : self.map_w] = base
         lut = cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], cv2.COLORMAP_VIRIDIS)[:, 0, ::-1]
         self.lut = np.ascontiguousarray(lut)
         self._figure: Any = None
@@ -100,38 +106,40 @@ class Renderer:
 
     # ------------------------------------------------------------------ drawing
     def frame(self) -> NDArray[np.uint8]:
+        """The current frame, (height, width, 3) RGB uint8, a new array each call."""
         env = self.env
-        canvas = np.full((self.height, self.width, 3), 255, dtype=np.uint8)
-        img = self.background.copy()
-        self._draw_people(img)
+        canvas = self.background.copy()
+        img = canvas[_STATUS_H : _STATUS_H + self.map_h, : self.map_w]  # the map area, drawn in place
+        people = env.world.people_state()
+        self._draw_people(img, people[0], people[1])
         self._draw_particles(img)
         self._draw_laser(img)
         self._draw_cameras(img)
         self._draw_pose(img, env.world.true_pose, (0, 160, 0), None)
         self._draw_pose(img, env.estimate_mean, (220, 0, 0), env.estimate_cov)
-        canvas[_STATUS_H : _STATUS_H + self.map_h, : self.map_w] = img
         self._draw_status(canvas)
         if self.insets:
-            self._draw_insets(canvas)
+            self._draw_insets(canvas, people)
         return canvas
 
-    def _draw_people(self, img: NDArray[np.uint8]) -> None:
-        xy, radii, _, _ = self.env.world.people_state()
+    def _draw_people(self, img: NDArray[np.uint8], xy: NDArray[np.float64], radii: NDArray[np.float64]) -> None:
         for (c, r), radius in zip(self.to_px(xy).reshape(-1, 2), radii, strict=True):
             cv2.circle(img, (int(c), int(r)), max(2, round(radius * self.ppm)), (120, 120, 120), -1, cv2.LINE_AA)
 
     def _draw_particles(self, img: NDArray[np.uint8]) -> None:
+        """Each particle a 2×2 px square coloured by its weight, in one scatter into the image
+        (heavier particles written last, so on top)."""
         f = self.env.filter
         px = self.to_px(f.poses[:, :2])
         w = f.weights
         level = np.clip(np.rint(255.0 * w / max(float(w.max()), 1e-300)), 0, 255).astype(np.intp)
-        order = np.argsort(level, kind="stable")  # heavy particles drawn last, on top
-        px, level = px[order], level[order]
+        order = np.argsort(level, kind="stable")
+        cols = (px[order, 0][None, :] + _SQUARE_COLS).ravel()  # the square's four pixels, offset by offset
+        rows = (px[order, 1][None, :] + _SQUARE_ROWS).ravel()
+        colours = np.tile(self.lut[level[order]], (len(_SQUARE_COLS), 1))
         h, wd = img.shape[:2]
-        for dc, dr in ((0, 0), (1, 0), (0, 1), (1, 1)):
-            c, r = px[:, 0] + dc, px[:, 1] + dr
-            ok = (c >= 0) & (c < wd) & (r >= 0) & (r < h)
-            img[r[ok], c[ok]] = self.lut[level[ok]]
+        ok = (cols >= 0) & (cols < wd) & (rows >= 0) & (rows < h)
+        img[rows[ok], cols[ok]] = colours[ok]
 
     def _draw_laser(self, img: NDArray[np.uint8]) -> None:
         scan = self.env.last_scan
@@ -201,21 +209,23 @@ class Renderer:
         text = f"action {action}  ->  v {v:+.2f} m/s  w {w:+.2f} rad/s  step {env.steps}"
         cv2.putText(canvas, text, (4, 32), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1, cv2.LINE_AA)
 
-    def _draw_insets(self, canvas: NDArray[np.uint8]) -> None:
+    def _draw_insets(
+        self, canvas: NDArray[np.uint8], people: tuple[NDArray[np.float64], NDArray[np.float64], Any, Any]
+    ) -> None:
         env = self.env
         top = _STATUS_H + self.map_h + 2
         for k, cid in enumerate(env.camera_ids):
-            image = env.robot.last_frames.get(cid)
-            if image is None or env.config["cameras"]["mode"] != "image":
-                xy, radii, heights, colours = env.world.people_state()
-                image = env.world.cameras[cid].render(
-                    env.world.true_pose, xy, radii, heights, colours, stamp=env.time, rng=None
-                )
-            small = cv2.resize(image, (self.inset_w, self.inset_h), interpolation=cv2.INTER_AREA)[:, :, ::-1]
             x0 = k * (self.inset_w + 4)
             if x0 + self.inset_w > self.width:
                 break
-            canvas[top : top + self.inset_h, x0 : x0 + self.inset_w] = small
+            image = env.robot.last_frames.get(cid)
+            if image is None or env.config["cameras"]["mode"] != "image":
+                xy, radii, heights, colours = people
+                image = env.world.cameras[cid].render(
+                    env.world.true_pose, xy, radii, heights, colours, stamp=env.time, rng=None
+                )
+            small = cv2.resize(image, (self.inset_w, self.inset_h), interpolation=cv2.INTER_AREA)
+            cv2.cvtColor(small, cv2.COLOR_BGR2RGB, dst=canvas[top : top + self.inset_h, x0 : x0 + self.inset_w])
             colour = _CAMERA_COLOURS[k % len(_CAMERA_COLOURS)]
             cv2.putText(canvas, cid, (x0 + 3, top + 12), cv2.FONT_HERSHEY_SIMPLEX, 0.4, colour, 1, cv2.LINE_AA)
 
