@@ -36,6 +36,7 @@ bench: setup
 	$(BIN)/coopmcl bench sensors
 	$(BIN)/coopmcl bench filter
 	$(BIN)/coopmcl bench env
+	$(BIN)/coopmcl bench video
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

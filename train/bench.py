@@ -9,12 +9,14 @@ from typing import Any
 from train.reporting import add_json_option, emit, format_table, machine_info
 from train.timing import pin_to_one_core
 
-SUITES = ("sensors", "filter", "env")
+SUITES = ("sensors", "filter", "env", "video")
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "bench", help="benchmarks: sensors (scans/s, frames/s), filter (update time vs amcl), env (steps/s)"
+        "bench",
+        help="benchmarks: sensors (scans/s, frames/s), filter (update time vs amcl), env (steps/s), "
+        "video (recording's cost per step)",
     )
     parser.add_argument("suite", choices=SUITES, help="what to measure")
     parser.add_argument("--repeats", type=int, default=7, help="timed repeats per figure; the median is reported")
@@ -37,6 +39,11 @@ def run(args: argparse.Namespace) -> int:
 
         report = bench_filter_report(repeats=max(args.repeats, 5))
         table = format_report(report)
+    elif args.suite == "video":
+        from train.bench_video import bench_video_report
+
+        report = bench_video_report(repeats=min(args.repeats, 5))
+        table = format_table(report["rows"], ("name", "value", "unit", "comparison"))
     else:
         from train.bench_env import bench_env_report
         from train.bench_env import format_report as format_env
