@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from train.bench_video import bench_video_report
+import pytest
+
+from train.bench_video import COLUMNS, PARTS, bench_video_report
 
 
 def test_every_part_of_recording_is_timed():
@@ -10,9 +12,14 @@ def test_every_part_of_recording_is_timed():
     measured = report["measured"][0]
     assert measured["mode"] == "geometric" and measured["steps"] == 5
     parts = measured["ms_per_step"]
-    for part in ("step", "render", "encode_inline", "encode_threaded", "record_inline", "record"):
-        assert parts[part] > 0, part
-    assert parts["record"] > parts["step"] and parts["record_inline"] > parts["step"]
-    names = [row["name"] for row in report["rows"]]
-    assert names[0] == "geometric: env step" and "geometric: step + record (RecordEpisodes)" in names
-    assert all(row["unit"].startswith("ms/") for row in report["rows"])
+    assert set(parts) == set(PARTS)
+    for part, clocks in parts.items():
+        assert clocks["wall"] > 0 and clocks["caller"] > 0, part
+    assert parts["record"]["wall"] > parts["step"]["wall"] and parts["record_inline"]["wall"] > parts["step"]["wall"]
+    for part in ("encode_inline", "encode_threaded", "record_inline", "record"):
+        assert parts[part]["ffmpeg"] > 0, part  # the encoder's CPU, counted once it has exited
+    assert parts["encode_threaded"]["others"] > 0  # the writer thread's
+    rows = {row["name"]: row for row in report["rows"]}
+    assert next(iter(rows)) == "geometric: env step" and set(COLUMNS) <= set(rows["geometric: render"])
+    recorded = rows["geometric: step + record (RecordEpisodes)"]
+    assert recorded["over_the_step_ms"] == pytest.approx(recorded["wall_ms"] - rows["geometric: env step"]["wall_ms"])

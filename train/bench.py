@@ -40,10 +40,10 @@ def run(args: argparse.Namespace) -> int:
         report = bench_filter_report(repeats=max(args.repeats, 5))
         table = format_report(report)
     elif args.suite == "video":
-        from train.bench_video import bench_video_report
+        from train.bench_video import COLUMNS, bench_video_report
 
         report = bench_video_report(repeats=min(args.repeats, 5))
-        table = format_table(report["rows"], ("name", "value", "unit", "comparison"))
+        table = format_table(report["rows"], COLUMNS)
     else:
         from train.bench_env import bench_env_report
         from train.bench_env import format_report as format_env
