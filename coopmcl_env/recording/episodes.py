@@ -44,10 +44,11 @@ class RecordEpisodes(gym.Wrapper):
 
     The video is the env's ``rgb_array`` frames (the env must be made with
     ``render_mode="rgb_array"``), one after the reset and one after each step, at the env's
-    ``render_fps``. The MCAP (:class:`EpisodeMcap`) gets every message the robot receives through
-    its runtime's listener and the state after each step. A file is finished when its episode
-    ends (terminated or truncated), at the next reset, or at :meth:`close`. Recording reads the
-    env and never changes it: an episode recorded is the episode unrecorded, step for step.
+    ``render_fps``, encoded by the :class:`VideoWriter`'s thread while the env steps on. The
+    MCAP (:class:`EpisodeMcap`) gets every message the robot receives through its runtime's
+    listener and the state after each step. A file is finished when its episode ends
+    (terminated or truncated), at the next reset, or at :meth:`close`. Recording reads the env
+    and never changes it: an episode recorded is the episode unrecorded, step for step.
 
     Args:
         env: a coopmcl env (possibly wrapped).
