@@ -26,6 +26,13 @@ Camera reports are kept by camera index (:attr:`RobotRuntime.camera_ids`, camera
 no calibrated model of included): whether a frame came in since :meth:`RobotRuntime.new_step`,
 whether the latest saw the marker, and the stamp and pixel of the latest that did.
 
+With ``MCLConfig.camera_defence`` the runtime owns a :class:`~filters.mcl.camera_health.CameraHealth`
+(:attr:`RobotRuntime.health`): each report of a calibrated camera is judged against the belief
+first, and a detection inconsistent with a concentrated belief, or any report of a quarantined
+camera, is not folded in (``before_detection`` is told ``folded=False``); a quarantined camera's
+detections feed its online re-calibration instead, after which the runtime's models are the
+filter's new ones. :meth:`RobotRuntime.clear` gives the filter back the models it was built with.
+
 A camera report whose stamp the odometry cannot place is refused before anything else sees it:
 stamped later than the newest odometry by more than ``MCLConfig.detection_stamp_tolerance`` (a
 camera clock ahead of the robot's), or earlier than the oldest odometry the filter keeps (too
@@ -43,6 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from filters.mcl.camera_health import CameraHealth, defence_for
 from filters.mcl.camera_interface import CameraModel
 from filters.mcl.filter import CoopMCL, UpdateResult
 from filters.messages import CameraDetection, CameraFrame, LaserScan, OdometryIncrement
@@ -158,6 +166,9 @@ class RobotRuntime:
         self.evidence = evidence
         self.listener = _NO_LISTENER if listener is None else listener
         self._slot = {cid: k for k, cid in enumerate(self.camera_ids)}
+        #: The camera defence (``MCLConfig.camera_defence``), or None.
+        self.health: CameraHealth | None = defence_for(mcl)
+        self._models_version = 0
         self.clear()
 
     def clear(self) -> None:
@@ -175,6 +186,16 @@ class RobotRuntime:
         self.negative_updates = 0
         #: Camera reports refused for an impossible stamp since :meth:`clear`, by camera id.
         self.refused_detections: dict[str, int] = {}
+        if self.health is not None:
+            self.health.clear()
+            self._refresh_cameras()
+
+    def _refresh_cameras(self) -> None:
+        """Take the filter's camera models again after the defence swapped one."""
+        health = self.health
+        if health is not None and health.models_version != self._models_version:
+            self.cameras = self.filter.cameras
+            self._models_version = health.models_version
 
     def new_step(self) -> None:
         """Start a decision step: no camera has reported in it yet (:attr:`frame_now`)."""
@@ -187,6 +208,8 @@ class RobotRuntime:
             if isinstance(message, OdometryIncrement):
                 f.predict(message)
                 self.last_odometry = message
+                if self.health is not None:
+                    self.health.on_odometry(message)
                 listener.on_odometry(message)
             elif isinstance(message, LaserScan):
                 self.last_scan = message
@@ -235,6 +258,10 @@ class RobotRuntime:
             self.last_pixel[detection.camera_id] = np.asarray(detection.marker_pixel, dtype=np.float64)
         wanted = self.evidence.positive if detection.detected else self.evidence.negative
         folded = wanted and detection.camera_id in self.cameras
+        health = self.health
+        if folded and health is not None:
+            folded = health.admit(detection, self.last_scan)
+            self._refresh_cameras()
         self.listener.before_detection(detection, folded)
         result = None
         if folded:
@@ -247,6 +274,8 @@ class RobotRuntime:
             else:
                 self.positive_updates += 1
             result = self.filter.update_detection(detection)
+        if health is not None:
+            health.after_update(detection, result)
         self.listener.on_detection(detection, result)
 
 
@@ -269,6 +298,8 @@ def receive_batch(robots: Sequence[RobotRuntime], messages: Sequence[Sequence[ob
     predict_batch([robot.filter for robot, *_ in usual], [odom for _, odom, _, _ in usual])
     for robot, odom, _, _ in usual:
         robot.last_odometry = odom
+        if robot.health is not None:
+            robot.health.on_odometry(odom)
         robot.listener.on_odometry(odom)
     scanning = [(robot, scan) for robot, _, scan, _ in usual if scan is not None]
     for robot, scan in scanning:

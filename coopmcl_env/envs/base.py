@@ -596,13 +596,17 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
     def _fault_info(self, info: dict[str, Any]) -> None:
         """``info["fault"]``: the fault the episode drew (``world.faults.draw_one_per_episode``);
         ``info["refused_detections"]``: the robot's refused camera reports by camera id, whenever
-        the world has faults or the robot refused one (absent otherwise, as before faults)."""
+        the world has faults or the robot refused one (absent otherwise, as before faults); with
+        ``filter.camera_defence``, ``info["quarantined_cameras"]`` (sorted ids),
+        ``info["gated_detections"]`` and ``info["recalibrated_cameras"]`` (counts by camera id)."""
         faults = self.world.faults
         refused = self.robot.refused_detections
         if faults is not None and faults.drawn is not None:
             info["fault"] = fault_info(*faults.drawn)
         if faults is not None or refused:
             info["refused_detections"] = dict(refused)
+        if self.robot.health is not None:
+            info.update(self.robot.health.summary())
 
     # ------------------------------------------------------------------ hooks
     def _reset_task(self, options: dict[str, Any]) -> None:

@@ -102,7 +102,12 @@ class MCLConfig:
         false-detection rate ε (``CalibratedCamera.false_detection_rate``, at least
         ``positive_outlier_min_epsilon``; ``detection_epsilon`` for a camera without one) spread
         over that camera's visible floor, instead of ``detection_epsilon`` over the whole free
-        space.
+        space; ``camera_defence``: the runtime judges each camera's reports against a
+        concentrated belief (its RMS spread at most ``camera_defence_spread`` m), gates single
+        inconsistent detections, quarantines a camera whose evidence of being wrong exceeds
+        ``camera_defence_threshold`` nats and re-calibrates it online from
+        ``camera_defence_pairs`` pairs (0: never) before re-admitting it
+        (:mod:`filters.mcl.camera_health`; off by default).
     Resampling
         ``resample_threshold``: resample when N_eff < threshold · N; ``kld_sampling``,
         ``kld_min_particles``, ``kld_max_particles``, ``kld_epsilon``, ``kld_delta``,
@@ -174,6 +179,10 @@ class MCLConfig:
     detection_stamp_tolerance: float = 0.2
     positive_outlier: bool = False
     positive_outlier_min_epsilon: float = 0.001
+    camera_defence: bool = False
+    camera_defence_spread: float = 0.5
+    camera_defence_threshold: float = 10.0
+    camera_defence_pairs: int = 60
     # resampling
     resample_threshold: float = 0.5
     kld_sampling: bool = False
@@ -222,6 +231,9 @@ class MCLConfig:
         if self.detection_epsilon <= 0.0:
             raise ValueError("MCLConfig.detection_epsilon must be > 0, so that one false detection cannot annihilate "
                              f"the belief; got {self.detection_epsilon!r}")
+        if 0 < self.camera_defence_pairs < 5:
+            raise ValueError(f"MCLConfig.camera_defence_pairs must be 0 (no re-calibration) or >= 5 (Tsai's "
+                             f"coplanar minimum), got {self.camera_defence_pairs!r}")
         if self.kld_max_particles < self.kld_min_particles:
             raise ValueError(
                 f"MCLConfig.kld_max_particles ({self.kld_max_particles}) must be >= kld_min_particles "
@@ -316,10 +328,10 @@ def _one_of(cfg: MCLConfig, name: str, choices: tuple[str, ...]) -> None:
 _FIELD_CHECKS: tuple[tuple[Callable[[MCLConfig, str], None], tuple[str, ...]], ...] = (
     (functools.partial(_integer, minimum=1),
      ("n_particles", "laser_beams", "kld_min_particles", "kld_max_particles")),
-    (functools.partial(_integer, minimum=0), ("global_init_candidates",)),
+    (functools.partial(_integer, minimum=0), ("global_init_candidates", "camera_defence_pairs")),
     (functools.partial(_integer, minimum=4), ("range_table_headings",)),
     (_optional_positive_integer, ("scan_beams", "recovery_candidates", "recovery_pool")),
-    (_boolean, ("kld_sampling", "recovery", "positive_outlier")),
+    (_boolean, ("kld_sampling", "recovery", "positive_outlier", "camera_defence")),
     (functools.partial(_number, minimum=0.0),  # finite and >= 0
      ("init_clearance", "alpha1", "alpha2", "alpha3", "alpha4", "foreground_max_width", "update_min_distance",
       "update_min_angle", "detection_sigma_floor", "detection_reset_bayes_factor", "recovery_min_log_ratio",
@@ -327,7 +339,8 @@ _FIELD_CHECKS: tuple[tuple[Callable[[MCLConfig, str], None], tuple[str, ...]], .
     (functools.partial(_number, minimum=0.0, strict=True),  # finite and > 0
      ("sigma_hit", "lambda_short", "max_range_bin", "range_quantum", "likelihood_field_max_distance",
       "foreground_min_jump", "odometry_history", "kld_epsilon", "kld_bin_xy", "kld_bin_theta", "entropy_bin_xy",
-      "entropy_bin_theta", "cluster_bin_xy", "cluster_bin_theta")),
+      "entropy_bin_theta", "cluster_bin_xy", "cluster_bin_theta", "camera_defence_spread",
+      "camera_defence_threshold")),
     (functools.partial(_number, minimum=0.0, maximum=1.0),  # in [0, 1]
      ("z_hit", "z_short", "z_max", "z_rand", "laser_min_ess_fraction", "detection_epsilon",
       "max_detection_probability", "detection_reset_fraction", "negative_reset_probability", "resample_threshold",

@@ -397,6 +397,26 @@ class CoopMCL:
         self._set(candidates[low_variance_sampler(weights, rng, n)])
         return UpdateResult(log_avg - math.log(candidates.shape[0]), ess, True, 0, False, n, n)
 
+    def scan_log_likelihood(self, poses: ArrayLike, scan: LaserScan) -> NDArray[np.float64]:
+        """log p(scan | pose) for arbitrary poses (K, 3), weighed as an update would weigh the
+        scan (the same beams, the laser model's tempering; −inf for a pose it cannot evaluate).
+        Changes nothing: for a caller that asks how well a pose explains the latest scan."""
+        ranges, range_max = self._check_scan(scan)
+        z, angles = self._beams_used(scan, ranges, range_max)
+        poses = np.ascontiguousarray(np.asarray(poses, dtype=np.float64).reshape(-1, 3))
+        return _nan_as_impossible(self._scan_log_likelihood(poses, z, angles, range_max))
+
+    def positions_at(self, stamp: float) -> NDArray[np.float64]:
+        """The particles' (x, y) at ``stamp`` (N, 2; read-only): carried back by the odometry since."""
+        xy = self._positions_at(float(stamp))
+        view = xy.view()
+        view.flags.writeable = False
+        return view
+
+    def carried_to_now(self, poses: ArrayLike, stamp: float) -> NDArray[np.float64]:
+        """Poses (K, 3) the robot had at ``stamp`` moved to now by the odometry since then."""
+        return compose(np.asarray(poses, dtype=np.float64).reshape(-1, 3), self._history.motion_since(float(stamp)))
+
     def _scan_log_likelihood(
         self, poses: NDArray[np.float64], z: NDArray[np.float64], angles: NDArray[np.float64], range_max: float
     ) -> NDArray[np.float64]:
