@@ -9,12 +9,13 @@ from typing import Any
 from train.reporting import add_json_option, emit, format_table, machine_info
 from train.timing import pin_to_one_core
 
-SUITES = ("sensors", "filter", "env")
+SUITES = ("sensors", "filter", "env", "faults")
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "bench", help="benchmarks: sensors (scans/s, frames/s), filter (update time vs amcl), env (steps/s)"
+        "bench", help="benchmarks: sensors (scans/s, frames/s), filter (update time vs amcl), env (steps/s), "
+        "faults (localization under each world fault, camera defence on and off)"
     )
     parser.add_argument("suite", choices=SUITES, help="what to measure")
     parser.add_argument("--repeats", type=int, default=7, help="timed repeats per figure; the median is reported")
@@ -22,6 +23,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--vector-only", action="store_true",
         help="env suite: only the native vector env's rows (steps/s by N against SyncVectorEnv and the single env)",
     )
+    parser.add_argument("--runs", type=int, default=50, help="faults suite: seeded runs per fault kind (default 50)")
     add_json_option(parser)
     parser.set_defaults(run=run)
 
@@ -37,6 +39,14 @@ def run(args: argparse.Namespace) -> int:
 
         report = bench_filter_report(repeats=max(args.repeats, 5))
         table = format_report(report)
+    elif args.suite == "faults":
+        if args.runs < 1:
+            raise SystemExit(f"--runs must be >= 1, got {args.runs}")
+        from train.bench_faults import bench_faults_report
+        from train.bench_faults import format_report as format_faults
+
+        report = bench_faults_report(runs=args.runs)
+        table = format_faults(report)
     else:
         from train.bench_env import bench_env_report
         from train.bench_env import format_report as format_env
@@ -68,7 +78,7 @@ def bench_sensors(repeats: int = 7) -> dict[str, Any]:
 
 def _verdict(report: dict[str, Any]) -> str:
     if report.get("suite") != "sensors":
-        return ""  # the filter and env tables state their targets themselves
+        return ""  # the filter, env and faults tables state their targets themselves
     lines = []
     for name, t in report.get("targets", {}).items():
         lines.append(f"{name}: {t['measured']:,.0f} (target >= {t['target']:,.0f}) {'met' if t['met'] else 'NOT met'}")

@@ -6,27 +6,32 @@ distance from their mean, at the frame's stamp, at most ``MCLConfig.camera_defen
 camera's report judged; a spread belief has no opinion to judge it by.
 
 A positive detection at floor point r is scored by the log Bayes factor of "this camera is
-wrong" (its report is uniform over its visible floor, density u) against "this camera is right"
-(the robot's marker, with the camera's σ — at least :data:`JUDGED_SIGMA_FLOOR` — and the
-belief's spread, or one of its false detections):
+wrong" against "this camera is right". Right: the report is the robot's marker, with the camera's
+σ and the belief's spread, or one of its false detections; wrong: the camera hangs elsewhere than
+its model says, so the marker lands displaced by an unknown offset of spread
+:data:`WRONG_OFFSET_M`, or it is a false detection:
 
-    ℓ = log u − log((1 − ε)·N(r; μ, P + diag σ²) + ε·u),
+    ℓ = log((1 − ε)·N(r; μ, S + B²) + ε·u) − log((1 − ε)·N(r; μ, S) + ε·u),   S = P + diag σ²,
 
-with μ, P the belief's mean and covariance at the stamp and ε the filter's
-``detection_epsilon``, so one report moves the evidence by at most log(1/ε). A detection with
-N(r; μ, P + σ²) < u (the belief predicts it worse than a uniform report would) is
-*inconsistent*. Before blaming the camera the laser is asked: the latest scan's likelihood at the
-detected point (best heading, a few points around it) against the belief's. Unless the belief
-explains the scan at least e^:data:`LASER_MARGIN` times better, the belief, not the camera, is in
-doubt (a belief concentrated on a twin room), and the report goes to the filter as usual. The
-same holds when another camera reported the robot recently at the same wrong place. Otherwise the
-detection is gated — neither weighed nor used for a sensor reset — and counted.
+with μ, P the belief's mean and covariance at the stamp, B = :data:`WRONG_OFFSET_M`, u one over
+the camera's visible floor and ε the filter's ``detection_epsilon``. A detection far from the
+belief is a false detection under both, and says little about the camera. A detection with
+N(r; μ, S) < u (the belief predicts it worse than a uniform report would) is *inconsistent*.
+Close to the belief (within :data:`TWIN_DISTANCE_M`) an inconsistent detection is the camera's
+fault; farther, the laser is asked first: the latest scan's likelihood at the detected point
+(best heading, a few points around it) against the belief's. Unless the belief explains the
+scan at least e^:data:`LASER_MARGIN` times better, the belief, not the camera, is in doubt (a
+belief concentrated on a twin room), and the report goes to the filter as usual; the same holds
+when another camera reported the robot recently at the same wrong place. Otherwise the detection
+is gated — neither weighed nor used for a sensor reset — and counted.
 
 A "not seen" frame while at least :data:`WELL_INSIDE_SHARE` of the belief lies in the camera's
 calibrated view (and the marker there is not occluded) scores ℓ = log(:data:`MISS_IF_WRONG` /
 (1 − P_D)): a moved camera stops seeing the robot where its model says it should. Misses alone
 raise the evidence to half the threshold at most: a belief wrongly concentrated inside a view
-makes a correct camera miss too, and the filter's negative reset must get to act on it.
+makes a correct camera miss too, and the filter's negative reset must get to act on it. But the
+misses of a camera already under suspicion (evidence above :data:`SUSPICION_NATS`) are gated:
+a moved camera's misses would otherwise start that negative reset and hand the belief to a twin.
 
 The evidence is a CUSUM per camera, S ← max(0, S·e^(−Δt/τ) + ℓ), fading with
 τ = :data:`EVIDENCE_MEMORY_S` between reports; when S exceeds
@@ -66,15 +71,20 @@ log = logging.getLogger(__name__)
 #: The belief must explain the latest scan this many nats better than the best pose at a
 #: detection before the detection, not the belief, is blamed (tempered scan likelihoods).
 LASER_MARGIN = 3.0
-#: The least σ (m) a camera's report is judged with: a calibration good to a centimetre in the
-#: middle of its view can be off by decimetres at the edge, which is no reason to blame it.
-JUDGED_SIGMA_FLOOR = 0.15
+#: Spread (m) of the displacement of a wrong (moved) camera's reports of the robot.
+WRONG_OFFSET_M = 0.5
+#: An inconsistent detection farther (m) than this from the belief's mean may mean a wrong belief
+#: (a twin place): the laser and the other cameras are asked before the camera is blamed.
+TWIN_DISTANCE_M = 1.0
 #: Headings tried at each point around a detection in the laser test.
 LASER_HEADINGS = 36
 #: Share of the belief that must lie in a camera's calibrated view for a miss to count.
 WELL_INSIDE_SHARE = 0.95
 #: P("not seen" | the camera is wrong, the robot inside its calibrated view).
 MISS_IF_WRONG = 0.5
+#: Evidence (nats) above which a camera's "not seen" inside its view is gated as well: its
+#: misses would start the filter's negative reset on the word of a camera in doubt.
+SUSPICION_NATS = 1.0
 #: Another camera's inconsistent detection within this many seconds and this far (m, beyond
 #: three combined σ) from one now says the belief, not the cameras, is wrong.
 AGREEMENT_WINDOW_S = 2.0
@@ -187,8 +197,12 @@ class CameraHealth:
         camera = self.filter.cameras[cid]
         if not detection.detected:
             miss = self._miss_evidence(camera, detection, belief)
-            if miss is not None:
-                self._pending_miss = (cid, miss)
+            if miss is None:
+                return True
+            if record.faded(float(detection.stamp)) > SUSPICION_NATS:
+                record.gated += 1  # a camera under suspicion loses its "not seen" first
+                return False
+            self._pending_miss = (cid, miss)
             return True
         where = np.asarray(camera.pixel_to_world(np.asarray(detection.marker_pixel, dtype=np.float64)))
         where = where.reshape(-1)
@@ -199,9 +213,11 @@ class CameraHealth:
         if consistent:
             self._add(cid, record, evidence, float(detection.stamp))
             return True
-        if self._others_agree(cid, where, float(detection.stamp), sigma) or not self._laser_confirms(
-            scan, where, float(detection.stamp), sigma
-        ):
+        far = math.hypot(*(where - belief.mean)) > TWIN_DISTANCE_M
+        if far and (self._others_agree(cid, where, float(detection.stamp), sigma)
+                    or not self._laser_confirms(scan, where, float(detection.stamp), sigma)):
+            log.debug("camera %r: detection at %s inconsistent with the belief at %s, which the laser does not "
+                      "confirm; used", cid, np.round(where, 2).tolist(), np.round(belief.mean, 2).tolist())
             return True  # the belief is in doubt, not the camera
         record.gated += 1
         record.last_disagreement = (float(detection.stamp), self.filter.carried_to_now(
@@ -246,17 +262,18 @@ class CameraHealth:
     def _detection_evidence(
         self, camera: CameraModel, where: NDArray[np.float64], belief: _Belief
     ) -> tuple[float, bool, NDArray[np.float64]]:
-        """(ℓ, whether the detection is consistent, the combined covariance) of a detection at ``where``."""
-        floor = max(self.config.detection_sigma_floor, JUDGED_SIGMA_FLOOR)
+        """(ℓ, whether the detection is consistent, S) of a detection at ``where``."""
+        floor = self.config.detection_sigma_floor
         sx, sy = (max(float(s), floor) for s in camera.detection_sigma)
         combined = belief.cov + np.diag([sx * sx, sy * sy])
         d = where - belief.mean
-        det = float(np.linalg.det(combined))
-        log_gauss = -0.5 * float(d @ np.linalg.solve(combined, d)) - math.log(2.0 * math.pi * math.sqrt(det))
-        u = self._uniform_density(camera)
-        eps = self.config.detection_epsilon
-        log_right = float(np.logaddexp(math.log1p(-eps) + log_gauss, math.log(eps * u)))
-        return math.log(u) - log_right, log_gauss >= math.log(u), combined
+        log_u = math.log(self._uniform_density(camera))
+        log_eps_u = math.log(self.config.detection_epsilon) + log_u
+        log_keep = math.log1p(-self.config.detection_epsilon)
+        log_right = _log_gauss(d, combined)
+        log_wrong = _log_gauss(d, combined + WRONG_OFFSET_M**2 * np.eye(2))
+        evidence = float(np.logaddexp(log_keep + log_wrong, log_eps_u) - np.logaddexp(log_keep + log_right, log_eps_u))
+        return evidence, log_right >= log_u, combined
 
     def _miss_evidence(self, camera: CameraModel, detection: CameraDetection, belief: _Belief) -> float | None:
         """ℓ of a "not seen" frame, or None when the belief is not well inside the camera's view
@@ -362,3 +379,8 @@ def defence_for(mcl: CoopMCL) -> CameraHealth | None:
     """The runtime's camera defence: a :class:`CameraHealth` when the filter's config asks for it."""
     return CameraHealth(mcl) if mcl.config.camera_defence else None
 
+
+def _log_gauss(d: NDArray[np.float64], cov: NDArray[np.float64]) -> float:
+    """log N(d; 0, cov) of a 2-D offset."""
+    det = float(cov[0, 0] * cov[1, 1] - cov[0, 1] * cov[1, 0])
+    return -0.5 * float(d @ np.linalg.solve(cov, d)) - math.log(2.0 * math.pi * math.sqrt(det))
