@@ -131,7 +131,9 @@ class LocalizeEnv(CoopMCLEnv):
     error: the weighted mean distance of all particles from the true position), ``spread_m``,
     ``entropy``, ``ess``, ``time_s``, ``collisions`` and ``collided``; with ``world.faults``
     configured (or once the robot has refused a camera report for an impossible stamp),
-    ``refused_detections`` (refused reports by camera id), and with a drawn fault ``fault``.
+    ``refused_detections`` (refused reports by camera id), and with a drawn fault ``fault``;
+    with ``filter.camera_defence``, ``quarantined_cameras``, ``gated_detections`` and
+    ``recalibrated_cameras`` (:mod:`filters.mcl.camera_health`).
 
     ## Arguments
 
