@@ -178,6 +178,11 @@ def test_unknown_and_other_common_types_are_skipped_not_errors(tmp_path):
         ("ODOM 1 2 3 0 0 0 5.0 h", r":3: ODOM needs 10 fields, found 9 \(truncated line\?\)"),
         ("ODOM 1 2 nan 0 0 0 5.0 h 5.0", r":3: ODOM field 3 is not finite"),
         ("ODOM 1 2 3 0 0 0 later h 5.0", r":3: ODOM ipc_timestamp is not a number"),
+        ("FLASER 2 1.0 -2.0 0 0 0 0 0 0 5.0 h 5.0", r":3: FLASER range 2 is negative: '-2.0'"),
+        ("\x00\x07\xff\xfeBINARY 12 9", r":3: not a CARMEN line: it starts with '\\x00"),
+        ("ODOM 0.05 0 0 0 0 0 -9.0 h -9.0", r":3: its stamp -9.000 s is 10.0 s before the line before it"),
+        ("ODOM 3.0 0 0 0 0 0 2.0 h 2.0", r":3: the odometry pose jumps 3.00 m and 0.00 rad from line 2"),
+        ("ODOM 0 0 2.0 0 0 0 2.0 h 2.0", r":3: the odometry pose jumps 0.00 m and 2.00 rad from line 2"),
     ],
 )
 def test_bad_lines_name_the_file_and_line_or_are_skipped_and_counted(tmp_path, bad, match):

@@ -113,6 +113,17 @@ def test_bad_lines_end_the_job_naming_the_line_or_are_skipped_with_skip_bad(room
     assert report["reader"]["bad_lines"] == 1 and ":31:" in report["reader"]["bad_examples"][0]
 
 
+def test_a_map_that_is_not_the_logs_building_is_refused(room, tmp_path):
+    import numpy as np
+
+    from filters.maps import OccupancyGrid
+
+    tiny = OccupancyGrid(np.zeros((3, 3), dtype=np.int8), 0.1, origin=(0.0, 0.0)).to_yaml(tmp_path / "tiny.yaml")
+    with pytest.raises(SystemExit, match=r"--map .*tiny\.yaml: 100% of the log's true poses are off its free floor "
+                                         r"\(40 outside its 0\.3 × 0\.3 m"):
+        run([str(room["log"]), "--map", str(tiny), *FAST, "--out", str(tmp_path / "out")])
+
+
 def test_missing_inputs_are_named(room, tmp_path):
     with pytest.raises(SystemExit, match=r"nowhere\.log"):
         run([str(tmp_path / "nowhere.log"), "--map", str(room["map"]), "--out", str(tmp_path)])

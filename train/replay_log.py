@@ -197,6 +197,27 @@ def read_log(
     return steps, reader.stats.as_dict()
 
 
+#: The share of the log's true poses that may stand off the map's free floor (its ground truth
+#: grazes walls drawn thick): beyond it the map is not the log's building.
+MAX_OFF_FLOOR_SHARE = 0.05
+
+
+def check_map_fits(grid: OccupancyGrid, steps: Sequence[ScanStep], map_path: Path) -> None:
+    """End the job with a message when the log's true poses do not stand on the map's free floor:
+    another building's map, or one too small, scores a filter that cannot be right."""
+    xy = np.array([step.corrected_pose[:2] for step in steps], dtype=np.float64)
+    inside = grid.in_bounds(grid.world_to_cell(xy))
+    off = float(grid.is_blocked(xy).mean())
+    if off > MAX_OFF_FLOOR_SHARE:
+        lo, hi = xy.min(axis=0), xy.max(axis=0)
+        raise SystemExit(
+            f"replay-log: --map {map_path}: {off:.0%} of the log's true poses are off its free floor "
+            f"({int((~inside).sum())} outside its {grid.width_m:.1f} × {grid.height_m:.1f} m, origin "
+            f"({grid.origin[0]:.1f}, {grid.origin[1]:.1f})); the poses span x {lo[0]:.1f}…{hi[0]:.1f}, "
+            f"y {lo[1]:.1f}…{hi[1]:.1f} m. Is it the map of the log's building?"
+        )
+
+
 def _errors(estimate: NDArray[np.float64], truth: NDArray[np.float64]) -> tuple[float, float]:
     return math.hypot(estimate[0] - truth[0], estimate[1] - truth[1]), abs(float(wrap_angle(estimate[2] - truth[2])))
 
@@ -410,6 +431,7 @@ def run(args: argparse.Namespace) -> int:
     steps, reader_stats = read_log(
         args.log, args.max_range, args.skip_bad, not args.no_bridge_anchors, _bag_topics(args)
     )
+    check_map_fits(grid, steps, args.map)
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

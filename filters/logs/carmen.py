@@ -8,8 +8,10 @@ Line formats read (whitespace separated; http://carmen.sourceforge.net/logger_pl
 Every other message type (``PARAM``, ``NEFF``, ``RLASER``, ``ROBOTLASER1``, ``RAWLASER1``,
 ``TRUEPOS``, ``SYNC``, …), comments (``#``) and blank lines are skipped and counted, never an
 error. A line that cannot be one of the two read types — truncated, an ``FLASER`` whose count
-does not match its ranges, a non-numeric or non-finite field — raises :class:`CarmenLogError`
-naming the file and the line; with ``skip_bad=True`` it is skipped and counted instead.
+does not match its ranges, a non-numeric, non-finite or negative field, a stamp far before the
+line before it, an odometry pose that jumps further than a robot drives between two lines — or
+that starts with no message type at all (binary data) raises :class:`CarmenLogError` naming the
+file and the line; with ``skip_bad=True`` it is skipped and counted instead.
 
 **Corrected logs** (SLAM output, e.g. the Intel Research Lab log of Schaefer et al.'s PLE): the
 ``FLASER`` pose is the SLAM-corrected pose (ground truth for scoring and mapping), and right after
@@ -40,6 +42,7 @@ from __future__ import annotations
 import gzip
 import io
 import math
+import re
 from collections import Counter
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -103,6 +106,15 @@ SKIPPED_TYPES = frozenset(
 """Common CARMEN message types that are skipped (counted by name). Unknown types are skipped too."""
 
 _ODOM_FIELDS = 10
+#: Limits no real log crosses (the Intel log's largest are 0.9 s back, and 0.22 m and 0.28 rad
+#: between consecutive ODOM lines): beyond them the lines are out of order or a pose is corrupt,
+#: and a filter fed them ends metres off with nothing said.
+MAX_BACKWARD_S = 5.0
+MAX_ODOM_STEP_M = 2.0
+MAX_ODOM_STEP_RAD = 1.5
+#: What a message type looks like (``FLASER``, ``ROBOTLASER1``, ``PARAM``): anything else at the
+#: start of a line is binary data or a damaged file, not a type to skip.
+_MESSAGE_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
 _FLASER_TAIL = 9  # x y θ odom_x odom_y odom_θ ipc_timestamp ipc_hostname logger_timestamp
 
 
@@ -219,6 +231,7 @@ class CarmenReader:
         self.stats = stats = ReaderStats()
         last_stamp = -math.inf
         last_scan: FLaserRecord | None = None  # the scan an anchor may follow
+        last_odom: OdomRecord | None = None  # the dead-reckoning chain's last pose
         number = 0
         with self._open() as stream:
             while True:
@@ -241,7 +254,11 @@ class CarmenReader:
                     stats.skipped["#"] += 1
                     continue
                 if kind not in ("FLASER", "ODOM"):
-                    stats.skipped[kind] += 1
+                    if _MESSAGE_NAME.match(kind):
+                        stats.skipped[kind] += 1
+                    else:
+                        shown = kind if len(kind) <= 20 else kind[:20] + "…"
+                        self._bad(number, f"not a CARMEN line: it starts with {shown!r} (binary data, a damaged file)")
                     continue
                 truncated = not text.endswith("\n")
                 try:
@@ -249,6 +266,8 @@ class CarmenReader:
                         record: Record = self._flaser(tokens, number, last_stamp)
                     else:
                         record = self._odom(tokens, number, last_stamp, last_scan)
+                        self._check_chain(record, last_odom)
+                    self._check_order(record, last_stamp)
                 except CarmenLogError as exc:
                     if truncated:
                         exc = CarmenLogError(self.path, number, f"truncated line (no end of line): {exc.reason}")
@@ -260,6 +279,7 @@ class CarmenReader:
                     stats.clamped_flaser += record.stamp > record.ipc_timestamp
                 else:
                     stats.odom += 1
+                    last_odom = record
                     if record.anchor:
                         stats.anchors += 1
                         stats.anchors_by_stamp += record.ipc_timestamp < ANCHOR_STAMP
@@ -270,6 +290,34 @@ class CarmenReader:
                     stats.max_backward_s = max(stats.max_backward_s, record.stamp - record.ipc_timestamp)
                 last_stamp = record.stamp
                 yield record
+
+    def _check_order(self, record: Record, last_stamp: float) -> None:
+        """A stamp more than :data:`MAX_BACKWARD_S` before the line before it: lines out of order."""
+        if isinstance(record, OdomRecord) and record.anchor:
+            return  # an anchor's own stamp means nothing (see the module docstring)
+        back = last_stamp - record.ipc_timestamp
+        if back > MAX_BACKWARD_S:
+            raise CarmenLogError(
+                self.path, record.line,
+                f"its stamp {record.ipc_timestamp:.3f} s is {back:.1f} s before the line before it (more than "
+                f"{MAX_BACKWARD_S:g} s back): the lines are out of order",
+            )
+
+    def _check_chain(self, record: OdomRecord, last: OdomRecord | None) -> None:
+        """A dead-reckoned ``ODOM`` pose that jumps from the one before by more than a robot moves
+        between two lines (:data:`MAX_ODOM_STEP_M`, :data:`MAX_ODOM_STEP_RAD`). The jump *into* an
+        anchor is the SLAM correction and is not asked."""
+        if last is None or record.anchor:
+            return
+        dx, dy, dt = (record.pose - last.pose).tolist()
+        step = math.hypot(dx, dy)
+        turn = abs(math.remainder(dt, math.tau))
+        if step > MAX_ODOM_STEP_M or turn > MAX_ODOM_STEP_RAD:
+            raise CarmenLogError(
+                self.path, record.line,
+                f"the odometry pose jumps {step:.2f} m and {turn:.2f} rad from line {last.line} (limits "
+                f"{MAX_ODOM_STEP_M:g} m, {MAX_ODOM_STEP_RAD:g} rad): lines out of order, or a corrupt pose",
+            )
 
     def _bad(self, number: int, reason: str, exc: CarmenLogError | None = None) -> None:
         error = exc if exc is not None else CarmenLogError(self.path, number, reason)
@@ -319,6 +367,9 @@ class CarmenReader:
                 "the count does not match, or the line is truncated",
             )
         ranges = self._numbers(tokens[2 : 2 + n], number, "FLASER range")
+        if np.any(ranges < 0):
+            k = int(np.flatnonzero(ranges < 0)[0])
+            raise CarmenLogError(self.path, number, f"FLASER range {k + 1} is negative: {tokens[2 + k]!r}")
         tail = tokens[2 + n :]
         poses = self._numbers(tail[:6], number, "FLASER pose field")
         ipc = self._number(tail[6], number, "FLASER ipc_timestamp")
