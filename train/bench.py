@@ -9,14 +9,15 @@ from typing import Any
 from train.reporting import add_json_option, emit, format_table, machine_info
 from train.timing import pin_to_one_core
 
-SUITES = ("sensors", "filter", "env", "video", "faults")
+SUITES = ("sensors", "filter", "env", "video", "faults", "soak")
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "bench",
         help="benchmarks: sensors (scans/s, frames/s), filter (update time vs amcl), env (steps/s), "
-        "video (recording's cost per step), faults (localization under each world fault, camera defence on and off)",
+        "video (recording's cost per step), faults (localization under each world fault, camera defence on and off), "
+        "soak (a long faulty run watched for leaks, NaNs and slowdown)",
     )
     parser.add_argument("suite", choices=SUITES, help="what to measure")
     parser.add_argument("--repeats", type=int, default=7, help="timed repeats per figure; the median is reported")
@@ -25,6 +26,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="env suite: only the native vector env's rows (steps/s by N against SyncVectorEnv and the single env)",
     )
     parser.add_argument("--runs", type=int, default=50, help="faults suite: seeded runs per fault kind (default 50)")
+    parser.add_argument("--steps", type=int, default=1_000_000, help="soak suite: env steps (default 1,000,000)")
     add_json_option(parser)
     parser.set_defaults(run=run)
 
@@ -53,6 +55,15 @@ def run(args: argparse.Namespace) -> int:
 
         report = bench_faults_report(runs=args.runs)
         table = format_faults(report)
+    elif args.suite == "soak":
+        from train.bench_soak import COLUMNS as SOAK_COLUMNS
+        from train.bench_soak import bench_soak_report, format_targets
+
+        try:
+            report = bench_soak_report(steps=args.steps)
+        except ValueError as exc:
+            raise SystemExit(f"--steps: {exc}") from exc
+        table = format_table(report["rows"], SOAK_COLUMNS) + "\n" + format_targets(report)
     else:
         from train.bench_env import bench_env_report
         from train.bench_env import format_report as format_env
