@@ -434,9 +434,12 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         self.collided |= bool(result.collided)
         self._travelled_in_step += result.travelled
 
-    def end_step(self, belief: BeliefSummary | None = None) -> tuple[Any, float, bool, bool, dict]:
+    def end_step(
+        self, belief: BeliefSummary | None = None, *, observe: bool = True
+    ) -> tuple[Any, float, bool, bool, dict]:
         """End the step after its ticks: the belief read-out (``belief``: its summary, computed
-        already), reward, flags, observation and info."""
+        already), reward, flags, observation and info. ``observe=False`` leaves the observation
+        (None) to the caller, who encodes :meth:`belief_snapshot` itself (many envs' at once)."""
         self.time = self.world.time
         self.steps += 1
         self.collisions += int(self.collided)
@@ -447,7 +450,7 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         terms = self._reward_terms(self._entropy_before, terminated)
         self.last_reward_terms = terms
         reward = float(sum(terms.values()))
-        obs = self.observation_type.observe(self.belief_snapshot())
+        obs = self.observation_type.observe(self.belief_snapshot()) if observe else None
         info = self._info()
         info.update(self.action_type.step_info())
         if self.render_mode == "human":

@@ -29,8 +29,9 @@ from filters.runtime import receive_batch
 StepResult = tuple[Any, float, bool, bool, dict[str, Any]]
 
 
-def step_envs(envs: Sequence[CoopMCLEnv], actions: Sequence[Any]) -> list[StepResult]:
-    """``[env.step(action) for env, action in zip(envs, actions)]``, stepped together."""
+def step_envs(envs: Sequence[CoopMCLEnv], actions: Sequence[Any], *, observe: bool = True) -> list[StepResult]:
+    """``[env.step(action) for env, action in zip(envs, actions)]``, stepped together;
+    ``observe=False``: without the observations (None), which the caller encodes itself."""
     ticks: list[Iterator[tuple[float, float]]] = [env.begin_step(a) for env, a in zip(envs, actions, strict=True)]
     active = list(range(len(envs)))
     while active:
@@ -45,7 +46,7 @@ def step_envs(envs: Sequence[CoopMCLEnv], actions: Sequence[Any]) -> list[StepRe
             break
         _tick([envs[k] for k in driving], commands)
         active = driving
-    return _end_steps(envs)
+    return _end_steps(envs, observe)
 
 
 def _tick(envs: Sequence[CoopMCLEnv], commands: Sequence[tuple[float, float]]) -> None:
@@ -78,12 +79,12 @@ def _world_ticks(envs: Sequence[CoopMCLEnv], commands: Sequence[tuple[float, flo
     return [world.finish_tick(tick, ranges) for world, tick, ranges in zip(worlds, ticks, truth, strict=True)]
 
 
-def _end_steps(envs: Sequence[CoopMCLEnv]) -> list[StepResult]:
+def _end_steps(envs: Sequence[CoopMCLEnv], observe: bool) -> list[StepResult]:
     """Each env's :meth:`CoopMCLEnv.end_step`, their belief summaries made in one compiled call."""
     filters = [env.filter for env in envs]
     bins = {(f.config.entropy_bin_xy, f.config.entropy_bin_theta) for f in filters}
     if len(bins) != 1:
-        return [env.end_step() for env in envs]
+        return [env.end_step(observe=observe) for env in envs]
     bin_xy, bin_theta = bins.pop()
     summaries = belief_summaries([f.poses for f in filters], [f.weights for f in filters], bin_xy, bin_theta)
-    return [env.end_step(summary) for env, summary in zip(envs, summaries, strict=True)]
+    return [env.end_step(summary, observe=observe) for env, summary in zip(envs, summaries, strict=True)]

@@ -51,7 +51,7 @@ from __future__ import annotations
 import math
 import threading
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -63,7 +63,7 @@ from numpy.typing import NDArray
 
 from filters.maps import OccupancyGrid
 from filters.mcl.camera_interface import CameraModel
-from filters.mcl.estimates import belief_raster, belief_raster_uint8
+from filters.mcl.estimates import belief_raster, belief_raster_uint8, belief_rasters_uint8
 from filters.mcl.modes import MODE_HEADING_RAD, MODE_RADIUS_M, mode_estimates
 from filters.messages import LaserScan
 from filters.registry import Registered, Registry
@@ -98,6 +98,20 @@ def raster_window(grid: Any) -> tuple[tuple[float, float], float]:
     ox = grid.origin[0] - 0.5 * (side - grid.width_m)
     oy = grid.origin[1] - 0.5 * (side - grid.height_m)
     return (float(ox), float(oy)), float(side)
+
+
+def write_batch_row(space: spaces.Space, batch: Any, row: int, value: Any) -> None:
+    """Write one observation of ``space`` into row ``row`` of ``batch`` (``space`` batched, as
+    :func:`gymnasium.vector.utils.batch_space` lays it out: a Dict's and a Tuple's parts each
+    batched)."""
+    if isinstance(space, spaces.Dict):
+        for key, sub in space.spaces.items():
+            write_batch_row(sub, batch[key], row, value[key])
+    elif isinstance(space, spaces.Tuple):
+        for sub, part, item in zip(space.spaces, batch, value, strict=True):
+            write_batch_row(sub, part, row, item)
+    else:
+        batch[row] = value
 
 
 @dataclass(frozen=True)
@@ -239,15 +253,19 @@ class _Features:
         # np.clip's bounds, as two ufuncs in place (np.clip's dispatch costs more than the work)
         return np.minimum(np.maximum(values, self.summary_low, out=values), self.summary_high, out=values)
 
+    def _beams_of(self, count: int) -> NDArray[np.intp]:
+        """The indices of the observed beams in a scan of ``count`` beams (kept for the last count)."""
+        if self._beam_count != count:
+            self._beam_index = np.round(np.linspace(0, count - 1, self.n_beams)).astype(np.intp)
+            self._beam_count = count
+        return self._beam_index  # type: ignore[return-value]
+
     def laser(self, b: BeliefSnapshot) -> NDArray[np.float32]:
         scan = b.scan
         if scan is None:
             return np.ones(self.n_beams, dtype=np.float32)
         ranges = scan.ranges
-        if self._beam_count != ranges.size:
-            self._beam_index = np.round(np.linspace(0, ranges.size - 1, self.n_beams)).astype(np.intp)
-            self._beam_count = ranges.size
-        z = ranges[self._beam_index] * (1.0 / scan.range_max)
+        z = ranges[self._beams_of(ranges.size)] * (1.0 / scan.range_max)
         return np.minimum(np.maximum(z, 0.0, out=z), 1.0, out=z).astype(np.float32)
 
     def cameras(self, b: BeliefSnapshot) -> NDArray[np.float32]:
@@ -261,6 +279,64 @@ class _Features:
 
     def task(self, b: BeliefSnapshot) -> NDArray[np.float32]:
         return np.clip(b.task, 0.0, 1.0).astype(np.float32)
+
+    # Many beliefs' parts at once (a vector env's step), each row as the method above makes it:
+    # the same float64 operations element by element, then the same cast to float32.
+    def summaries(self, beliefs: Sequence[BeliefSnapshot]) -> NDArray[np.float32]:
+        """:meth:`summary` of each belief, one row each."""
+        c = self.context
+        means = np.array([b.mean for b in beliefs], dtype=np.float64)
+        covs = np.array([b.cov for b in beliefs], dtype=np.float64)
+        sx = np.sqrt(np.maximum(covs[:, 0, 0], 0.0))
+        sy = np.sqrt(np.maximum(covs[:, 1, 1], 0.0))
+        values = np.empty((len(beliefs), len(SUMMARY_FIELDS)))
+        values[:, 0] = (means[:, 0] - self.origin[0]) / self.side
+        values[:, 1] = (means[:, 1] - self.origin[1]) / self.side
+        values[:, 2] = [math.cos(m) for m in means[:, 2]]  # libm's, as summary() has them
+        values[:, 3] = [math.sin(m) for m in means[:, 2]]
+        values[:, 4] = sx / self.side
+        values[:, 5] = sy / self.side
+        with np.errstate(divide="ignore", invalid="ignore"):
+            values[:, 6] = np.where((sx > 0) & (sy > 0), covs[:, 0, 1] / (sx * sy), 0.0)
+        values[:, 7] = np.sqrt(np.maximum(covs[:, 2, 2], 0.0)) / math.pi
+        values[:, 8] = (np.array([b.entropy for b in beliefs], dtype=np.float64) - c.entropy_min) / (
+            c.entropy_max - c.entropy_min
+        )
+        values[:, 9] = np.array([b.ess / max(b.n_particles, 1) for b in beliefs], dtype=np.float64)
+        values[:, 10] = np.array([b.time for b in beliefs], dtype=np.float64) / c.time_limit
+        values[:, 11] = [float(b.collided) for b in beliefs]
+        commands = np.array([b.command for b in beliefs], dtype=np.float64).reshape(len(beliefs), 2)
+        values[:, 12] = commands[:, 0] / c.linear_speed
+        values[:, 13] = commands[:, 1] / c.angular_speed
+        out = values.astype(np.float32)
+        return np.minimum(np.maximum(out, self.summary_low, out=out), self.summary_high, out=out)
+
+    def lasers(self, beliefs: Sequence[BeliefSnapshot]) -> NDArray[np.float32]:
+        """:meth:`laser` of each belief, one row each."""
+        out = np.empty((len(beliefs), self.n_beams), dtype=np.float32)
+        scans = [b.scan for b in beliefs]
+        kinds = {None if scan is None else (scan.ranges.shape, scan.ranges.dtype) for scan in scans}
+        kind = kinds.pop() if len(kinds) == 1 else None
+        if kind is None or len(kind[0]) != 1 or kind[1] != np.float64:
+            for k, b in enumerate(beliefs):  # a belief without a scan, or scans of several kinds
+                out[k] = self.laser(b)
+            return out
+        ranges = np.array([scan.ranges for scan in scans])[:, self._beams_of(kind[0][0])]  # type: ignore[union-attr]
+        z = ranges * np.array([[1.0 / scan.range_max] for scan in scans])  # type: ignore[union-attr]
+        out[:] = np.minimum(np.maximum(z, 0.0, out=z), 1.0, out=z)
+        return out
+
+    def cameras_rows(self, beliefs: Sequence[BeliefSnapshot]) -> NDArray[np.float32]:
+        """:meth:`cameras` of each belief, one row each."""
+        n = len(self.context.camera_ids)
+        out = np.zeros((len(beliefs), self.max_cameras, CAMERA_FIELDS), dtype=np.float32)
+        out[:, :n, 0] = self.calibrated
+        out[:, :n, 1] = np.array([b.frame_now for b in beliefs]).reshape(len(beliefs), n)
+        out[:, :n, 2] = np.array([b.detected for b in beliefs]).reshape(len(beliefs), n)
+        times = np.array([b.time for b in beliefs], dtype=np.float64)
+        last = np.array([b.last_positive for b in beliefs], dtype=np.float64).reshape(len(beliefs), n)
+        out[:, :n, 3] = np.exp(-(times[:, None] - last) / RECENCY_S)
+        return out.reshape(len(beliefs), -1)
 
 
 #: name → class of every defined :class:`ObservationType` (filled as the classes are defined).
@@ -292,6 +368,21 @@ class ObservationType(Registered, ABC):
     @abstractmethod
     def observe(self, belief: BeliefSnapshot) -> Any:
         """The observation of ``belief``, an element of :meth:`space`."""
+
+    @classmethod
+    def observe_rows(
+        cls,
+        types: Sequence[ObservationType],
+        beliefs: Sequence[BeliefSnapshot],
+        space: spaces.Space,
+        batch: Any,
+        rows: NDArray[np.intp],
+    ) -> None:
+        """Write ``types[k].observe(beliefs[k])`` into row ``rows[k]`` of ``batch`` (the arrays of
+        ``space`` batched, as :func:`gymnasium.vector.utils.batch_space` lays them out): a vector
+        env's step. A type may override it to encode all the rows in a few passes."""
+        for obs_type, belief, row in zip(types, beliefs, rows, strict=True):
+            write_batch_row(space, batch, int(row), obs_type.observe(belief))
 
 
 
@@ -346,6 +437,38 @@ class BeliefObservation(ObservationType):
         if f.n_task:
             obs["task"] = f.task(belief)
         return obs
+
+    @classmethod
+    def observe_rows(
+        cls,
+        types: Sequence[ObservationType],
+        beliefs: Sequence[BeliefSnapshot],
+        space: spaces.Space,
+        batch: Any,
+        rows: NDArray[np.intp],
+    ) -> None:
+        """:meth:`observe` of every belief written into its row of the batch in place: the
+        belief channels of all the rasters in one compiled call, the vectors in numpy passes over
+        the rows. A row's static channels are the type's own raster's, written there by the
+        env's reset (the row's full observation) and again whenever a task's view replaces one."""
+        first = types[0]
+        if not all(type(t) is cls and (t.size, t.headings) == (first.size, first.headings) for t in types):
+            super().observe_rows(types, beliefs, space, batch, rows)
+            return
+        k = first.headings
+        raster = batch["raster"]
+        for obs_type, belief, row in zip(types, beliefs, rows, strict=True):
+            if belief.view is not None:
+                obs_type._raster[k + 1] = belief.view  # type: ignore[attr-defined]
+                raster[row, k:] = obs_type._raster[k:]  # type: ignore[attr-defined]
+        f = first.features
+        belief_rasters_uint8([b.poses for b in beliefs], [b.weights for b in beliefs], f.origin, (f.side, f.side),
+                             raster, rows, k)
+        batch["summary"][rows] = f.summaries(beliefs)
+        batch["laser"][rows] = f.lasers(beliefs)
+        batch["cameras"][rows] = f.cameras_rows(beliefs)
+        if f.n_task:
+            batch["task"][rows] = [f.task(b) for b in beliefs]
 
 
 class VectorObservation(ObservationType):

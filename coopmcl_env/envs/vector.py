@@ -29,6 +29,7 @@ from coopmcl_env.envs.base import CoopMCLEnv
 from coopmcl_env.envs.batched import step_envs
 from coopmcl_env.envs.calibrate import CalibrateEnv
 from coopmcl_env.envs.localize import LocalizeEnv
+from coopmcl_env.envs.observations import write_batch_row
 from coopmcl_env.registration import ENV_SPECS
 from filters.mcl.camera_interface import CameraModel
 
@@ -174,13 +175,18 @@ class CoopMCLVectorEnv(VectorEnv):
         """Step the envs ``indices`` with their checked ``actions``; write their observations,
         rewards and flags into the batch arrays in place and return their infos, in order."""
         infos = []
-        results = step_envs([self.envs[i] for i in indices], actions)
-        for i, (obs, reward, terminated, truncated, info) in zip(indices, results, strict=True):
-            self._write_observation(i, obs)
+        envs = [self.envs[i] for i in indices]
+        results = step_envs(envs, actions, observe=False)
+        for i, (_, reward, terminated, truncated, info) in zip(indices, results, strict=True):
             self._rewards[i] = reward
             self._terminations[i] = terminated
             self._truncations[i] = truncated
             infos.append(info)
+        if envs:
+            type(envs[0].observation_type).observe_rows(
+                [env.observation_type for env in envs], [env.belief_snapshot() for env in envs],
+                self.single_observation_space, self._observations, indices,
+            )
         return infos
 
     def _reset_robots(
@@ -382,7 +388,7 @@ class CoopMCLVectorEnv(VectorEnv):
         return mask.copy()
 
     def _write_observation(self, i: int, obs: Any) -> None:
-        _write_row(self.single_observation_space, self._observations, i, obs)
+        write_batch_row(self.single_observation_space, self._observations, int(i), obs)
 
     def _observation_row(self, i: int) -> Any:
         """A copy of env ``i``'s observation in the batch (an element of the single space)."""
@@ -423,17 +429,6 @@ def _resolve_env(env_id_or_class: str | type[CoopMCLEnv]) -> tuple[type[CoopMCLE
 
 
 # ---------------------------------------------------------------------- batch rows
-def _write_row(space: spaces.Space, batch: Any, i: int, value: Any) -> None:
-    if isinstance(space, spaces.Dict):
-        for key, sub in space.spaces.items():
-            _write_row(sub, batch[key], i, value[key])
-    elif isinstance(space, spaces.Tuple):
-        for sub, part, item in zip(space.spaces, batch, value, strict=True):
-            _write_row(sub, part, i, item)
-    else:
-        batch[i] = value
-
-
 def _read_row(space: spaces.Space, batch: Any, i: int) -> Any:
     if isinstance(space, spaces.Dict):
         return {key: _read_row(sub, batch[key], i) for key, sub in space.spaces.items()}

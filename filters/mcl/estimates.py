@@ -277,6 +277,17 @@ def _raster_uint8(poses, w, origin_x, origin_y, cols_per_m, rows_per_m, height, 
     cells = n_headings * height * width
     mass = np.zeros(cells)
     touched = np.empty(poses.shape[0], dtype=np.int64)
+    _raster_uint8_into(poses, w, origin_x, origin_y, cols_per_m, rows_per_m, height, width, n_headings,
+                       out.reshape(cells), mass, touched)
+
+
+@numba.njit(cache=True)
+def _raster_uint8_into(poses, w, origin_x, origin_y, cols_per_m, rows_per_m, height, width, n_headings, flat,
+                       mass, touched):  # pragma: no cover - compiled
+    """:func:`_raster_uint8`'s two passes into ``flat`` (its first K·H·W cells), given ``mass``
+    (K·H·W zeros) and ``touched`` (room for one cell per particle) as scratch; ``mass`` is left
+    all zeros again, so that many rasters can share it."""
+    cells = n_headings * height * width
     n_touched = 0
     for i in range(poses.shape[0]):
         x = (poses[i, 0] - origin_x) * cols_per_m
@@ -293,17 +304,32 @@ def _raster_uint8(poses, w, origin_x, origin_y, cols_per_m, rows_per_m, height, 
             touched[n_touched] = cell  # a cell may be listed twice (zero weights): harmless
             n_touched += 1
         mass[cell] += w[i]
-    flat = out.reshape(cells)
-    flat[:] = 0
+    flat[:cells] = 0
     peak = np.float32(0.0)
     for j in range(n_touched):
         peak = max(peak, np.float32(mass[touched[j]]))
-    if not peak > 0:
-        return
-    scale = np.float32(1.0 / np.float64(peak))
+    if peak > 0:
+        scale = np.float32(1.0 / np.float64(peak))
+        for j in range(n_touched):
+            cell = touched[j]
+            flat[cell] = np.uint8(np.rint(np.sqrt(np.float32(mass[cell]) * scale) * np.float32(255.0)))
     for j in range(n_touched):
-        cell = touched[j]
-        flat[cell] = np.uint8(np.rint(np.sqrt(np.float32(mass[cell]) * scale) * np.float32(255.0)))
+        mass[touched[j]] = 0.0
+
+
+@numba.njit(cache=True)
+def _rasters_uint8_batch(poses, w, offsets, origin_x, origin_y, cols_per_m, rows_per_m, height, width, n_headings,
+                         out, rows):  # pragma: no cover - compiled
+    """:func:`_raster_uint8` of many beliefs in one call: belief ``e`` is the rows
+    ``offsets[e]:offsets[e + 1]`` of ``poses`` and ``w``; its cells go to the first K·H·W
+    values of ``out[rows[e]]`` (``out``: (B, C·H·W) uint8)."""
+    mass = np.zeros(n_headings * height * width)
+    touched = np.empty(poses.shape[0], dtype=np.int64)
+    for e in range(offsets.shape[0] - 1):
+        a = offsets[e]
+        b = offsets[e + 1]
+        _raster_uint8_into(poses[a:b], w[a:b], origin_x, origin_y, cols_per_m, rows_per_m, height, width,
+                           n_headings, out[rows[e]], mass, touched)
 
 
 def belief_raster_uint8(
@@ -321,6 +347,34 @@ def belief_raster_uint8(
     _raster_uint8(np.ascontiguousarray(poses, dtype=np.float64), np.ascontiguousarray(w, dtype=np.float64),
                   float(origin[0]), float(origin[1]), width / size[0], height / size[1], height, width,
                   n_headings, out)
+
+
+def belief_rasters_uint8(
+    poses: list[NDArray[np.float64]],
+    weights: list[NDArray[np.float64]],
+    origin: tuple[float, float],
+    size: tuple[float, float],
+    out: NDArray[np.uint8],
+    rows: NDArray[np.intp],
+    n_headings: int,
+) -> None:
+    """:func:`belief_raster_uint8` of many beliefs in one compiled call: belief ``e``'s K =
+    ``n_headings`` channels go to ``out[rows[e], :K]`` (``out``: (B, C, H, W) C-contiguous
+    uint8, C >= K), the other channels untouched; the same numbers, belief by belief."""
+    if not poses:
+        return
+    _, _, height, width = out.shape
+    offsets = np.zeros(len(poses) + 1, dtype=np.int64)
+    for e, p in enumerate(poses):
+        offsets[e + 1] = offsets[e] + p.shape[0]
+    stacked = np.empty((int(offsets[-1]), 3))
+    w = np.empty(int(offsets[-1]))
+    for e, (p, weight) in enumerate(zip(poses, weights, strict=True)):
+        a, b = offsets[e], offsets[e + 1]
+        stacked[a:b] = p
+        np.divide(weight, weight.sum(), out=w[a:b])
+    _rasters_uint8_batch(stacked, w, offsets, float(origin[0]), float(origin[1]), width / size[0], height / size[1],
+                         height, width, n_headings, out.reshape(out.shape[0], -1), np.asarray(rows, dtype=np.int64))
 
 
 # ---------------------------------------------------------------------- cluster estimate
