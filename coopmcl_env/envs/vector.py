@@ -442,21 +442,39 @@ def _batch_infos(num_envs: int, entries: Sequence[tuple[int, Mapping[str, Any]]]
     """The infos of the envs in ``entries`` ((index, info) pairs) as one vector info dict: per
     key an array over the envs and the ``_key`` mask of those that have it; a dict value
     recursively; ``final_obs`` an object array of observations."""
-    by_key: dict[str, list[tuple[int, Any]]] = {}
-    for i, info in entries:
-        for key, value in info.items():
-            by_key.setdefault(key, []).append((i, value))
+    grouped: list[tuple[str, list[int], list[Any]]]
+    if entries and all(info.keys() == entries[0][1].keys() for _, info in entries):
+        # the usual step: every env reports the same keys, so each key's rows are all the envs'
+        indices = [i for i, _ in entries]
+        grouped = [(key, indices, [info[key] for _, info in entries]) for key in entries[0][1]]
+    else:
+        by_key: dict[str, tuple[list[int], list[Any]]] = {}
+        for i, info in entries:
+            for key, value in info.items():
+                rows, values = by_key.setdefault(key, ([], []))
+                rows.append(i)
+                values.append(value)
+        grouped = [(key, rows, values) for key, (rows, values) in by_key.items()]
     out: dict[str, Any] = {}
-    for key, items in by_key.items():
-        values = [value for _, value in items]
+    row_arrays: dict[int, tuple[NDArray[np.intp], bool]] = {}  # per rows list: (indices, all envs in order)
+    for key, rows, values in grouped:
+        if id(rows) not in row_arrays:
+            index = np.array(rows, dtype=np.intp)
+            row_arrays[id(rows)] = index, index.size == num_envs and bool((index == np.arange(num_envs)).all())
+        index, every_env = row_arrays[id(rows)]
         if key not in _OBSERVATION_INFO_KEYS and all(isinstance(v, dict) for v in values):
-            array: Any = _batch_infos(num_envs, items)
+            array: Any = _batch_infos(num_envs, list(zip(rows, values, strict=True)))
         else:
             array = _info_array(num_envs, values, observations=key in _OBSERVATION_INFO_KEYS)
-            for i, value in items:
-                array[i] = value
+            if array.dtype == object or array.ndim != 1:
+                for i, value in zip(rows, values, strict=True):
+                    array[i] = value
+            elif every_env:
+                array = np.array(values, dtype=array.dtype)  # numbers of one type: the same values
+            else:
+                array[index] = values
         mask = np.zeros(num_envs, dtype=np.bool_)
-        mask[[i for i, _ in items]] = True
+        mask[index] = True
         out[key], out[f"_{key}"] = array, mask
     return out
 
@@ -464,7 +482,7 @@ def _batch_infos(num_envs: int, entries: Sequence[tuple[int, Mapping[str, Any]]]
 def _info_array(num_envs: int, values: Sequence[Any], observations: bool) -> NDArray:
     """An empty array for one info key: typed as ``VectorEnv._add_info`` types it when all the
     values have one type, an object array otherwise (and always for observations)."""
-    kinds = {type(v) for v in values}
+    kinds = set(map(type, values))
     if not observations and len(kinds) == 1:
         kind = kinds.pop()
         if kind in (int, float, bool) or issubclass(kind, np.number | np.bool_):
