@@ -224,6 +224,12 @@ class _Features:
         return out
 
     def summary(self, b: BeliefSnapshot) -> NDArray[np.float32]:
+        values = np.array(self._summary_values(b), dtype=np.float32)
+        # np.clip's bounds, as two ufuncs in place (np.clip's dispatch costs more than the work)
+        return np.minimum(np.maximum(values, self.summary_low, out=values), self.summary_high, out=values)
+
+    def _summary_values(self, b: BeliefSnapshot) -> list[float]:
+        """The summary's fields in float64, before the cast to float32 and the clip."""
         c = self.context
         m, cov = b.mean, b.cov
         sx = math.sqrt(max(cov[0, 0], 0.0))
@@ -231,27 +237,22 @@ class _Features:
         rho = cov[0, 1] / (sx * sy) if sx > 0 and sy > 0 else 0.0
         h = (b.entropy - c.entropy_min) / (c.entropy_max - c.entropy_min)
         v, w = b.command
-        values = np.array(
-            [
-                (m[0] - self.origin[0]) / self.side,
-                (m[1] - self.origin[1]) / self.side,
-                math.cos(m[2]),
-                math.sin(m[2]),
-                sx / self.side,
-                sy / self.side,
-                rho,
-                math.sqrt(max(cov[2, 2], 0.0)) / math.pi,
-                h,
-                b.ess / max(b.n_particles, 1),
-                b.time / c.time_limit,
-                float(b.collided),
-                v / c.linear_speed,
-                w / c.angular_speed,
-            ],
-            dtype=np.float32,
-        )
-        # np.clip's bounds, as two ufuncs in place (np.clip's dispatch costs more than the work)
-        return np.minimum(np.maximum(values, self.summary_low, out=values), self.summary_high, out=values)
+        return [
+            (m[0] - self.origin[0]) / self.side,
+            (m[1] - self.origin[1]) / self.side,
+            math.cos(m[2]),
+            math.sin(m[2]),
+            sx / self.side,
+            sy / self.side,
+            rho,
+            math.sqrt(max(cov[2, 2], 0.0)) / math.pi,
+            h,
+            b.ess / max(b.n_particles, 1),
+            b.time / c.time_limit,
+            float(b.collided),
+            v / c.linear_speed,
+            w / c.angular_speed,
+        ]
 
     def _beams_of(self, count: int) -> NDArray[np.intp]:
         """The indices of the observed beams in a scan of ``count`` beams (kept for the last count)."""
@@ -280,36 +281,13 @@ class _Features:
     def task(self, b: BeliefSnapshot) -> NDArray[np.float32]:
         return np.clip(b.task, 0.0, 1.0).astype(np.float32)
 
-    # Many beliefs' parts at once (a vector env's step), each row as the method above makes it:
-    # the same float64 operations element by element, then the same cast to float32.
+    # Many beliefs' parts at once (a vector env's step), each row as the method above makes it.
     def summaries(self, beliefs: Sequence[BeliefSnapshot]) -> NDArray[np.float32]:
         """:meth:`summary` of each belief, one row each."""
-        c = self.context
-        means = np.array([b.mean for b in beliefs], dtype=np.float64)
-        covs = np.array([b.cov for b in beliefs], dtype=np.float64)
-        sx = np.sqrt(np.maximum(covs[:, 0, 0], 0.0))
-        sy = np.sqrt(np.maximum(covs[:, 1, 1], 0.0))
-        values = np.empty((len(beliefs), len(SUMMARY_FIELDS)))
-        values[:, 0] = (means[:, 0] - self.origin[0]) / self.side
-        values[:, 1] = (means[:, 1] - self.origin[1]) / self.side
-        values[:, 2] = [math.cos(m) for m in means[:, 2]]  # libm's, as summary() has them
-        values[:, 3] = [math.sin(m) for m in means[:, 2]]
-        values[:, 4] = sx / self.side
-        values[:, 5] = sy / self.side
-        with np.errstate(divide="ignore", invalid="ignore"):
-            values[:, 6] = np.where((sx > 0) & (sy > 0), covs[:, 0, 1] / (sx * sy), 0.0)
-        values[:, 7] = np.sqrt(np.maximum(covs[:, 2, 2], 0.0)) / math.pi
-        values[:, 8] = (np.array([b.entropy for b in beliefs], dtype=np.float64) - c.entropy_min) / (
-            c.entropy_max - c.entropy_min
+        values = np.array([self._summary_values(b) for b in beliefs], dtype=np.float32).reshape(
+            len(beliefs), len(SUMMARY_FIELDS)
         )
-        values[:, 9] = np.array([b.ess / max(b.n_particles, 1) for b in beliefs], dtype=np.float64)
-        values[:, 10] = np.array([b.time for b in beliefs], dtype=np.float64) / c.time_limit
-        values[:, 11] = [float(b.collided) for b in beliefs]
-        commands = np.array([b.command for b in beliefs], dtype=np.float64).reshape(len(beliefs), 2)
-        values[:, 12] = commands[:, 0] / c.linear_speed
-        values[:, 13] = commands[:, 1] / c.angular_speed
-        out = values.astype(np.float32)
-        return np.minimum(np.maximum(out, self.summary_low, out=out), self.summary_high, out=out)
+        return np.minimum(np.maximum(values, self.summary_low, out=values), self.summary_high, out=values)
 
     def lasers(self, beliefs: Sequence[BeliefSnapshot]) -> NDArray[np.float32]:
         """:meth:`laser` of each belief, one row each."""
@@ -387,6 +365,11 @@ class ObservationType(Registered, ABC):
 
 
 
+#: Below this many rows :meth:`BeliefObservation.observe_rows` encodes them one by one: the
+#: passes' fixed numpy overhead outweighs what they save on a few rows.
+_FEWEST_BATCHED_ROWS = 4
+
+
 class BeliefObservation(ObservationType):
     """The default: raster image + summary + laser + cameras (+ task); see the module docstring."""
 
@@ -452,7 +435,9 @@ class BeliefObservation(ObservationType):
         the rows. A row's static channels are the type's own raster's, written there by the
         env's reset (the row's full observation) and again whenever a task's view replaces one."""
         first = types[0]
-        if not all(type(t) is cls and (t.size, t.headings) == (first.size, first.headings) for t in types):
+        if len(types) < _FEWEST_BATCHED_ROWS or not all(
+            type(t) is cls and (t.size, t.headings) == (first.size, first.headings) for t in types
+        ):
             super().observe_rows(types, beliefs, space, batch, rows)
             return
         k = first.headings
