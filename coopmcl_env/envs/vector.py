@@ -29,6 +29,7 @@ from coopmcl_env.envs.base import CoopMCLEnv
 from coopmcl_env.envs.batched import step_envs
 from coopmcl_env.envs.calibrate import CalibrateEnv
 from coopmcl_env.envs.localize import LocalizeEnv
+from coopmcl_env.envs.observations import write_batch_row
 from coopmcl_env.registration import ENV_SPECS
 from filters.mcl.camera_interface import CameraModel
 
@@ -174,13 +175,18 @@ class CoopMCLVectorEnv(VectorEnv):
         """Step the envs ``indices`` with their checked ``actions``; write their observations,
         rewards and flags into the batch arrays in place and return their infos, in order."""
         infos = []
-        results = step_envs([self.envs[i] for i in indices], actions)
-        for i, (obs, reward, terminated, truncated, info) in zip(indices, results, strict=True):
-            self._write_observation(i, obs)
+        envs = [self.envs[i] for i in indices]
+        results = step_envs(envs, actions, observe=False)
+        for i, (_, reward, terminated, truncated, info) in zip(indices, results, strict=True):
             self._rewards[i] = reward
             self._terminations[i] = terminated
             self._truncations[i] = truncated
             infos.append(info)
+        if envs:
+            type(envs[0].observation_type).observe_rows(
+                [env.observation_type for env in envs], [env.belief_snapshot() for env in envs],
+                self.single_observation_space, self._observations, indices,
+            )
         return infos
 
     def _reset_robots(
@@ -382,7 +388,7 @@ class CoopMCLVectorEnv(VectorEnv):
         return mask.copy()
 
     def _write_observation(self, i: int, obs: Any) -> None:
-        _write_row(self.single_observation_space, self._observations, i, obs)
+        write_batch_row(self.single_observation_space, self._observations, int(i), obs)
 
     def _observation_row(self, i: int) -> Any:
         """A copy of env ``i``'s observation in the batch (an element of the single space)."""
@@ -423,17 +429,6 @@ def _resolve_env(env_id_or_class: str | type[CoopMCLEnv]) -> tuple[type[CoopMCLE
 
 
 # ---------------------------------------------------------------------- batch rows
-def _write_row(space: spaces.Space, batch: Any, i: int, value: Any) -> None:
-    if isinstance(space, spaces.Dict):
-        for key, sub in space.spaces.items():
-            _write_row(sub, batch[key], i, value[key])
-    elif isinstance(space, spaces.Tuple):
-        for sub, part, item in zip(space.spaces, batch, value, strict=True):
-            _write_row(sub, part, i, item)
-    else:
-        batch[i] = value
-
-
 def _read_row(space: spaces.Space, batch: Any, i: int) -> Any:
     if isinstance(space, spaces.Dict):
         return {key: _read_row(sub, batch[key], i) for key, sub in space.spaces.items()}
@@ -447,21 +442,39 @@ def _batch_infos(num_envs: int, entries: Sequence[tuple[int, Mapping[str, Any]]]
     """The infos of the envs in ``entries`` ((index, info) pairs) as one vector info dict: per
     key an array over the envs and the ``_key`` mask of those that have it; a dict value
     recursively; ``final_obs`` an object array of observations."""
-    by_key: dict[str, list[tuple[int, Any]]] = {}
-    for i, info in entries:
-        for key, value in info.items():
-            by_key.setdefault(key, []).append((i, value))
+    grouped: list[tuple[str, list[int], list[Any]]]
+    if entries and all(info.keys() == entries[0][1].keys() for _, info in entries):
+        # the usual step: every env reports the same keys, so each key's rows are all the envs'
+        indices = [i for i, _ in entries]
+        grouped = [(key, indices, [info[key] for _, info in entries]) for key in entries[0][1]]
+    else:
+        by_key: dict[str, tuple[list[int], list[Any]]] = {}
+        for i, info in entries:
+            for key, value in info.items():
+                rows, values = by_key.setdefault(key, ([], []))
+                rows.append(i)
+                values.append(value)
+        grouped = [(key, rows, values) for key, (rows, values) in by_key.items()]
     out: dict[str, Any] = {}
-    for key, items in by_key.items():
-        values = [value for _, value in items]
+    row_arrays: dict[int, tuple[NDArray[np.intp], bool]] = {}  # per rows list: (indices, all envs in order)
+    for key, rows, values in grouped:
+        if id(rows) not in row_arrays:
+            index = np.array(rows, dtype=np.intp)
+            row_arrays[id(rows)] = index, index.size == num_envs and bool((index == np.arange(num_envs)).all())
+        index, every_env = row_arrays[id(rows)]
         if key not in _OBSERVATION_INFO_KEYS and all(isinstance(v, dict) for v in values):
-            array: Any = _batch_infos(num_envs, items)
+            array: Any = _batch_infos(num_envs, list(zip(rows, values, strict=True)))
         else:
             array = _info_array(num_envs, values, observations=key in _OBSERVATION_INFO_KEYS)
-            for i, value in items:
-                array[i] = value
+            if array.dtype == object or array.ndim != 1:
+                for i, value in zip(rows, values, strict=True):
+                    array[i] = value
+            elif every_env:
+                array = np.array(values, dtype=array.dtype)  # numbers of one type: the same values
+            else:
+                array[index] = values
         mask = np.zeros(num_envs, dtype=np.bool_)
-        mask[[i for i, _ in items]] = True
+        mask[index] = True
         out[key], out[f"_{key}"] = array, mask
     return out
 
@@ -469,7 +482,7 @@ def _batch_infos(num_envs: int, entries: Sequence[tuple[int, Mapping[str, Any]]]
 def _info_array(num_envs: int, values: Sequence[Any], observations: bool) -> NDArray:
     """An empty array for one info key: typed as ``VectorEnv._add_info`` types it when all the
     values have one type, an object array otherwise (and always for observations)."""
-    kinds = {type(v) for v in values}
+    kinds = set(map(type, values))
     if not observations and len(kinds) == 1:
         kind = kinds.pop()
         if kind in (int, float, bool) or issubclass(kind, np.number | np.bool_):
