@@ -18,6 +18,9 @@ Training-time changes of the task, also as wrappers so that the registered envs 
 * :class:`MapCurriculum` — each episode on a map drawn from a list (procedurally generated
   offices, ``procedural-office-<seed>``, real maps), so that a policy learns more than one floor.
 
+The training wrappers' vector forms, over the native vector env, are in
+:mod:`coopmcl_env.vector_wrappers`.
+
 Gymnasium's own wrappers cover the rest: ``FilterObservation`` (keep some keys),
 ``FlattenObservation`` (one vector), ``FrameStackObservation``.
 """
@@ -96,6 +99,19 @@ class EgocentricRaster(gym.ObservationWrapper):
         return out.reshape(self.channels, self.size, self.size)
 
 
+def check_shaping_weights(wrapper: str, **weights: Any) -> None:
+    """Refuse, by name, a shaping weight that is not a finite number >= 0."""
+    for name, value in weights.items():
+        if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value < 0:
+            raise ValueError(f"{wrapper}: {name} must be a finite number >= 0, got {value!r}")
+
+
+def check_hold_steps(wrapper: str, steps: Any) -> None:
+    """Refuse, by name, a number of held steps that is not an integer >= 1."""
+    if not isinstance(steps, int) or isinstance(steps, bool) or steps < 1:
+        raise ValueError(f"{wrapper}: steps must be an integer >= 1, got {steps!r}")
+
+
 class ShapedReward(gym.Wrapper):
     """The env's reward plus a time cost, a success bonus and progress of the sample error.
 
@@ -129,11 +145,8 @@ class ShapedReward(gym.Wrapper):
         time_cost: float = 0.0,
     ) -> None:
         super().__init__(env)
-        weights = {"step_cost": step_cost, "success_bonus": success_bonus, "sample_error": sample_error,
-                   "time_cost": time_cost}
-        for name, value in weights.items():
-            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value < 0:
-                raise ValueError(f"ShapedReward: {name} must be a finite number >= 0, got {value!r}")
+        check_shaping_weights("ShapedReward", step_cost=step_cost, success_bonus=success_bonus,
+                              sample_error=sample_error, time_cost=time_cost)
         self.step_cost = float(step_cost)
         self.success_bonus = float(success_bonus)
         self.sample_error = float(sample_error)
@@ -175,8 +188,7 @@ class HoldAction(gym.Wrapper):
 
     def __init__(self, env: gym.Env, steps: int = 2) -> None:
         super().__init__(env)
-        if not isinstance(steps, int) or isinstance(steps, bool) or steps < 1:
-            raise ValueError(f"HoldAction: steps must be an integer >= 1, got {steps!r}")
+        check_hold_steps("HoldAction", steps)
         self.steps = steps
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:

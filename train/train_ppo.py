@@ -41,6 +41,7 @@ from train.ppo_config import DEFAULT_HYPERPARAMS, HyperparameterError, TrainingS
 TRAIN_SEED_BASE = 100_000
 EVAL_SEED_BASE = 200_000
 CHECKPOINT_PATTERN = re.compile(r"ppo_(\d+)_steps\.zip$")
+VEC_CHOICES = ("auto", "native", "subproc", "dummy")
 
 
 class TrainingError(ValueError):
@@ -71,14 +72,53 @@ class _EnvFactory:
 
 
 def make_vec_env(spec: TrainingSpec, config: dict[str, Any] | None, n_envs: int, seed_base: int, vec: str) -> Any:
+    """The training envs, env ``i`` seeded ``seed_base + i``, with the episode statistics SB3 logs.
+
+    ``vec``: ``"native"``, the native vector env in this process (its robots stepped in batched
+    compiled passes) inside the vector forms of the recipe's wrappers; ``"subproc"``, a
+    ``SubprocVecEnv`` of single wrapped envs; ``"dummy"``, a ``DummyVecEnv`` of them; ``"auto"``,
+    native when every wrapper of the recipe has a vector form, else subproc on more than one core.
+    """
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
+    if resolve_vec(spec, vec, n_envs) == "native":
+        return make_native_vec_env(spec, config, n_envs, seed_base)
     factories = [make_env_factory(spec, config, seed_base + i) for i in range(n_envs)]
-    use_subproc = vec == "subproc" or (vec == "auto" and n_envs > 1 and (os.cpu_count() or 1) > 1)
-    if use_subproc:
+    if resolve_vec(spec, vec, n_envs) == "subproc":
         # forkserver: safe with torch's threads in the parent, cheaper than spawn.
         return SubprocVecEnv(factories, start_method="forkserver")
     return DummyVecEnv(factories)
+
+
+def resolve_vec(spec: TrainingSpec, vec: str, n_envs: int) -> str:
+    """Which vector env ``vec`` (``auto``, ``native``, ``subproc``, ``dummy``) means for a recipe:
+    ``auto`` is native when all its wrappers have vector forms, else subproc (dummy for one env
+    or one core); ``native`` with a wrapper that has none is a :class:`TrainingError`."""
+    from coopmcl_env.vector_wrappers import vector_form
+
+    missing = [cls.__name__ for cls, _ in spec.env_wrappers if vector_form(cls) is None]
+    if vec == "native" and missing:
+        raise TrainingError(f"--vec native: the recipe's wrapper(s) {', '.join(missing)} have no vector form "
+                            "(coopmcl_env.vector_wrappers); use --vec subproc or dummy")
+    if vec == "auto":
+        if not missing:
+            return "native"
+        return "subproc" if n_envs > 1 and (os.cpu_count() or 1) > 1 else "dummy"
+    return vec
+
+
+def make_native_vec_env(spec: TrainingSpec, config: dict[str, Any] | None, n_envs: int, seed_base: int) -> Any:
+    """The native vector env of ``n_envs`` robots in the vector forms of the recipe's wrappers, as
+    an SB3 ``VecEnv`` with a ``VecMonitor``; reset once with seeds ``seed_base + i`` at
+    construction, as each single env of the other paths is."""
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from train.sb3_vec import SB3VecEnv
+
+    venv = SB3VecEnv.make(f"coopmcl_env:{spec.env_id}", n_envs, config=config, wrappers=spec.env_wrappers)
+    venv.seed(seed_base)
+    venv.reset()
+    return VecMonitor(venv, info_keywords=("is_success",))
 
 
 # ---------------------------------------------------------------------- checkpoints
@@ -122,7 +162,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--hyperparams", default=str(DEFAULT_HYPERPARAMS), help="rl-zoo3-format YAML file")
     parser.add_argument("--timesteps", type=int, default=None, help="total budget (default: the file's n_timesteps)")
     parser.add_argument("--n-envs", type=int, default=None, help="parallel envs (default: the file's n_envs)")
-    parser.add_argument("--vec", choices=("auto", "subproc", "dummy"), default="auto", help="vector env (default auto)")
+    parser.add_argument("--vec", choices=VEC_CHOICES, default="auto",
+                        help="vector env: native (batched robots in this process), subproc or dummy (single envs); "
+                        "auto: native when the recipe's wrappers all have vector forms, else subproc")
     parser.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
     parser.add_argument("--config", default=None, help="JSON object merged into the env's config")
     parser.add_argument("--out", default=None, help="run folder (default runs/<env id>)")
@@ -203,7 +245,7 @@ def train(
     from stable_baselines3.common.callbacks import CheckpointCallback
 
     env_id = _checked_options(env_id, timesteps, n_envs, save_freq, eval_freq, eval_episodes, expert,
-                              expert_episodes, threads)
+                              expert_episodes, threads, vec)
     _positive("--expert-epochs", expert_epochs)
     _positive("--dagger-rounds", dagger_rounds, allow_zero=True)
     _positive("--dagger-episodes", dagger_episodes)
@@ -278,7 +320,7 @@ def _run_record(
         "hyperparams": spec.raw,
         "timesteps_target": total,
         "n_envs": n_envs,
-        "vec": type(venv).__name__,
+        "vec": vec_description(venv),
         "command": command,
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "torch": th.__version__},
         "deterministic": model.coopmcl_deterministic,
@@ -297,6 +339,7 @@ def _checked_options(
     expert: str | None,
     expert_episodes: int,
     threads: int,
+    vec: str = "auto",
 ) -> str:
     """The env id without its ``coopmcl_env:`` prefix, once every option is checked."""
     from coopmcl_env.registration import ENV_SPECS
@@ -311,6 +354,8 @@ def _checked_options(
     _positive("--eval-episodes", eval_episodes)
     _positive("--expert-episodes", expert_episodes)
     _positive("--threads", threads)
+    if vec not in VEC_CHOICES:
+        raise TrainingError(f"--vec: unknown vector env {vec!r}; choose from {', '.join(VEC_CHOICES)}")
     if expert is not None:
         from agents.base import available_policies
 
@@ -481,6 +526,14 @@ def _learn(
     if worker_died is not None:
         segment["worker_died"] = worker_died
     return segment, round(done / wall, 1) if wall > 0 and done else None
+
+
+def vec_description(venv: Any) -> str:
+    """The vector env's class under SB3's monitoring wrapper (``SubprocVecEnv``, ``DummyVecEnv``,
+    ``SB3VecEnv``), what ``run.json`` records."""
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    return type(venv.venv if isinstance(venv, VecMonitor) else venv).__name__
 
 
 def dead_env_workers(venv: Any, wait_s: float = 0.0) -> str | None:

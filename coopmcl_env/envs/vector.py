@@ -285,6 +285,31 @@ class CoopMCLVectorEnv(VectorEnv):
             self._vector_info(entries),
         )
 
+    def step_masked(
+        self, actions: Any, mask: NDArray[np.bool_]
+    ) -> tuple[Any, NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict]:
+        """:meth:`step` for the envs of ``mask`` alone (autoreset disabled); the others are not
+        stepped: their observation rows stay, reward 0, flags False, no info. Lets a wrapper hold
+        an action over several steps when some envs' episodes end before the others'."""
+        if self.autoreset_mode is not AutoresetMode.DISABLED:
+            raise ValueError(f"step_masked needs AutoresetMode.DISABLED, not {self.autoreset_mode}")
+        self._check_open()
+        mask = self._reset_mask(mask)
+        singles = self._commands_checked(actions)
+        unready = mask & (~self._was_reset | self._autoreset_envs)
+        if unready.any():
+            raise ValueError(f"step_masked: envs {np.flatnonzero(unready).tolist()} need a reset first")
+        stepping = np.flatnonzero(mask)
+        infos = self._step_robots(stepping, [singles[i] for i in stepping])
+        self._autoreset_envs[stepping] = self._terminations[stepping] | self._truncations[stepping]
+        return (
+            self._batch_observations(),
+            np.where(mask, self._rewards, 0.0),
+            self._terminations & mask,
+            self._truncations & mask,
+            self._vector_info(list(zip(stepping, infos, strict=True))),
+        )
+
     def render(self) -> tuple[Any, ...] | None:
         """One frame per env (``render_mode="rgb_array"``), as Gymnasium 1.x's vector envs return them."""
         self._check_open()
