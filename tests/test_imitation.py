@@ -117,7 +117,8 @@ def test_train_runs_dagger_rounds_and_records_them(spec, tmp_path):
     hyper = tmp_path / "ppo.yml"
     hyper.write_text(yaml.safe_dump({ENV_ID: GOAL_TINY}))
     out = tmp_path / "run"
-    record = train(env_id=ENV_ID, hyperparams=hyper, vec="dummy", out=out, eval_freq=0, progress=False, config=CONFIG,
+    # the native vector env, which `coopmcl train` chooses for this recipe
+    record = train(env_id=ENV_ID, hyperparams=hyper, vec="native", out=out, eval_freq=0, progress=False, config=CONFIG,
                    expert="path-follower-goals", expert_episodes=1, expert_epochs=2, dagger_rounds=2,
                    dagger_episodes=1)
     rounds = json.loads((out / "run.json").read_text())["imitation"]["dagger"]

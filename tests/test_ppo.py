@@ -308,6 +308,28 @@ def test_seeded_training_is_reproducible(tmp_path):
     assert params[0] == params[1]
 
 
+def test_native_vector_env_training_is_the_single_envs_training(tmp_path):
+    """--vec native (the robots batched in one process, the recipe's wrappers as vector forms)
+    trains the very model --vec dummy trains: same observations, rewards and episode ends."""
+    wrappers = [{"coopmcl_env.wrappers.ShapedReward": {"step_cost": 0.02, "success_bonus": 5.0, "sample_error": 1.0}},
+                {"coopmcl_env.wrappers.HoldAction": {"steps": 3}}]
+    hyper = _write(tmp_path, {"CoopMCL-Localize-v0": {**TINY, "n_envs": 2, "n_steps": 64, "env_wrapper": wrappers}})
+    params = []
+    for vec in ("dummy", "native"):
+        record = train(timesteps=128, hyperparams=hyper, vec=vec, out=tmp_path / vec, save_freq=128, eval_freq=0,
+                       progress=False, config={"time_limit": 3.0}, seed=3)
+        assert record["vec"] == {"dummy": "DummyVecEnv", "native": "SB3VecEnv"}[vec]
+        with zipfile.ZipFile(tmp_path / vec / "model.zip") as zf:
+            params.append(zf.read("policy.pth"))
+    assert params[0] == params[1]
+    # resumed from its checkpoint, and evaluated on the held-out episodes
+    resumed = train(timesteps=256, hyperparams=hyper, vec="native", out=tmp_path / "native", resume=True,
+                    save_freq=128, eval_freq=128, eval_episodes=1, progress=False, config={"time_limit": 3.0}, seed=3)
+    assert resumed["timesteps"] == 256 and (tmp_path / "native" / "eval" / "evaluations.npz").is_file()
+    with pytest.raises(TrainingError, match="unknown vector env 'ray'"):
+        train(vec="ray", out=tmp_path / "ray", progress=False)
+
+
 def test_bad_training_requests(tmp_path):
     with pytest.raises(TrainingError, match="unknown env id 'CoopMCL-Nope-v0'"):
         train(env_id="CoopMCL-Nope-v0", out=tmp_path)
