@@ -40,3 +40,21 @@ def test_vector_rows_and_their_targets():
     targets = vector_targets(m)
     assert set(targets) == set(VECTOR_TARGETS)
     assert all(set(t) == {"measured", "target", "met"} for t in targets.values())
+
+
+def test_ppo_throughput_by_training_path_and_its_target():
+    from train.bench_env import measure_ppo_throughput, ppo_throughput_rows
+
+    config = {"time_limit": 2.0, "filter": {"laser_model": "likelihood_field"}, "particles": 100}
+    measured = measure_ppo_throughput((("dummy", 1), ("native", 2)), rollouts=1, config=config,
+                                      ppo_overrides={"n_steps": 8, "batch_size": 8, "n_epochs": 1})
+    assert [(r["vec"], r["num_envs"], r["decisions"]) for r in measured] == [("dummy", 1, 8), ("native", 2, 16)]
+    for r in measured:
+        assert r["decisions_per_s"] > 0 and set(r["seconds"]) == {"env", "rollout_rest", "update"}
+        assert all(sec > 0 for sec in r["seconds"].values())
+        assert sum(r["seconds"].values()) == pytest.approx(r["wall_s"])
+    rows, targets = ppo_throughput_rows(measured)
+    assert targets["ppo_decisions_per_s"]["measured"] == max(r["decisions_per_s"] for r in measured)
+    assert set(targets["ppo_decisions_per_s"]) == {"measured", "target", "met"}
+    text = format_report({"rows": rows})
+    assert "ppo_throughput[native N=2]" in text and "decisions/s" in text and "update" in text

@@ -24,6 +24,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--vector-only", action="store_true",
         help="env suite: only the native vector env's rows (steps/s by N against SyncVectorEnv and the single env)",
     )
+    parser.add_argument(
+        "--ppo-only", action="store_true",
+        help="env suite: only PPO's decisions/s by training path (subproc single envs, native vector env)",
+    )
     add_json_option(parser)
     parser.set_defaults(run=run)
 
@@ -48,7 +52,10 @@ def run(args: argparse.Namespace) -> int:
         from train.bench_env import bench_env_report
         from train.bench_env import format_report as format_env
 
-        report = {"suite": "env", **bench_env_report(repeats=min(args.repeats, 3), vector_only=args.vector_only)}
+        if args.vector_only and args.ppo_only:
+            raise SystemExit("--vector-only and --ppo-only: choose one")
+        report = {"suite": "env", **bench_env_report(repeats=min(args.repeats, 3), vector_only=args.vector_only,
+                                                     ppo_only=args.ppo_only)}
         table = format_env(report)
     report.setdefault("machine", machine_info())
     machine = report["machine"]

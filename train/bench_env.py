@@ -22,9 +22,17 @@ Rows (medians of ``repeats`` timed runs, each on one core — numba's threads ar
   the step's compiled kernels' time alone (the limit of the design) and the memory per env at
   the largest N (``--vector-only`` runs these rows alone).
 
+* ``ppo_throughput[<path>]``: PPO's decisions per second with the default recipe (``ppo.yml``'s
+  ``CoopMCL-Localize-v0`` entry: its policy, wrappers, ``n_steps`` and update), over two rollouts,
+  on the training envs of ``coopmcl train --vec subproc`` (two single envs in worker processes)
+  and ``--vec native`` (N robots in this process), in the same run; with where the time goes:
+  waiting for the envs, the rest of the rollouts (the policy's forward passes, the buffer) and
+  the PPO update. These run on all the process's cores, as training does (``--ppo-only`` runs
+  them alone).
+
 Targets: ≥ 2,000 steps/s geometric, ≥ 300 steps/s image, env ≤ 25 % of PPO's time; for the
 vector env at N = 32 (``targets``): ≥ 4,000 env steps/s, ≥ 2.5× ``SyncVectorEnv``, ≤ 1.3× the
-kernels' time.
+kernels' time; PPO ≥ 600 decisions/s on its best path.
 
 The cameras are the robot's own calibrated models, shipped for the built-in office.
 """
@@ -36,6 +44,10 @@ import os
 import statistics
 import time
 from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from train.timing import pin_to_one_core
 
@@ -362,6 +374,134 @@ def measure_ppo_env_share(timesteps: int = 2048, n_steps: int = 256, seed: int =
     }
 
 
+#: The training paths ``ppo_throughput`` compares: (``coopmcl train --vec`` value, number of envs).
+PPO_PATHS: tuple[tuple[str, int], ...] = (("subproc", 2), ("native", 8), ("native", 16))
+PPO_TARGET_DECISIONS_PER_S = 600.0
+
+
+def measure_ppo_throughput(
+    paths: tuple[tuple[str, int], ...] = PPO_PATHS,
+    rollouts: int = 2,
+    env_id: str = "CoopMCL-Localize-v0",
+    config: dict[str, Any] | None = None,
+    ppo_overrides: dict[str, Any] | None = None,
+    seed: int = 0,
+) -> list[dict[str, Any]]:
+    """PPO's decisions per second on each training path of ``paths`` with the default recipe of
+    ``env_id`` (``ppo_overrides`` replaces some of its PPO arguments: tests use tiny rollouts):
+    ``rollouts`` rollouts and their updates, timed after the envs' and the model's builds and a
+    few untimed steps (numba's first calls). The envs are those ``coopmcl train`` makes
+    (:func:`train.train_ppo.make_vec_env`); one torch thread, as there."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from train.ppo_config import load_hyperparams
+    from train.train_ppo import TRAIN_SEED_BASE, make_vec_env
+
+    torch.set_num_threads(1)
+    spec = load_hyperparams(env_id)
+    kwargs = {**spec.ppo_kwargs, **(ppo_overrides or {})}
+    out = []
+    for vec, n_envs in paths:
+        started = time.perf_counter()
+        venv = _TimedVecEnv(make_vec_env(spec, config, n_envs, TRAIN_SEED_BASE + 1000 * seed, vec))
+        model = PPO(spec.policy, venv, seed=TRAIN_SEED_BASE + 1000 * seed, verbose=0, device="cpu", **kwargs)
+        build_s = time.perf_counter() - started
+        venv.reset()
+        for _ in range(3):
+            venv.step(np.array([venv.action_space.sample() for _ in range(n_envs)]))
+        clock = _RolloutClock()
+        venv.spent = 0.0
+        started = time.perf_counter()
+        model.learn(total_timesteps=rollouts * model.n_steps * n_envs, callback=clock)
+        wall = time.perf_counter() - started
+        venv.close()
+        decisions = int(model.num_timesteps)
+        out.append({
+            "vec": vec,
+            "num_envs": n_envs,
+            "decisions": decisions,
+            "wall_s": wall,
+            "decisions_per_s": decisions / wall,
+            "build_s": build_s,
+            "seconds": {
+                "env": venv.spent,
+                "rollout_rest": clock.seconds - venv.spent,
+                "update": wall - clock.seconds,
+            },
+        })
+    return out
+
+
+class _TimedVecEnv(VecEnvWrapper):
+    """The seconds PPO spends waiting for its ``VecEnv`` (steps and resets)."""
+
+    def __init__(self, venv: Any) -> None:
+        super().__init__(venv)
+        self.spent = 0.0
+
+    def reset(self) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return self.venv.reset()
+        finally:
+            self.spent += time.perf_counter() - t0
+
+    def step_async(self, actions: Any) -> None:
+        t0 = time.perf_counter()
+        try:
+            self.venv.step_async(actions)
+        finally:
+            self.spent += time.perf_counter() - t0
+
+    def step_wait(self) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return self.venv.step_wait()
+        finally:
+            self.spent += time.perf_counter() - t0
+
+
+class _RolloutClock(BaseCallback):
+    """The seconds PPO spends collecting rollouts (everything between a rollout's start and end)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.seconds = 0.0
+        self._started = 0.0
+
+    def _on_rollout_start(self) -> None:
+        self._started = time.perf_counter()
+
+    def _on_rollout_end(self) -> None:
+        self.seconds += time.perf_counter() - self._started
+
+    def _on_step(self) -> bool:
+        return True
+
+
+def ppo_throughput_rows(measured: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """The rows of :func:`measure_ppo_throughput` and the ``ppo_decisions_per_s`` target entry
+    (the best path's figure)."""
+    rows = []
+    for r in measured:
+        rows.append({
+            "name": f"ppo_throughput[{r['vec']} N={r['num_envs']}]",
+            "value": round(r["decisions_per_s"], 1),
+            "target": "",
+            "met": None,
+            "decisions": r["decisions"],
+            "wall_s": round(r["wall_s"], 2),
+            "build_s": round(r["build_s"], 2),
+            "seconds": {part: round(sec, 2) for part, sec in r["seconds"].items()},
+        })
+    best = max(r["decisions_per_s"] for r in measured)
+    target = {"measured": best, "target": PPO_TARGET_DECISIONS_PER_S, "met": best >= PPO_TARGET_DECISIONS_PER_S}
+    rows.append({"name": "ppo_decisions_per_s", "value": round(best, 1),
+                 "target": f">= {PPO_TARGET_DECISIONS_PER_S:g}", "met": target["met"]})
+    return rows, {"ppo_decisions_per_s": target}
+
+
 def _vector_report(sizes: tuple[int, ...], repeats: int) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """The native vector env's rows (:func:`measure_vector_rows`) and its ``targets`` entries."""
     measured = measure_vector_rows(sizes, repeats=repeats)
@@ -417,16 +557,28 @@ def bench_env_report(
     vector: bool = True,
     vector_only: bool = False,
     vector_sizes: tuple[int, ...] = VECTOR_SIZES,
+    ppo_throughput: bool = True,
+    ppo_only: bool = False,
+    ppo_paths: tuple[tuple[str, int], ...] = PPO_PATHS,
 ) -> dict[str, Any]:
     """The benchmark as a dict: ``rows`` (one per measurement, with its target and whether it
     is met) and ``targets``; ``coopmcl bench env`` prints it and writes it with ``--json``.
     ``vector``: add the native vector env's rows (:func:`measure_vector_rows`);
-    ``vector_only``: those rows alone."""
-    affinity = pin_to_one_core()
+    ``vector_only``: those rows alone; ``ppo_throughput``: add PPO's decisions/s by training path
+    (:func:`measure_ppo_throughput`, first: on all the process's cores, before the rest is pinned
+    to one); ``ppo_only``: those rows alone."""
     rows: list[dict[str, Any]] = []
     targets: dict[str, Any] = dict(TARGETS)
     if vector_only:
-        modes, ppo, vector = (), False, True
+        modes, ppo, vector, ppo_throughput = (), False, True, False
+    if ppo_only:
+        modes, ppo, vector, ppo_throughput = (), False, False, True
+    if ppo_throughput:
+        throughput_rows, throughput_target = ppo_throughput_rows(measure_ppo_throughput(ppo_paths))
+        rows += throughput_rows
+        targets.update(throughput_target)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    affinity = f"not pinned ({cores} cores, as training runs)" if ppo_only else pin_to_one_core()
     for mode in modes:
         r = measure_steps_per_s(mode, steps=steps if mode == "geometric" else max(steps // 4, 100), repeats=repeats)
         target = TARGETS[f"{mode}_steps_per_s"]
@@ -476,6 +628,7 @@ def format_report(report: dict[str, Any]) -> str:
     """The rows as a small text table."""
     lines = [f"{'measurement':<24} {'value':>10} {'target':>10}  met"]
     vector_rows = [row for row in report["rows"] if row["name"].startswith("vector[")]
+    ppo_rows = [row for row in report["rows"] if row["name"].startswith("ppo_throughput[")]
     for row in report["rows"]:
         value = row["value"]
         if row["name"].startswith("vector["):
@@ -487,6 +640,16 @@ def format_report(report: dict[str, Any]) -> str:
                 f"single {row['single_steps_per_s']:>8,.0f}  |  {row['native_us_per_step']:>6,.0f} µs, "
                 f"kernels {row['kernels_us_per_step']:>6,.0f} µs"
             )
+            continue
+        if row["name"].startswith("ppo_throughput["):
+            if row is ppo_rows[0]:
+                lines.append("PPO decisions/s by training path (default recipe, rollouts and updates); time "
+                             "waiting for the envs, in the rest of the rollouts (policy, buffer), in the update")
+            seconds = row["seconds"]
+            total = sum(seconds.values())
+            shares = ", ".join(f"{part} {sec / total:.0%}" for part, sec in seconds.items())
+            lines.append(f"{row['name']:<32} {value:>8,.0f} decisions/s  ({row['decisions']:,} in "
+                         f"{row['wall_s']:,.1f} s: {shares})")
             continue
         if row["name"].startswith("vector_memory_per_env"):
             lines.append(f"{row['name']:<24} {value:>7,.2f} MiB")
@@ -510,7 +673,8 @@ if __name__ == "__main__":  # python -m train.bench_env
     import json
     import sys
 
-    rep = bench_env_report(ppo="--no-ppo" not in sys.argv, vector_only="--vector-only" in sys.argv)
+    rep = bench_env_report(ppo="--no-ppo" not in sys.argv, vector_only="--vector-only" in sys.argv,
+                           ppo_only="--ppo-only" in sys.argv)
     print(format_report(rep))
     if "--json" in sys.argv:
         print(json.dumps(rep, indent=2, default=lambda x: x if not isinstance(x, float) or math.isfinite(x) else None))
