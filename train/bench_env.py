@@ -375,7 +375,7 @@ def measure_ppo_env_share(timesteps: int = 2048, n_steps: int = 256, seed: int =
 
 
 #: The training paths ``ppo_throughput`` compares: (``coopmcl train --vec`` value, number of envs).
-PPO_PATHS: tuple[tuple[str, int], ...] = (("subproc", 2), ("native", 8), ("native", 16))
+PPO_PATHS: tuple[tuple[str, int], ...] = (("subproc", 2), ("native", 2), ("native", 8), ("native", 16))
 PPO_TARGET_DECISIONS_PER_S = 600.0
 
 
