@@ -410,13 +410,14 @@ def measure_ppo_throughput(
         venv.reset()
         for _ in range(3):
             venv.step(np.array([venv.action_space.sample() for _ in range(n_envs)]))
-        clock = _RolloutClock()
+        clock = _RolloutClock(venv)
         venv.spent = 0.0
         started = time.perf_counter()
         model.learn(total_timesteps=rollouts * model.n_steps * n_envs, callback=clock)
         wall = time.perf_counter() - started
         venv.close()
         decisions = int(model.num_timesteps)
+        env_outside_rollouts = venv.spent - clock.env_seconds  # learn()'s first reset
         out.append({
             "vec": vec,
             "num_envs": n_envs,
@@ -426,8 +427,8 @@ def measure_ppo_throughput(
             "build_s": build_s,
             "seconds": {
                 "env": venv.spent,
-                "rollout_rest": clock.seconds - venv.spent,
-                "update": wall - clock.seconds,
+                "rollout_rest": clock.seconds - clock.env_seconds,
+                "update": wall - clock.seconds - env_outside_rollouts,
             },
         })
     return out
@@ -463,18 +464,24 @@ class _TimedVecEnv(VecEnvWrapper):
 
 
 class _RolloutClock(BaseCallback):
-    """The seconds PPO spends collecting rollouts (everything between a rollout's start and end)."""
+    """The seconds PPO spends collecting rollouts (everything between a rollout's start and end),
+    and of them the seconds it waits for ``timed_env``."""
 
-    def __init__(self) -> None:
+    def __init__(self, timed_env: _TimedVecEnv) -> None:
         super().__init__()
+        self.timed_env = timed_env
         self.seconds = 0.0
+        self.env_seconds = 0.0
         self._started = 0.0
+        self._env_at_start = 0.0
 
     def _on_rollout_start(self) -> None:
         self._started = time.perf_counter()
+        self._env_at_start = self.timed_env.spent
 
     def _on_rollout_end(self) -> None:
         self.seconds += time.perf_counter() - self._started
+        self.env_seconds += self.timed_env.spent - self._env_at_start
 
     def _on_step(self) -> bool:
         return True
