@@ -40,7 +40,7 @@ import math
 import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import cv2
 import numpy as np
@@ -114,17 +114,17 @@ class CameraMoved:
         return float(self.time_s)
 
 
-@dataclass(frozen=True)
-class FalseDetections:
-    """Each frame's report replaced by a spurious detection with probability ``rate``."""
+@dataclass(frozen=True, kw_only=True)
+class _CameraFault:
+    """What the camera faults share: the camera they strike (None: every camera, or
+    :data:`RANDOM_CAMERA`) and the time from which they act."""
 
-    rate: float
+    kind: ClassVar[str]
     camera: str | None = None
     start_s: float = 0.0
 
     def __post_init__(self) -> None:
-        where = "world.faults.false_detections"
-        _number(f"{where}.rate", self.rate, 0.0, 1.0, "a probability in [0, 1]")
+        where = f"world.faults.{self.kind}"
         _camera(f"{where}.camera", self.camera, allow_all=True)
         _number(f"{where}.start_s", self.start_s, 0.0, what="a time >= 0 s")
 
@@ -134,17 +134,28 @@ class FalseDetections:
 
 
 @dataclass(frozen=True)
-class DroppedFrames:
+class FalseDetections(_CameraFault):
+    """Each frame's report replaced by a spurious detection with probability ``rate``."""
+
+    kind: ClassVar[str] = "false_detections"
+    rate: float
+
+    def __post_init__(self) -> None:
+        _number(f"world.faults.{self.kind}.rate", self.rate, 0.0, 1.0, "a probability in [0, 1]")
+        super().__post_init__()
+
+
+@dataclass(frozen=True)
+class DroppedFrames(_CameraFault):
     """Frames lost with probability ``share``, and in bursts of ``burst_length_s`` at ``burst_rate_hz``."""
 
+    kind: ClassVar[str] = "dropped_frames"
     share: float = 0.0
     burst_length_s: float = 0.0
     burst_rate_hz: float = 0.0
-    camera: str | None = None
-    start_s: float = 0.0
 
     def __post_init__(self) -> None:
-        where = "world.faults.dropped_frames"
+        where = f"world.faults.{self.kind}"
         _number(f"{where}.share", self.share, 0.0, 1.0, "a probability in [0, 1]")
         _number(f"{where}.burst_length_s", self.burst_length_s, 0.0, what="a duration >= 0 s")
         _number(f"{where}.burst_rate_hz", self.burst_rate_hz, 0.0, what="a rate >= 0 per second")
@@ -153,50 +164,31 @@ class DroppedFrames:
                 f"{where}: burst_length_s and burst_rate_hz must both be > 0 for bursts (or both 0), "
                 f"got {self.burst_length_s!r} and {self.burst_rate_hz!r}"
             )
-        _camera(f"{where}.camera", self.camera, allow_all=True)
-        _number(f"{where}.start_s", self.start_s, 0.0, what="a time >= 0 s")
-
-    @property
-    def onset_s(self) -> float:
-        return float(self.start_s)
+        super().__post_init__()
 
 
 @dataclass(frozen=True)
-class LatencyJitter:
+class LatencyJitter(_CameraFault):
     """Each frame delivered an extra uniform ``[0, max_s]`` seconds late."""
 
+    kind: ClassVar[str] = "latency_jitter"
     max_s: float
-    camera: str | None = None
-    start_s: float = 0.0
 
     def __post_init__(self) -> None:
-        where = "world.faults.latency_jitter"
-        _number(f"{where}.max_s", self.max_s, 0.0, what="a delay >= 0 s")
-        _camera(f"{where}.camera", self.camera, allow_all=True)
-        _number(f"{where}.start_s", self.start_s, 0.0, what="a time >= 0 s")
-
-    @property
-    def onset_s(self) -> float:
-        return float(self.start_s)
+        _number(f"world.faults.{self.kind}.max_s", self.max_s, 0.0, what="a delay >= 0 s")
+        super().__post_init__()
 
 
 @dataclass(frozen=True)
-class ClockOffset:
+class ClockOffset(_CameraFault):
     """A camera's stamps off by ``offset_s`` seconds."""
 
+    kind: ClassVar[str] = "clock_offset"
     offset_s: float
-    camera: str | None = None
-    start_s: float = 0.0
 
     def __post_init__(self) -> None:
-        where = "world.faults.clock_offset"
-        _number(f"{where}.offset_s", self.offset_s)
-        _camera(f"{where}.camera", self.camera, allow_all=True)
-        _number(f"{where}.start_s", self.start_s, 0.0, what="a time >= 0 s")
-
-    @property
-    def onset_s(self) -> float:
-        return float(self.start_s)
+        _number(f"world.faults.{self.kind}.offset_s", self.offset_s)
+        super().__post_init__()
 
 
 @dataclass(frozen=True)
@@ -452,13 +444,14 @@ def draw_fault(rng: np.random.Generator, camera_ids: Sequence[str], window_s: fl
         offset = (distance * math.cos(direction), distance * math.sin(direction))
         fault = CameraMoved(camera, offset, sign * pick("rotation_deg"), onset)  # type: ignore[arg-type]
     elif kind == "false_detections":
-        fault = FalseDetections(pick("rate"), camera, onset)
+        fault = FalseDetections(pick("rate"), camera=camera, start_s=onset)
     elif kind == "dropped_frames":
-        fault = DroppedFrames(pick("share"), pick("burst_length_s"), pick("burst_rate_hz"), camera, onset)
+        fault = DroppedFrames(pick("share"), pick("burst_length_s"), pick("burst_rate_hz"), camera=camera,
+                              start_s=onset)
     elif kind == "latency_jitter":
-        fault = LatencyJitter(pick("max_s"), camera, onset)
+        fault = LatencyJitter(pick("max_s"), camera=camera, start_s=onset)
     elif kind == "clock_offset":
-        fault = ClockOffset(sign * pick("offset_s"), camera, onset)
+        fault = ClockOffset(sign * pick("offset_s"), camera=camera, start_s=onset)
     else:
         fault = LaserBlackout(onset, pick("duration_s"), BLACKOUT_MODES[int(rng.integers(len(BLACKOUT_MODES)))])
     return kind, fault
