@@ -23,13 +23,15 @@ from __future__ import annotations
 import dataclasses
 import heapq
 import math
+import threading
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from coopmcl_env.world.camera import SimCamera, people_geometry_checked
+from coopmcl_env.world.camera import CameraSpec, SimCamera, people_geometry_checked
 from coopmcl_env.world.faults import CameraMoved, EpisodeFaults, FaultConfig
 from coopmcl_env.world.laser import LaserConfig, LaserSimulator
 from coopmcl_env.world.odometry import OdometryConfig, OdometrySimulator
@@ -127,6 +129,28 @@ class WorldConfig:
             raise ValueError(f"world.faults must be a FaultConfig, got {type(self.faults).__name__}")
 
 
+#: The simulated cameras built in this process, by scenario (its id, checked against a weak
+#: reference to it) and then by spec and texture seed.
+_CAMERAS: dict[int, tuple[weakref.ref, dict[tuple[CameraSpec, int], SimCamera]]] = {}
+_CAMERAS_LOCK = threading.Lock()
+
+
+def _shared_camera(scenario: Scenario, spec: CameraSpec, texture_seed: int) -> SimCamera:
+    """The simulated camera of ``spec`` over ``scenario``'s map, built once per process: its static
+    scene is read-only once built and rendering it takes seconds, so every world of the scenario
+    (every env of a process, every episode of a demonstration job) uses the one."""
+    with _CAMERAS_LOCK:
+        entry = _CAMERAS.get(id(scenario))
+        if entry is None or entry[0]() is not scenario:
+            entry = (weakref.ref(scenario), {})
+            _CAMERAS[id(scenario)] = entry
+        cameras = entry[1]
+        camera = cameras.get((spec, texture_seed))
+        if camera is None:
+            camera = cameras[(spec, texture_seed)] = SimCamera(spec, scenario.grid, texture_seed=texture_seed)
+        return camera
+
+
 @dataclass(frozen=True)
 class WorldStep:
     """What one tick produced: the messages delivered to the robot in it, and whether the
@@ -178,7 +202,7 @@ class World:
             dict(share_from.cameras)
             if share_from is not None
             else {
-                spec.id: SimCamera(spec, self.grid, texture_seed=self._texture_seeds[spec.id])
+                spec.id: _shared_camera(scenario, spec, self._texture_seeds[spec.id])
                 for spec in scenario.cameras
                 if spec.id in wanted
             }
