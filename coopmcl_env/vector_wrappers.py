@@ -23,7 +23,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 from numpy.typing import NDArray
 
-from coopmcl_env.wrappers import HoldAction, ShapedReward, check_hold_steps, check_shaping_weights
+from coopmcl_env.wrappers import HoldAction, ShapedReward, ShapingWeights, check_hold_steps
 
 StepReturn = tuple[Any, NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]
 
@@ -60,7 +60,7 @@ class _MaskedStepWrapper(VectorWrapper):
         raise NotImplementedError
 
 
-class VectorShapedReward(_MaskedStepWrapper):
+class VectorShapedReward(ShapingWeights, _MaskedStepWrapper):
     """:class:`~coopmcl_env.wrappers.ShapedReward` for every env of a vector env: the env's reward
     plus a time cost, a success bonus and progress of the sample error, the terms added to
     ``info["reward_terms"]``. Same arguments."""
@@ -74,12 +74,7 @@ class VectorShapedReward(_MaskedStepWrapper):
         time_cost: float = 0.0,
     ) -> None:
         super().__init__(env)
-        check_shaping_weights("VectorShapedReward", step_cost=step_cost, success_bonus=success_bonus,
-                              sample_error=sample_error, time_cost=time_cost)
-        self.step_cost = float(step_cost)
-        self.success_bonus = float(success_bonus)
-        self.sample_error = float(sample_error)
-        self.time_cost = float(time_cost)
+        self.set_weights("VectorShapedReward", step_cost, success_bonus, sample_error, time_cost)
         self._last_error = np.zeros(self.num_envs, dtype=np.float64)
         self._last_time = np.zeros(self.num_envs, dtype=np.float64)
 

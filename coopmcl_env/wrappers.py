@@ -106,13 +106,27 @@ def check_shaping_weights(wrapper: str, **weights: Any) -> None:
             raise ValueError(f"{wrapper}: {name} must be a finite number >= 0, got {value!r}")
 
 
+class ShapingWeights:
+    """The shaped reward's four weights, checked and kept as floats (the single-env wrapper and its
+    vector form share them)."""
+
+    def set_weights(self, wrapper: str, step_cost: float, success_bonus: float, sample_error: float,
+                    time_cost: float) -> None:
+        check_shaping_weights(wrapper, step_cost=step_cost, success_bonus=success_bonus,
+                              sample_error=sample_error, time_cost=time_cost)
+        self.step_cost = float(step_cost)
+        self.success_bonus = float(success_bonus)
+        self.sample_error = float(sample_error)
+        self.time_cost = float(time_cost)
+
+
 def check_hold_steps(wrapper: str, steps: Any) -> None:
     """Refuse, by name, a number of held steps that is not an integer >= 1."""
     if not isinstance(steps, int) or isinstance(steps, bool) or steps < 1:
         raise ValueError(f"{wrapper}: steps must be an integer >= 1, got {steps!r}")
 
 
-class ShapedReward(gym.Wrapper):
+class ShapedReward(ShapingWeights, gym.Wrapper):
     """The env's reward plus a time cost, a success bonus and progress of the sample error.
 
     Args:
@@ -145,12 +159,7 @@ class ShapedReward(gym.Wrapper):
         time_cost: float = 0.0,
     ) -> None:
         super().__init__(env)
-        check_shaping_weights("ShapedReward", step_cost=step_cost, success_bonus=success_bonus,
-                              sample_error=sample_error, time_cost=time_cost)
-        self.step_cost = float(step_cost)
-        self.success_bonus = float(success_bonus)
-        self.sample_error = float(sample_error)
-        self.time_cost = float(time_cost)
+        self.set_weights("ShapedReward", step_cost, success_bonus, sample_error, time_cost)
         self._last_error = 0.0
         self._last_time = 0.0
 
