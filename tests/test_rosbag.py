@@ -245,21 +245,27 @@ def test_replay_log_reports_a_bad_bag_and_refuses_carmen_options(room: dict[str,
 
 
 # ---------------------------------------------------------------------- the whole Intel log
+def _replayed(source: Path, out: Path) -> dict:
+    assert cli("replay-log", [str(source), "--timing-updates", "0", "--out", str(out)]) == 0
+    return json.loads((out / "replay_log.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def carmen_replay(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """The whole CARMEN log's replay, once for both storages."""
+    return _replayed(INTEL_LOG, tmp_path_factory.mktemp("carmen"))
+
+
 @pytest.mark.slow
 @needs_intel_log
 @pytest.mark.parametrize("storage", STORAGES)
-def test_the_intel_bag_replays_to_the_carmen_figures(tmp_path: Path, storage: str) -> None:
+def test_the_intel_bag_replays_to_the_carmen_figures(tmp_path: Path, storage: str, carmen_replay: dict) -> None:
     """The whole log through ``replay-log``, CARMEN and bag: the same tracking and global
     localization figures within the run-to-run noise (the filter is chaotic: float32 ranges
     move its particles by far less than a millimetre, and the runs part from there)."""
     bag = tmp_path / "bag"
     assert cli("convert-log", [str(INTEL_LOG), str(bag), "--storage", storage]) == 0
-    reports = []
-    for source in (INTEL_LOG, bag):
-        out = tmp_path / source.name
-        assert cli("replay-log", [str(source), "--timing-updates", "0", "--out", str(out)]) == 0
-        reports.append(json.loads((out / "replay_log.json").read_text()))
-    carmen, replayed = reports
+    carmen, replayed = carmen_replay, _replayed(bag, tmp_path / "replayed")
     assert replayed["tracking"]["scans"] == carmen["tracking"]["scans"] == 910
     assert replayed["tracking"]["odometry_increments"] == carmen["tracking"]["odometry_increments"]
     assert replayed["tracking"]["position_error_mean_m"] == pytest.approx(
