@@ -10,7 +10,6 @@ import pytest
 import yaml
 
 import coopmcl_env  # noqa: F401  (registers the ids)
-from train import imitation
 from train.imitation import ARRAY_KEY, aggregate, clone, collect_demonstrations
 from train.ppo_config import load_hyperparams
 from train.train_ppo import TrainingError, make_vec_env, train
@@ -60,9 +59,7 @@ def test_demonstrations_are_seeded_expert_episodes(spec, expert_demos):
     again = collect_demonstrations("path-follower-goals", spec, CONFIG, 3, 100_500, GAMMA)
     assert np.array_equal(again["actions"], actions) and np.array_equal(again["returns"], returns)
     assert 0.0 <= expert_demos["success_rate"] <= 1.0
-    # An env is built once per process and reset with each episode's seed: the episodes after the
-    # first are the ones a freshly built env gives.
-    imitation._ENVS.clear()
+    # Each episode is its seed's alone: the episodes after the first are the same when they come first.
     later = collect_demonstrations("path-follower-goals", spec, CONFIG, 2, 100_501, GAMMA)
     n = len(later["actions"])
     assert 0 < n < len(actions)

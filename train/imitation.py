@@ -9,6 +9,9 @@ PPO policy to them (:func:`clone`): the actor by maximum likelihood of the exper
 critic by regression on the demonstrations' discounted returns, so that PPO starts with a
 policy worth keeping and a value function that does not wreck it in the first updates. PPO then
 optimises the shaped reward from there (Hester et al.'s and VPT's recipe, in its simplest form).
+Between the two, rounds of DAgger (Ross et al.) may label the states the clone itself drives
+into (:func:`collect_demonstrations` with a ``learner_path``), so that it learns to come back from
+its own mistakes, which the expert's episodes never show it.
 
 The expert acts through the robot's own state (``robot_state``), like in ``coopmcl evaluate``;
 the learner never sees that state — it learns to act from the observation alone.
@@ -16,7 +19,6 @@ the learner never sees that state — it learns to act from the observation alon
 
 from __future__ import annotations
 
-import json
 import multiprocessing
 import os
 from concurrent.futures import ProcessPoolExecutor
@@ -28,18 +30,22 @@ from train.ppo_config import TrainingSpec
 
 
 def _episode(args: tuple[str, str, dict[str, Any] | None, list, int, float, str | None, float]) -> dict[str, Any]:
-    """One episode through the training wrappers (on this process's env, reset with the
-    episode's seed), labelled by the expert: observations, the
+    """One episode through the training wrappers, labelled by the expert: observations, the
     expert's actions, discounted returns.
 
     With a ``learner`` (a saved PPO zip) the learner drives with probability ``1 - beta`` at each
     step, and the expert only labels what it would have done (DAgger): the states are the ones
     the learner's own mistakes lead to. The expert still sees every step, so that its own state
     (a route's progress) follows the robot."""
+    import gymnasium as gym
+
     from agents.base import make_policy
 
     expert, env_id, config, wrappers, seed, gamma, learner_path, beta = args
-    base, env = _env(env_id, config, wrappers)
+    base = gym.make(f"coopmcl_env:{env_id}", config=config)
+    env = base
+    for cls, kwargs in wrappers:
+        env = cls(env, **kwargs)
     policy = make_policy(expert, base)
     learner = None if learner_path is None else _learner(learner_path)
     mixing = np.random.default_rng([seed, 1])  # which of the two drives: its own stream
@@ -61,6 +67,7 @@ def _episode(args: tuple[str, str, dict[str, Any] | None, list, int, float, str 
         obs, reward, terminated, truncated, info = env.step(action)
         rewards.append(reward)
         done = terminated or truncated
+    env.close()
     returns = np.zeros(len(rewards))
     running = 0.0
     for i in range(len(rewards) - 1, -1, -1):
@@ -75,25 +82,8 @@ def _episode(args: tuple[str, str, dict[str, Any] | None, list, int, float, str 
     }
 
 
-#: Per process, the env of each (id, config, wrappers), and the learner of each saved zip.
-_ENVS: dict[str, tuple[Any, Any]] = {}
+#: Per process, the learner of the saved zip being used (loaded once per file version).
 _LEARNERS: dict[tuple[str, float], Any] = {}
-
-
-def _env(env_id: str, config: dict[str, Any] | None, wrappers: list) -> tuple[Any, Any]:
-    """The base env and the wrapped one, built once per process: building an env renders its
-    cameras' static scenes, seconds that a seeded reset makes needless."""
-    import gymnasium as gym
-
-    key = json.dumps([env_id, config, [(f"{c.__module__}.{c.__qualname__}", k) for c, k in wrappers]],
-                     sort_keys=True, default=str)
-    if key not in _ENVS:
-        base = gym.make(f"coopmcl_env:{env_id}", config=config)
-        env = base
-        for cls, kwargs in wrappers:
-            env = cls(env, **kwargs)
-        _ENVS[key] = (base, env)
-    return _ENVS[key]
 
 
 def _learner(path: str) -> Any:
