@@ -50,34 +50,14 @@ START_STD = (0.05, 0.05, math.radians(2.0))
 
 
 def fault_parameters(kind: str, seed: int) -> dict[str, Any]:
-    """The ``world.faults`` entry of one run: a fault of ``kind`` at :data:`FAULT_AT_S`, at
-    :data:`FAULTED_CAMERA`, its parameters drawn from ``seed`` in the Faulty variant's ranges."""
-    from coopmcl_env.world.faults import DRAWN_RANGES
+    """The ``world.faults`` entry of one run: a fault of ``kind`` at :data:`FAULTED_CAMERA` from
+    :data:`FAULT_AT_S`, its parameters drawn from ``seed`` as the Faulty variant draws them."""
+    from coopmcl_env.world.faults import draw_fault_of_kind
 
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x6661]))
-    ranges = DRAWN_RANGES[kind]
-
-    def pick(name: str) -> float:
-        low, high = ranges[name]
-        return float(rng.uniform(low, high))
-
-    sign = 1.0 if rng.random() < 0.5 else -1.0
-    if kind == "camera_moved":
-        distance, direction = pick("offset_m"), float(rng.uniform(-math.pi, math.pi))
-        return {"camera": FAULTED_CAMERA, "offset_m": [distance * math.cos(direction), distance * math.sin(direction)],
-                "rotation_deg": sign * pick("rotation_deg"), "time_s": FAULT_AT_S}
-    if kind == "false_detections":
-        return {"camera": FAULTED_CAMERA, "rate": pick("rate"), "start_s": FAULT_AT_S}
-    if kind == "dropped_frames":
-        return {"camera": FAULTED_CAMERA, "share": pick("share"), "burst_length_s": pick("burst_length_s"),
-                "burst_rate_hz": pick("burst_rate_hz"), "start_s": FAULT_AT_S}
-    if kind == "latency_jitter":
-        return {"camera": FAULTED_CAMERA, "max_s": pick("max_s"), "start_s": FAULT_AT_S}
-    if kind == "clock_offset":
-        return {"camera": FAULTED_CAMERA, "offset_s": sign * pick("offset_s"), "start_s": FAULT_AT_S}
-    if kind == "laser_blackout":
-        return {"time_s": FAULT_AT_S, "duration_s": pick("duration_s"), "mode": "max" if rng.random() < 0.5 else "zero"}
-    raise ValueError(f"unknown fault kind {kind!r}")
+    camera = None if kind == "laser_blackout" else FAULTED_CAMERA
+    fault = draw_fault_of_kind(kind, rng, camera, FAULT_AT_S)
+    return {name: value for name, value in dataclasses.asdict(fault).items() if name != "camera" or camera}
 
 
 def _config(kind: str, seed: int, defence: bool, time_limit: float) -> dict[str, Any]:

@@ -429,29 +429,34 @@ def draw_fault(rng: np.random.Generator, camera_ids: Sequence[str], window_s: fl
     there is none)."""
     kinds = FAULT_KINDS if camera_ids else ("laser_blackout",)
     kind = kinds[int(rng.integers(len(kinds)))]
-    ranges = DRAWN_RANGES[kind]
     onset = float(rng.uniform(0.0, window_s))
+    camera = camera_ids[int(rng.integers(len(camera_ids)))] if camera_ids else None
+    return kind, draw_fault_of_kind(kind, rng, camera, onset)
+
+
+def draw_fault_of_kind(kind: str, rng: np.random.Generator, camera: str | None, onset: float) -> Fault:
+    """A fault of ``kind`` at ``camera`` from ``onset`` (s), its parameters drawn from ``rng`` in
+    :data:`DRAWN_RANGES` (a move in a uniform direction, a turn or clock offset of either sign)."""
+    if kind not in DRAWN_RANGES:
+        raise ValueError(f"unknown fault kind {kind!r}; the kinds are {FAULT_KINDS}")
+    ranges = DRAWN_RANGES[kind]
 
     def pick(name: str) -> float:
         low, high = ranges[name]
         return float(rng.uniform(low, high))
 
-    camera = camera_ids[int(rng.integers(len(camera_ids)))] if camera_ids else None
     sign = 1.0 if rng.random() < 0.5 else -1.0
-    fault: Fault
     if kind == "camera_moved":
         distance, direction = pick("offset_m"), float(rng.uniform(-math.pi, math.pi))
         offset = (distance * math.cos(direction), distance * math.sin(direction))
-        fault = CameraMoved(camera, offset, sign * pick("rotation_deg"), onset)  # type: ignore[arg-type]
-    elif kind == "false_detections":
-        fault = FalseDetections(pick("rate"), camera=camera, start_s=onset)
-    elif kind == "dropped_frames":
-        fault = DroppedFrames(pick("share"), pick("burst_length_s"), pick("burst_rate_hz"), camera=camera,
-                              start_s=onset)
-    elif kind == "latency_jitter":
-        fault = LatencyJitter(pick("max_s"), camera=camera, start_s=onset)
-    elif kind == "clock_offset":
-        fault = ClockOffset(sign * pick("offset_s"), camera=camera, start_s=onset)
-    else:
-        fault = LaserBlackout(onset, pick("duration_s"), BLACKOUT_MODES[int(rng.integers(len(BLACKOUT_MODES)))])
-    return kind, fault
+        return CameraMoved(camera, offset, sign * pick("rotation_deg"), onset)  # type: ignore[arg-type]
+    if kind == "false_detections":
+        return FalseDetections(pick("rate"), camera=camera, start_s=onset)
+    if kind == "dropped_frames":
+        return DroppedFrames(pick("share"), pick("burst_length_s"), pick("burst_rate_hz"), camera=camera,
+                             start_s=onset)
+    if kind == "latency_jitter":
+        return LatencyJitter(pick("max_s"), camera=camera, start_s=onset)
+    if kind == "clock_offset":
+        return ClockOffset(sign * pick("offset_s"), camera=camera, start_s=onset)
+    return LaserBlackout(onset, pick("duration_s"), BLACKOUT_MODES[int(rng.integers(len(BLACKOUT_MODES)))])
