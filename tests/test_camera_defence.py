@@ -4,6 +4,8 @@ place is still corrected by a correct camera, and with the defence off nothing c
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import math
 
 import gymnasium as gym
@@ -97,3 +99,29 @@ def test_bench_faults_reports_each_kind_with_targets():
     target = report["targets"]["false_detections_stayed_localized"]
     assert set(target) == {"measured", "target", "met"} and target["target"] == 0.95
     assert "false_detections" in format_report(report)
+
+
+def test_after_a_model_swap_the_observation_shows_the_view_the_robot_now_uses():
+    """The defence swaps a re-calibrated model into the filter: the observation's camera-view
+    slots follow it, and a new episode's original models bring the first view back."""
+    from coopmcl_env.envs.observations import make_observation
+
+    config = {**QUIET, "filter": {"camera_defence": True}}
+    env = gym.make("coopmcl_env:CoopMCL-Localize-Goal-v0", config=config).unwrapped
+    env.reset(seed=3, options={"pose": list(env.scenario.places["B"])})
+    first = env.observation_type
+    before = first.camera_views(env.belief_snapshot()).copy()
+    # cam1's slot given cam2's model: a view elsewhere, as a badly moved camera's new model would be
+    moved = copy.copy(env.robot.cameras["cam2"])
+    moved._id = "cam1"  # (a test: the model of another camera under cam1's id)
+    env.filter.add_camera(moved)
+    env.robot.health.models_version += 1
+    obs, *_ = env.step(16)
+    models = dict(env.robot.cameras)
+    assert env.observation_type is not first
+    context = dataclasses.replace(env._observation_context, cameras=models)
+    fresh = make_observation(context, env.config["observation"]).observe(env.belief_snapshot())
+    assert np.array_equal(obs, fresh)
+    assert not np.allclose(env.observation_type.camera_views(env.belief_snapshot())[0], before[0])
+    env.reset(seed=3, options={"pose": list(env.scenario.places["B"])})
+    assert env.observation_type is first

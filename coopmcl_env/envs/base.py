@@ -17,6 +17,7 @@ nowhere else; the truth is read only to score (errors, success) and to render.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import numbers
 from collections.abc import Iterator, Mapping
@@ -292,7 +293,7 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         context = ObservationContext(
             grid=self.scenario.grid,
             scenario_key=self._scenario_key,
-            cameras=self.robot.cameras,
+            cameras=dict(self.robot.cameras),  # a snapshot: the defence may swap a model later
             camera_ids=self.camera_ids,
             max_cameras=cams["max_cameras"],
             task_size=self.task_vector_size(),
@@ -304,6 +305,9 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         )
         self.observation_type = make_observation(context, c["observation"])
         self.observation_space = self.observation_type.space()
+        self._observation_context = context
+        self._built_for = self._camera_models_key()
+        self._original_observation = (self._built_for, self.observation_type)
         self._clear_episode()
 
     def _robot_cameras_wanted(self) -> tuple[str, ...]:
@@ -493,6 +497,25 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         self.estimate_mean, self.estimate_cov = summary.mean, summary.cov
         self._pose_errors = None
         self.entropy, self.ess = summary.entropy, summary.ess
+        if self._camera_models_key() != self._built_for:
+            self._observe_current_models()
+
+    def _camera_models_key(self) -> tuple[tuple[str, int], ...]:
+        """Which camera models the robot uses now (the defence swaps a re-calibrated one in)."""
+        return tuple((cid, id(model)) for cid, model in self.robot.cameras.items())
+
+    def _observe_current_models(self) -> None:
+        """The observation type for the robot's current camera models, so that the camera-view
+        slots and channels show the views the robot now believes in; the episode's first models
+        (a new episode brings them back) keep the type built with the env. The spaces are the same."""
+        key = self._camera_models_key()
+        original_key, original = self._original_observation
+        if key == original_key:
+            self.observation_type = original
+        else:
+            context = dataclasses.replace(self._observation_context, cameras=dict(self.robot.cameras))
+            self.observation_type = make_observation(context, self.config["observation"])
+        self._built_for = key
 
     def belief_snapshot(self) -> BeliefSnapshot:
         """The belief and the robot's reports now: all that the observation encodes."""
