@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -163,3 +164,52 @@ def test_the_view_oracle_calibrates_sooner_than_the_zigzag_on_its_seed():
     assert honest["camera"] == oracle["camera"] == "cam1"
     assert oracle["is_success"] and oracle["floor_rms_m"] < 0.05
     assert oracle["time_s"] < honest["time_s"]
+
+
+# ---------------------------------------------------------------------- the coverage expert
+GOALS = {"action": {"type": "goal"}}
+
+
+def _calibrate(policy: str, seed: int, config: dict | None = None) -> dict:
+    env = gym.make("coopmcl_env:CoopMCL-Calibrate-v0", config=config)
+    obs, info = env.reset(seed=seed)
+    agent = make_policy(policy, env)
+    agent.reset(seed)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(agent.act(obs, env.unwrapped.robot_state()))
+        done = terminated or truncated
+    return info
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 4])
+def test_the_coverage_expert_calibrates_each_camera_through_goal_actions(seed):
+    """Told the view, one goal at a time onto floor without pairs: the camera is calibrated in
+    about the zig-zag's time (the pairs alone are 133 s of driving), as accurately."""
+    info = _calibrate("oracle-coverage-goals", seed, GOALS)
+    assert info["camera"] == {1: "cam1", 4: "cam2"}[seed]
+    assert info["is_success"] and info["floor_rms_m"] < 0.02
+    assert 133.0 < info["time_s"] < 330.0
+
+
+def test_the_coverage_expert_needs_goal_actions_and_a_camera_to_calibrate():
+    with pytest.raises(ValueError, match=r"oracle-coverage-goals.*needs goal actions"):
+        make_policy("oracle-coverage-goals", gym.make("coopmcl_env:CoopMCL-Calibrate-v0"))
+    with pytest.raises(ValueError, match=r"oracle-coverage-goals.*calibrates a camera: use CoopMCL-Calibrate-v0"):
+        make_policy("oracle-coverage-goals", gym.make("coopmcl_env:CoopMCL-Localize-Goal-v0"))
+
+
+def test_the_coverage_expert_leaves_out_goals_the_scan_shows_blocked():
+    env = gym.make("coopmcl_env:CoopMCL-Calibrate-v0", config=GOALS)
+    env.reset(seed=4)
+    agent = make_policy("oracle-coverage-goals", env)
+    state = env.unwrapped.robot_state()
+    pose = np.array([*state.particles[:, :2].mean(axis=0), 0.0])
+    open_floor = agent._free(pose, dataclasses.replace(state, scan=None))
+    assert open_floor.all(), "no scan: nothing is known to be in the way"
+    scan = state.scan
+    wall = dataclasses.replace(scan, ranges=np.where(np.abs(scan.angles) < 0.3, 0.5, scan.range_max))
+    ahead = agent._free(pose, dataclasses.replace(state, scan=wall))
+    straight = int(np.argmin(np.abs(agent.headings)))
+    assert not ahead[straight] and ahead[np.argmin(np.abs(agent.headings - math.pi / 2))]

@@ -14,7 +14,10 @@ into (:func:`collect_demonstrations` with a ``learner_path``), so that it learns
 its own mistakes, which the expert's episodes never show it.
 
 The expert acts through the robot's own state (``robot_state``), like in ``coopmcl evaluate``;
-the learner never sees that state — it learns to act from the observation alone.
+the learner never sees that state — it learns to act from the observation alone. The expert may
+even be a privileged bound (``train.oracle``, e.g. ``oracle-coverage-goals``, which knows where a
+camera sees the marker): a teacher that knows the truth labels, a student that sees only what the
+robot sees learns (Chen et al.'s "learning by cheating").
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ def _episode(args: tuple[str, str, dict[str, Any] | None, list, int, float, str 
     (a route's progress) follows the robot."""
     import gymnasium as gym
 
+    import train.oracle  # noqa: F401  (registers the privileged bounds, which may be experts)
     from agents.base import make_policy
 
     expert, env_id, config, wrappers, seed, gamma, learner_path, beta = args

@@ -357,6 +357,7 @@ def _checked_options(
     if vec not in VEC_CHOICES:
         raise TrainingError(f"--vec: unknown vector env {vec!r}; choose from {', '.join(VEC_CHOICES)}")
     if expert is not None:
+        import train.oracle  # noqa: F401  (a privileged bound may label: the learner sees only its observation)
         from agents.base import available_policies
 
         if expert not in available_policies() or expert == "ppo":
@@ -477,7 +478,7 @@ def _warm_start(
         imitation["dagger"].append({"round": round_, "beta": beta, "episodes": dagger_episodes,
                                     "success_rate": driven["success_rate"], "median_time_s": driven["median_time_s"],
                                     "samples": len(demos["actions"]), **fit})
-        print(f"DAgger round {round_}/{dagger_rounds} (expert share {beta:g}): the mixed drive localized "
+        print(f"DAgger round {round_}/{dagger_rounds} (expert share {beta:g}): the mixed drive succeeded in "
               f"{driven['success_rate']:.0%}; {len(demos['actions'])} labelled states")
     imitation["wall_s"] = round(time.perf_counter() - started, 1)
     model.save(checkpoints / "ppo_0_steps.zip")

@@ -69,3 +69,30 @@ CoopMCL-Localize-Depth-v0:
   clip_range: 0.1
   vf_coef: 0.5
   max_grad_norm: 0.5
+
+# Calibrate through goal actions, cloned from the privileged coverage expert (it knows the
+# camera's true view; the learner sees only its observation, its own kept pairs among it):
+#   coopmcl train --env CoopMCL-Calibrate-v0 --hyperparams train/hyperparams/ppo_imitation.yml \
+#       --expert oracle-coverage-goals --config '{"action": {"type": "goal"}, "observation":
+#       {"type": "hypotheses", "egocentric_size": 36, "map_pose": true}}'
+# The time cost is per simulated second (the return measures how soon the pairs are complete);
+# the smaller step and entropy bonus keep the clone through the first updates.
+CoopMCL-Calibrate-v0:
+  n_envs: 2
+  n_timesteps: !!float 1.0e5
+  policy: MultiInputPolicy
+  policy_kwargs: "dict(net_arch=dict(pi=[128, 128], vf=[128, 128]))"
+  env_wrapper:
+    - coopmcl_env.wrappers.ShapedReward:
+        time_cost: 0.01
+        success_bonus: 5.0
+  n_steps: 256
+  batch_size: 128
+  n_epochs: 4
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: !!float 1.0e-4
+  ent_coef: 0.003
+  clip_range: 0.1
+  vf_coef: 0.5
+  max_grad_norm: 0.5
