@@ -37,7 +37,10 @@ A camera report whose stamp the odometry cannot place is refused before anything
 stamped later than the newest odometry by more than ``MCLConfig.detection_stamp_tolerance`` (a
 camera clock ahead of the robot's), or earlier than the oldest odometry the filter keeps (too
 late to apply). Refusals are counted per camera (:attr:`RobotRuntime.refused_detections`) and
-reported to :meth:`RuntimeListener.on_refused_detection`.
+reported to :meth:`RuntimeListener.on_refused_detection`. Scans the filter refused for carrying
+no range information (``UpdateResult.refused``, ``MCLConfig.scan_health``) are counted in
+:attr:`RobotRuntime.refused_scans`; while the latest scan is such a one, the camera defence's
+laser test has no scan to ask.
 """
 
 from __future__ import annotations
@@ -186,6 +189,9 @@ class RobotRuntime:
         self.negative_updates = 0
         #: Camera reports refused for an impossible stamp since :meth:`clear`, by camera id.
         self.refused_detections: dict[str, int] = {}
+        #: Scans the filter refused since :meth:`clear` (no range information in them).
+        self.refused_scans = 0
+        self._scan_refused = False
         if self.health is not None:
             self.health.clear()
             self._refresh_cameras()
@@ -214,7 +220,9 @@ class RobotRuntime:
             elif isinstance(message, LaserScan):
                 self.last_scan = message
                 self.recent_scans.append(message)
-                listener.on_scan(message, f.update_laser(message))
+                result = f.update_laser(message)
+                self._note_scan(result)
+                listener.on_scan(message, result)
             elif isinstance(message, CameraFrame):
                 self.last_frames[message.camera_id] = message.image
                 listener.on_frame(message)
@@ -225,6 +233,12 @@ class RobotRuntime:
                 self._use(message)
             else:
                 raise ValueError(f"RobotRuntime.receive: unsupported message type {type(message).__name__}")
+
+    def _note_scan(self, result: UpdateResult) -> None:
+        """Count a scan the filter refused, and remember whether the latest one was."""
+        self._scan_refused = result.refused
+        if result.refused:
+            self.refused_scans += 1
 
     def stamp_problem(self, stamp: float) -> str | None:
         """Why a camera report stamped ``stamp`` cannot be placed by the odometry — ``"future"``
@@ -260,7 +274,7 @@ class RobotRuntime:
         folded = wanted and detection.camera_id in self.cameras
         health = self.health
         if folded and health is not None:
-            folded = health.admit(detection, self.last_scan)
+            folded = health.admit(detection, None if self._scan_refused else self.last_scan)
             self._refresh_cameras()
         self.listener.before_detection(detection, folded)
         result = None
@@ -307,6 +321,7 @@ def receive_batch(robots: Sequence[RobotRuntime], messages: Sequence[Sequence[ob
         robot.recent_scans.append(scan)
     results = update_laser_batch([robot.filter for robot, _ in scanning], [scan for _, scan in scanning])
     for (robot, scan), result in zip(scanning, results, strict=True):
+        robot._note_scan(result)
         robot.listener.on_scan(scan, result)
     for robot, _, _, rest in usual:
         if rest:

@@ -599,7 +599,9 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
     def _fault_info(self, info: dict[str, Any]) -> None:
         """``info["fault"]``: the fault the episode drew (``world.faults.draw_one_per_episode``);
         ``info["refused_detections"]``: the robot's refused camera reports by camera id, whenever
-        the world has faults or the robot refused one (absent otherwise, as before faults); with
+        the world has faults or the robot refused one (absent otherwise, as before faults);
+        ``info["refused_scans"]``: the scans the robot refused for carrying no range information,
+        once it has refused one (absent before, as in a run whose laser never blacked out); with
         ``filter.camera_defence``, ``info["quarantined_cameras"]`` (sorted ids),
         ``info["gated_detections"]`` and ``info["recalibrated_cameras"]`` (counts by camera id)."""
         faults = self.world.faults
@@ -608,6 +610,8 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
             info["fault"] = fault_info(*faults.drawn)
         if faults is not None or refused:
             info["refused_detections"] = dict(refused)
+        if self.robot.refused_scans:
+            info["refused_scans"] = self.robot.refused_scans
         if self.robot.health is not None:
             info.update(self.robot.health.summary())
 

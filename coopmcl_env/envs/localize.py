@@ -132,6 +132,8 @@ class LocalizeEnv(CoopMCLEnv):
     ``entropy``, ``ess``, ``time_s``, ``collisions`` and ``collided``; with ``world.faults``
     configured (or once the robot has refused a camera report for an impossible stamp),
     ``refused_detections`` (refused reports by camera id), and with a drawn fault ``fault``;
+    once the robot has refused a scan without range information (``filter.scan_health``, on by
+    default: a blacked-out laser), ``refused_scans``;
     with ``filter.camera_defence``, ``quarantined_cameras``, ``gated_detections`` and
     ``recalibrated_cameras`` (:mod:`filters.mcl.camera_health`).
 

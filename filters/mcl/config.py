@@ -73,7 +73,14 @@ class MCLConfig:
         expected ranges z*, interpolated bilinearly
         (:class:`~filters.mcl.beam_model.SensorModelTable`); ``likelihood_field_max_distance``:
         distances to obstacles are capped here (m); ``laser_pose``: the laser's (x, y, θ) in the
-        robot frame; ``range_table_headings``: heading bins of the expected-range table.
+        robot frame; ``range_table_headings``: heading bins of the expected-range table;
+        ``scan_health``: a scan that carries no range information — every beam at or beyond its
+        ``range_max``, or every beam at or below ``laser_range_min`` (m; the laser's minimum
+        range, 0 for the simulated laser) — is refused: not weighed, and not fed to the
+        recovery's likelihood averages, so the belief moves with the odometry alone until the
+        laser reports again (a blacked-out or blinded laser; see :meth:`CoopMCL.begin_laser`).
+        A scan with a single usable beam is weighed as usual: an empty hall legitimately reads
+        almost every beam at maximum range (on by default).
     Cameras
         ``detection_epsilon``: weight of the uniform part mixed into the positive-detection
         likelihood; ``detection_sigma_floor`` (m): the positive update uses
@@ -168,6 +175,8 @@ class MCLConfig:
     likelihood_field_max_distance: float = 2.0
     laser_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     range_table_headings: int = 360
+    scan_health: bool = True
+    laser_range_min: float = 0.0
     # cameras
     detection_epsilon: float = 0.05
     detection_sigma_floor: float = 0.05
@@ -331,11 +340,11 @@ _FIELD_CHECKS: tuple[tuple[Callable[[MCLConfig, str], None], tuple[str, ...]], .
     (functools.partial(_integer, minimum=0), ("global_init_candidates", "camera_defence_pairs")),
     (functools.partial(_integer, minimum=4), ("range_table_headings",)),
     (_optional_positive_integer, ("scan_beams", "recovery_candidates", "recovery_pool")),
-    (_boolean, ("kld_sampling", "recovery", "positive_outlier", "camera_defence")),
+    (_boolean, ("kld_sampling", "recovery", "positive_outlier", "camera_defence", "scan_health")),
     (functools.partial(_number, minimum=0.0),  # finite and >= 0
      ("init_clearance", "alpha1", "alpha2", "alpha3", "alpha4", "foreground_max_width", "update_min_distance",
       "update_min_angle", "detection_sigma_floor", "detection_reset_bayes_factor", "recovery_min_log_ratio",
-      "detection_stamp_tolerance")),
+      "detection_stamp_tolerance", "laser_range_min")),
     (functools.partial(_number, minimum=0.0, strict=True),  # finite and > 0
      ("sigma_hit", "lambda_short", "max_range_bin", "range_quantum", "likelihood_field_max_distance",
       "foreground_min_jump", "odometry_history", "kld_epsilon", "kld_bin_xy", "kld_bin_theta", "entropy_bin_xy",

@@ -13,7 +13,9 @@ KLD-sampling), and — augmented MCL — some resampled particles are replaced w
 likelihood's short-term average falls below its long-term one: by poses a search over the whole
 map finds to explain the scans better than the belief does (``recovery_proposal="scan"``, the
 default), or by uniform free-space poses. Beams on small foreground blobs (likely people) are
-left out of every scan's weighing (:mod:`filters.mcl.foreground`). If an update
+left out of every scan's weighing (:mod:`filters.mcl.foreground`); a scan with no usable beam at
+all (a blacked-out laser) is refused, and the belief moves with the odometry alone until the laser
+reports again (``MCLConfig.scan_health``). If an update
 leaves every particle with zero weight, the belief is re-initialised over the free space: the
 update's :class:`UpdateResult` says ``recovered=True`` and a warning is logged.
 
@@ -79,7 +81,8 @@ class UpdateResult:
     update, weighed by it with the rest (asked for by the previous resampling); ``recovered``:
     the weights were all zero and the belief was re-initialised; ``n_particles`` after the
     update; ``affected``: particles whose weight the update changed (for a negative detection:
-    those in the camera's unoccluded view).
+    those in the camera's unoccluded view); ``refused``: the measurement carried no information
+    and was not used (a laser scan without a single usable beam, see :meth:`CoopMCL.begin_laser`).
     """
 
     log_likelihood: float
@@ -89,6 +92,7 @@ class UpdateResult:
     recovered: bool
     n_particles: int
     affected: int
+    refused: bool = False
 
 
 @dataclass(frozen=True)
@@ -156,6 +160,7 @@ class CoopMCL:
         self._pool_idle = 0
         self._doubts: list[_CameraDoubt] = []  # "not seen" reports the belief was sure to be seen in
         self._at_stamp: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None = None
+        self._blackout: _ScanBlackout | None = None
 
     # ------------------------------------------------------------------ cameras
     def add_camera(self, camera: CameraModel) -> None:
@@ -201,6 +206,7 @@ class CoopMCL:
         # the first odometry
         self._odometry_at_use: dict[str, NDArray[np.float64] | None] = {}
         self._at_stamp = None
+        self._blackout = None
 
     def _set(self, poses: NDArray[np.float64]) -> None:
         self._poses = np.ascontiguousarray(poses, dtype=np.float64)
@@ -335,13 +341,26 @@ class CoopMCL:
 
     def begin_laser(self, scan: LaserScan) -> UpdateResult | LaserWork:
         """The part of :meth:`update_laser` before the particles' scan likelihood: the update's
-        result when it ends there (gated, or the first scan of a global localization), else
-        the beams to weigh the particles with (:class:`LaserWork`), for :meth:`finish_laser`
+        result when it ends there (refused, gated, or the first scan of a global localization),
+        else the beams to weigh the particles with (:class:`LaserWork`), for :meth:`finish_laser`
         with their log-likelihoods (of this filter's laser model, by the caller: many filters'
-        at once)."""
+        at once).
+
+        With ``MCLConfig.scan_health`` a scan without a single usable beam is refused before
+        anything else sees it (``UpdateResult.refused``): weighed, an all-maximum-range scan
+        favours the poses that look into open space, an all-zero one the poses against a wall,
+        and the recovery's search finds such poses that explain the scan far better than the
+        true one and hands them the belief. The motion gate, a pending injection and a global
+        localization's first-scan start wait for the next usable scan."""
         self._require_reset()
         ranges, range_max = self._check_scan(scan)
         c = self.config
+        if c.scan_health:
+            blank = _blank_scan_reason(ranges, range_max, c.laser_range_min)
+            if blank is not None:
+                return self._refuse_scan(float(scan.stamp), blank)
+            if self._blackout is not None:
+                self._end_blackout(float(scan.stamp))
         if self._too_little_motion("laser"):
             return self._no_change()
         z, angles = self._beams_used(scan, ranges, range_max)
@@ -360,6 +379,23 @@ class CoopMCL:
         if min_ess > 0.0:
             loglik = adaptive_tempering(self._logw, loglik, min_ess) * loglik
         return self._weigh(loglik, "laser scan", feeds_recovery=True, injected=injected)
+
+    def _refuse_scan(self, stamp: float, reason: str) -> UpdateResult:
+        """A scan with no range information: counted, said in the log when a run of them starts,
+        and not used."""
+        blackout = self._blackout
+        if blackout is None:
+            log.warning("CoopMCL: the laser scan at t=%.2f s has %s; scans like it are not weighed, the belief "
+                        "follows the odometry alone", stamp, reason)
+            blackout = self._blackout = _ScanBlackout(stamp)
+        blackout.refused += 1
+        return UpdateResult(0.0, self._weights_and_ess()[1], False, 0, False, self.n_particles, 0, refused=True)
+
+    def _end_blackout(self, stamp: float) -> None:
+        blackout, self._blackout = self._blackout, None
+        if blackout is not None:
+            log.info("CoopMCL: the laser reports ranges again at t=%.2f s, after %d refused scan(s) over %.2f s",
+                     stamp, blackout.refused, stamp - blackout.since)
 
     def _scan_loglik_of(
         self, z: NDArray[np.float64], angles: NDArray[np.float64], range_max: float
@@ -860,6 +896,24 @@ class CoopMCL:
         est = self.estimate()
         return {"mean": est.mean, "cov": est.cov, "entropy": self.entropy(),
                 "ess": self.effective_sample_size(), "n_particles": self.n_particles}
+
+
+@dataclass
+class _ScanBlackout:
+    """A run of refused scans: the stamp of its first and how many so far."""
+
+    since: float
+    refused: int = 0
+
+
+def _blank_scan_reason(ranges: NDArray[np.float64], range_max: float, range_min: float) -> str | None:
+    """Why the scan carries no range information — every beam at or beyond ``range_max`` (no
+    return anywhere) or every beam at or below ``range_min`` — or None when a beam is usable."""
+    if float(ranges.min()) >= range_max:
+        return "every beam at or beyond the maximum range"
+    if float(ranges.max()) <= range_min:
+        return "every beam at or below the minimum range"
+    return None
 
 
 @dataclass(frozen=True)
