@@ -30,6 +30,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="env suite: only PPO's decisions/s by training path (subproc single envs, native vector env)",
     )
     parser.add_argument("--runs", type=int, default=50, help="faults suite: seeded runs per fault kind (default 50)")
+    parser.add_argument(
+        "--kinds", default=None,
+        help="faults suite: the fault kinds to measure, comma-separated (e.g. laser_blackout,clock_offset; "
+        "default: every kind)",
+    )
     parser.add_argument("--steps", type=int, default=1_000_000, help="soak suite: env steps (default 1,000,000)")
     add_json_option(parser)
     parser.set_defaults(run=run)
@@ -54,10 +59,14 @@ def run(args: argparse.Namespace) -> int:
     elif args.suite == "faults":
         if args.runs < 1:
             raise SystemExit(f"--runs must be >= 1, got {args.runs}")
-        from train.bench_faults import bench_faults_report
+        from train.bench_faults import bench_faults_report, parse_kinds
         from train.bench_faults import format_report as format_faults
 
-        report = bench_faults_report(runs=args.runs)
+        try:
+            kinds = None if args.kinds is None else parse_kinds(args.kinds)
+        except ValueError as exc:
+            raise SystemExit(f"--kinds: {exc}") from exc
+        report = bench_faults_report(runs=args.runs, kinds=kinds)
         table = format_faults(report)
     elif args.suite == "soak":
         from train.bench_soak import COLUMNS as SOAK_COLUMNS

@@ -60,6 +60,20 @@ def fault_parameters(kind: str, seed: int) -> dict[str, Any]:
     return {name: value for name, value in dataclasses.asdict(fault).items() if name != "camera" or camera}
 
 
+def parse_kinds(text: str) -> tuple[str, ...]:
+    """The fault kinds of a comma-separated list (``"laser_blackout,clock_offset"``), in the
+    order given, each once; ``ValueError`` naming an unknown one and the valid kinds."""
+    from coopmcl_env.world.faults import FAULT_KINDS
+
+    kinds = tuple(dict.fromkeys(part.strip() for part in text.split(",") if part.strip()))
+    if not kinds:
+        raise ValueError(f"no fault kind given in {text!r}; the kinds are {', '.join(FAULT_KINDS)}")
+    unknown = [kind for kind in kinds if kind not in FAULT_KINDS]
+    if unknown:
+        raise ValueError(f"unknown fault kind {unknown[0]!r}; the kinds are {', '.join(FAULT_KINDS)}")
+    return kinds
+
+
 def _config(kind: str, seed: int, defence: bool, time_limit: float) -> dict[str, Any]:
     return {"time_limit": time_limit, "world": {"faults": {kind: fault_parameters(kind, seed)}},
             "filter": {"camera_defence": defence}}
