@@ -59,6 +59,30 @@ def test_every_env_id_has_an_entry_that_builds_ppo(env_id):
     env.close()
 
 
+HYPERPARAM_FILES = sorted(DEFAULT_HYPERPARAMS.parent.glob("*.yml"))
+#: The interface each policy class trains in: the hypotheses vector (an MLP), with an egocentric
+#: raster beside it (MultiInputPolicy), or the default belief raster (BeliefPolicy's CNN).
+INTERFACE = {
+    "MlpPolicy": {"action": {"type": "goal"}, "observation": {"type": "hypotheses"}},
+    "MultiInputPolicy": {"action": {"type": "goal"}, "observation": {"type": "hypotheses", "egocentric_size": 36}},
+}
+
+
+@pytest.mark.parametrize(
+    ("path", "env_id"),
+    [(path, env_id) for path in HYPERPARAM_FILES for env_id in yaml.safe_load(path.read_text())],
+    ids=lambda v: v.stem if isinstance(v, Path) else v,
+)
+def test_every_recipe_of_every_file_builds_ppo_in_its_interface(path, env_id):
+    from stable_baselines3 import PPO
+
+    spec = load_hyperparams(env_id, path)
+    env = spec.wrap(gym.make(f"coopmcl_env:{env_id}", config=INTERFACE.get(spec.policy)))
+    model = PPO(spec.policy, env, device="cpu", **spec.ppo_kwargs)
+    assert model.n_steps * spec.n_envs % model.batch_size == 0, "batches must tile the rollout"
+    env.close()
+
+
 def test_the_file_is_rl_zoo3_format():
     document = yaml.safe_load(DEFAULT_HYPERPARAMS.read_text())
     for env_id, entry in document.items():
