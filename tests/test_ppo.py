@@ -455,10 +455,13 @@ def test_shipped_policy_loads_and_drives_an_episode(env_id):
     prefix = env_id.rsplit("-", 1)[0]
     assert SHIPPED[prefix].is_file(), f"the shipped policy {SHIPPED[prefix]} is missing"
     assert SHIPPED[prefix].stat().st_size < 5 * 2**20, "shipped policies stay small"
-    # The Localize policies act through goals and the hypotheses vector, on any Localize floor.
+    # All act through goals and the hypotheses vector (the Localize ones on any Localize floor);
+    # the Calibrate one with an egocentric raster of its pairs and its pose on the office's map.
     interface = policy_interface("ppo", env_id)
-    assert interface == ({} if "Calibrate" in env_id else {"action": {"type": "goal"},
-                                                            "observation": {"type": "hypotheses"}})
+    observation = {"type": "hypotheses"}
+    if "Calibrate" in env_id:
+        observation.update(egocentric_size=36, map_pose=True)
+    assert interface == {"action": {"type": "goal"}, "observation": observation}
     env = gym.make(f"coopmcl_env:{env_id}", config=overlay_config({"time_limit": 10.0}, interface))
     policy = make_policy("ppo", env)
     obs, _ = env.reset(seed=0)
@@ -469,6 +472,24 @@ def test_shipped_policy_loads_and_drives_an_episode(env_id):
         done = terminated or truncated
         steps += 1
     assert steps >= 1 and info["time_s"] <= 10.0 + 1e-6
+
+
+@pytest.mark.slow
+def test_the_shipped_calibrate_policy_calibrates_a_held_out_start():
+    """Seed 3 of the test seeds: the learned drive collects its 200 pairs and calibrates the
+    camera to within the task's 5 cm, in about the zig-zag's time."""
+    from agents.base import policy_interface
+
+    env = gym.make("coopmcl_env:CoopMCL-Calibrate-v0", config=policy_interface("ppo", "CoopMCL-Calibrate-v0"))
+    policy = make_policy("ppo", env)
+    obs, info = env.reset(seed=3)
+    policy.reset(3)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(policy.act(obs))
+        done = terminated or truncated
+    assert info["is_success"] and info["pairs"] == 200 and info["floor_rms_m"] <= 0.05
+    assert info["time_s"] < 300.0
 
 
 def test_the_curriculum_policy_is_shipped_and_drives_a_real_map():
