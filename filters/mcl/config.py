@@ -114,7 +114,9 @@ class MCLConfig:
         inconsistent detections, quarantines a camera whose evidence of being wrong exceeds
         ``camera_defence_threshold`` nats and re-calibrates it online from
         ``camera_defence_pairs`` pairs (0: never) before re-admitting it
-        (:mod:`filters.mcl.camera_health`; off by default).
+        (:mod:`filters.mcl.camera_health`; off by default). Why 150 pairs: pairs collected while
+        driving past spread less over the image than a calibration drive's, and Tsai's fit from
+        a few dozen of them is erratic; the paper's offline calibration uses 200.
     Resampling
         ``resample_threshold``: resample when N_eff < threshold · N; ``kld_sampling``,
         ``kld_min_particles``, ``kld_max_particles``, ``kld_epsilon``, ``kld_delta``,
@@ -191,7 +193,7 @@ class MCLConfig:
     camera_defence: bool = False
     camera_defence_spread: float = 0.5
     camera_defence_threshold: float = 10.0
-    camera_defence_pairs: int = 60
+    camera_defence_pairs: int = 150
     # resampling
     resample_threshold: float = 0.5
     kld_sampling: bool = False
