@@ -474,6 +474,17 @@ def test_shipped_policy_loads_and_drives_an_episode(env_id):
     assert steps >= 1 and info["time_s"] <= 10.0 + 1e-6
 
 
+def _drive_episode(env: gym.Env, policy, seed: int) -> dict:
+    """One episode of ``policy`` from ``seed``: the last step's info."""
+    obs, info = env.reset(seed=seed)
+    policy.reset(seed)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(policy.act(obs))
+        done = terminated or truncated
+    return info
+
+
 @pytest.mark.slow
 def test_the_shipped_calibrate_policy_calibrates_a_held_out_start():
     """Seed 3 of the test seeds: the learned drive collects its 200 pairs and calibrates the
@@ -481,13 +492,7 @@ def test_the_shipped_calibrate_policy_calibrates_a_held_out_start():
     from agents.base import policy_interface
 
     env = gym.make("coopmcl_env:CoopMCL-Calibrate-v0", config=policy_interface("ppo", "CoopMCL-Calibrate-v0"))
-    policy = make_policy("ppo", env)
-    obs, info = env.reset(seed=3)
-    policy.reset(3)
-    done = False
-    while not done:
-        obs, _, terminated, truncated, info = env.step(policy.act(obs))
-        done = terminated or truncated
+    info = _drive_episode(env, make_policy("ppo", env), seed=3)
     assert info["is_success"] and info["pairs"] == 200 and info["floor_rms_m"] <= 0.05
     assert info["time_s"] < 300.0
 
@@ -501,12 +506,7 @@ def test_the_curriculum_policy_is_shipped_and_drives_a_real_map():
     )
     policy = make_policy("ppo-curriculum", env)
     assert policy.path == CURRICULUM_MODEL and not policy.deterministic
-    obs, _ = env.reset(seed=0)
-    policy.reset(0)
-    done = False
-    while not done:
-        obs, _, terminated, truncated, info = env.step(policy.act(obs))
-        done = terminated or truncated
+    info = _drive_episode(env, policy, seed=0)
     assert info["time_s"] <= 5.0 + 1e-6
 
 
