@@ -254,3 +254,35 @@ def test_the_compiled_modes_leave_out_non_finite_particles():
     assert found.labels[3] == -1 and len(found.mass) == 1 and found.mass[0] == pytest.approx(49 / 50)
     empty = modes.mode_estimates(np.zeros((0, 3)), np.zeros(0))
     assert empty.poses.shape == (0, 3) and empty.mass.shape == (0,) and empty.labels.shape == (0,)
+
+
+# ---------------------------------------------------------------------- Calibrate's pairs
+def test_on_calibrate_the_egocentric_view_channel_shows_the_kept_pairs_where_they_lie():
+    """What the learned calibration drive sees of its own progress: each kept pair lights the
+    egocentric raster's view channel at its place relative to the estimate (the camera's view
+    itself is what the robot is calibrating, so it is not shown)."""
+    config = {"action": {"type": "goal"},
+              "observation": {"type": "hypotheses", "egocentric_size": 36, "map_pose": True}}
+    import train.oracle  # noqa: F401  (the teacher drives into the view)
+    from agents.base import make_policy
+
+    env = gym.make("coopmcl_env:CoopMCL-Calibrate-v0", config=config).unwrapped
+    teacher = make_policy("oracle-coverage-goals", env)
+    obs, info = env.reset(seed=3)
+    teacher.reset(3)
+    assert not obs["raster"][-1].any(), "no pair yet"
+    while info["pairs"] < 5:
+        obs, _, terminated, truncated, info = env.step(teacher.act(obs, env.robot_state()))
+        assert not (terminated or truncated)
+    raster, size, cell = obs["raster"][-1], 36, 0.25
+    mx, my, mt = env.estimate_mean
+    lit = np.zeros_like(raster, dtype=bool)
+    for x, y in np.asarray(env.collector.world):
+        forward = math.cos(mt) * (x - mx) + math.sin(mt) * (y - my)
+        left = -math.sin(mt) * (x - mx) + math.cos(mt) * (y - my)
+        row, col = int((size * cell / 2 - forward) // cell), int((size * cell / 2 - left) // cell)
+        if 0 <= row < size and 0 <= col < size:
+            window = raster[max(row - 2, 0): row + 3, max(col - 2, 0): col + 3]  # the pair view is coarser
+            assert window.max() == 255, f"pair at ({x:.2f}, {y:.2f}) not shown near ({row}, {col})"
+            lit[max(row - 2, 0): row + 3, max(col - 2, 0): col + 3] = True
+    assert lit.any() and not raster[~lit].any(), "lit only where pairs lie"
