@@ -143,7 +143,10 @@ class OracleCoverageGoals(Policy):
     divided by the goal's time (its turn at ``angular_speed``, its drive at ``linear_speed``). The
     best goal is driven when it reaches at least :attr:`MIN_VALUE_M` of view; otherwise the goal
     nearest the bearing of the shortest route (on the robot's map) into the nearest fresh floor of
-    the view, as ``path-follower-goals`` follows its route."""
+    the view, as ``path-follower-goals`` follows its route. A goal is left out when its first
+    :attr:`PROBE_M` pass within the robot's radius of a return of the latest scan (a person, a
+    chair the map lacks: the shield would stop it), or when it repeats a bearing that just got the
+    robot less than :attr:`STUCK_M` from about here."""
 
     name = "oracle-coverage-goals"
     privileged = True
