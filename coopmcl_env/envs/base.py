@@ -306,6 +306,7 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         self.observation_type = make_observation(context, c["observation"])
         self.observation_space = self.observation_type.space()
         self._observation_context = context
+        self._observed_cameras = self.robot.cameras
         self._built_for = self._camera_models_key()
         self._original_observation = (self._built_for, self.observation_type)
         self._clear_episode()
@@ -497,7 +498,9 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         self.estimate_mean, self.estimate_cov = summary.mean, summary.cov
         self._pose_errors = None
         self.entropy, self.ess = summary.entropy, summary.ess
-        if self._camera_models_key() != self._built_for:
+        # The runtime takes a new mapping only when the defence swapped a model (or a new run
+        # brought the first ones back): an identity test per step, the models compared then.
+        if self.robot.cameras is not self._observed_cameras:
             self._observe_current_models()
 
     def _camera_models_key(self) -> tuple[tuple[str, int], ...]:
@@ -508,7 +511,10 @@ class CoopMCLEnv(gym.Env, RuntimeListener):
         """The observation type for the robot's current camera models, so that the camera-view
         slots and channels show the views the robot now believes in; the episode's first models
         (a new episode brings them back) keep the type built with the env. The spaces are the same."""
+        self._observed_cameras = self.robot.cameras
         key = self._camera_models_key()
+        if key == self._built_for:
+            return
         original_key, original = self._original_observation
         if key == original_key:
             self.observation_type = original
