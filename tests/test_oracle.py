@@ -145,32 +145,11 @@ def test_a_known_view_starts_the_sweep_at_once_and_plans_legs_on_it():
         ZigZagCalibrator(grid, known_view=np.ones((3, 3), dtype=bool))
 
 
-def test_the_view_oracle_calibrates_sooner_than_the_zigzag_on_its_seed():
-    """Seed 1 (camera 1, the 2 m corridor): the zig-zag first searches along the scenario's path
-    (its first pair at 21.5 s); told the view, the drive sweeps at once, calibrates as well, and
-    is done sooner."""
-    def run(policy: str) -> dict:
-        env = gym.make("coopmcl_env:CoopMCL-Calibrate-v0")
-        obs, info = env.reset(seed=1)
-        agent = make_policy(policy, env)
-        agent.reset(1)
-        done = False
-        while not done:
-            obs, _, terminated, truncated, info = env.step(agent.act(obs, env.unwrapped.robot_state()))
-            done = terminated or truncated
-        return info
-
-    honest, oracle = run("zigzag"), run("oracle-zigzag")
-    assert honest["camera"] == oracle["camera"] == "cam1"
-    assert oracle["is_success"] and oracle["floor_rms_m"] < 0.05
-    assert oracle["time_s"] < honest["time_s"]
-
-
-# ---------------------------------------------------------------------- the coverage expert
 GOALS = {"action": {"type": "goal"}}
 
 
 def _calibrate(policy: str, seed: int, config: dict | None = None) -> dict:
+    """One Calibrate episode of ``policy`` from ``seed``: the last step's info."""
     env = gym.make("coopmcl_env:CoopMCL-Calibrate-v0", config=config)
     obs, info = env.reset(seed=seed)
     agent = make_policy(policy, env)
@@ -182,6 +161,17 @@ def _calibrate(policy: str, seed: int, config: dict | None = None) -> dict:
     return info
 
 
+def test_the_view_oracle_calibrates_sooner_than_the_zigzag_on_its_seed():
+    """Seed 1 (camera 1, the 2 m corridor): the zig-zag first searches along the scenario's path
+    (its first pair at 21.5 s); told the view, the drive sweeps at once, calibrates as well, and
+    is done sooner."""
+    honest, oracle = _calibrate("zigzag", 1), _calibrate("oracle-zigzag", 1)
+    assert honest["camera"] == oracle["camera"] == "cam1"
+    assert oracle["is_success"] and oracle["floor_rms_m"] < 0.05
+    assert oracle["time_s"] < honest["time_s"]
+
+
+# ---------------------------------------------------------------------- the coverage expert
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [1, 4])
 def test_the_coverage_expert_calibrates_each_camera_through_goal_actions(seed):
