@@ -96,6 +96,9 @@ def run_tasks(
                 except BrokenProcessPool:
                     for future in futures:
                         future.cancel()
+                    # The pool's own thread reaps the dead workers; until it has, a worker's exit
+                    # code can read as "still running". Its shutdown waits for that thread.
+                    pool.shutdown(wait=True)
                     raise WorkerDiedError(
                         f"{_dead_workers(workers)}, so the run stopped after {finished} of {len(tasks)} tasks"
                     ) from None
