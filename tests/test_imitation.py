@@ -83,6 +83,36 @@ def test_cloning_fits_the_demonstrations(spec, expert_demos):
     assert agreement() > max(before, 0.6)
 
 
+def test_cloning_a_continuous_expert_reports_its_action_error(tmp_path):
+    """A command-level expert on continuous actions: the clone's mode comes close to its (v, ω)."""
+    import torch as th
+
+    env_id = "CoopMCL-Localize-v0"
+    path = tmp_path / "ppo.yml"
+    path.write_text(yaml.safe_dump({env_id: {**GOAL_TINY, "env_wrapper": []}}))
+    continuous = load_hyperparams(env_id, path)
+    config = {**CONFIG, "time_limit": 3.0, "action": {"type": "continuous"}, "observation": {"type": "hypotheses",
+                                                                                           "map_pose": True}}
+    demos = collect_demonstrations("path-follower", continuous, config, 2, 100_500, GAMMA)
+    actions = demos["actions"]
+    assert actions.dtype == np.float32 and actions.shape[1:] == (2,) and np.all(np.abs(actions) <= 1.0)
+    from stable_baselines3 import PPO
+
+    model = PPO(continuous.policy, make_vec_env(continuous, config, 1, 1000, "dummy"), seed=0, device="cpu",
+                **continuous.ppo_kwargs)
+    obs = th.as_tensor(demos["observations"][ARRAY_KEY])
+
+    def error() -> float:
+        with th.no_grad():
+            return float(np.mean(np.abs(model.policy.get_distribution(obs).mode().numpy() - actions)))
+
+    before = error()
+    fit = clone(model, demos, epochs=80, seed=0)
+    assert "accuracy" not in fit
+    assert fit["action_error"] == pytest.approx(error(), abs=0.1)
+    assert error() < 0.5 * before
+
+
 def test_a_learner_that_never_drives_leaves_the_experts_episodes_unchanged(spec, expert_demos, tmp_path):
     learner = tmp_path / "learner.zip"
     _model(spec, seed=3).save(learner)

@@ -153,7 +153,11 @@ def aggregate(first: dict[str, Any], second: dict[str, Any]) -> dict[str, Any]:
 
 def clone(model: Any, demos: dict[str, Any], epochs: int = 8, batch_size: int = 256, lr: float = 1e-3,
           seed: int = 0) -> dict[str, float]:
-    """Fit ``model.policy`` to the demonstrations (actor: NLL of the actions; critic: MSE on returns)."""
+    """Fit ``model.policy`` to the demonstrations (actor: NLL of the actions; critic: MSE on returns).
+
+    The history's last epoch reports how well the actor's mode reproduces the actions: ``accuracy``
+    (the share it gets right) for a discrete action, ``action_error`` (its mean absolute error
+    per action component) for a continuous one."""
     import torch as th
 
     policy = model.policy
@@ -164,6 +168,9 @@ def clone(model: Any, demos: dict[str, Any], epochs: int = 8, batch_size: int = 
     observations = {k: th.as_tensor(v) for k, v in demos["observations"].items()}
     actions = th.as_tensor(demos["actions"])
     returns = th.as_tensor(demos["returns"])
+    # A discrete action is right or wrong; a continuous one is off by so much (mean |mode − action|).
+    continuous = actions.is_floating_point()
+    agreement = "action error" if continuous else "action accuracy"
     history = {}
     for epoch in range(epochs):
         order = rng.permutation(n)
@@ -184,9 +191,13 @@ def clone(model: Any, demos: dict[str, Any], epochs: int = 8, batch_size: int = 
             value_sum += float(value_loss.detach()) * len(idx)
             with th.no_grad():
                 mode = policy.get_distribution(batch).mode()
-                correct += float((mode == actions[idx]).float().sum())
-        history = {"epoch": epoch + 1, "nll": nll_sum / n, "value_mse": value_sum / n, "accuracy": correct / n}
+                if continuous:
+                    correct += float((mode - actions[idx]).abs().reshape(len(idx), -1).mean(dim=1).sum())
+                else:
+                    correct += float((mode == actions[idx]).float().sum())
+        key = "action_error" if continuous else "accuracy"
+        history = {"epoch": epoch + 1, "nll": nll_sum / n, "value_mse": value_sum / n, key: correct / n}
         print(f"behaviour cloning epoch {epoch + 1}/{epochs}: NLL {history['nll']:.3f}, "
-              f"value MSE {history['value_mse']:.3f}, action accuracy {history['accuracy']:.3f}")
+              f"value MSE {history['value_mse']:.3f}, {agreement} {history[key]:.3f}")
     policy.set_training_mode(False)
     return history
