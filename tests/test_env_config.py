@@ -295,6 +295,44 @@ def test_continuous_actions_scale_and_nan_is_refused():
         env.step(np.array([1.5, 0.0], dtype=np.float32))
 
 
+def _collisions_driving_ahead(shield: bool, seeds: range = range(6)) -> tuple[int, int, int]:
+    """Collided steps, steps, and steps whose driven command differs from the one asked, of a
+    robot commanded ahead with a slow random weave (reset on every episode's end)."""
+    env = LocalizeEnv(config={"action": {"type": "continuous", "shield": shield}, **LASER_ONLY})
+    rng = np.random.default_rng(0)
+    collided = steps = changed = 0
+    for seed in seeds:
+        env.reset(seed=seed)
+        for t in range(300):
+            if t % 20 == 0:
+                action = np.array([1.0, rng.uniform(-0.3, 0.3)], dtype=np.float32)
+            *_, terminated, truncated, _ = env.step(action)
+            steps += 1
+            collided += int(env.collided)
+            changed += int(env.last_command != pytest.approx((0.3, 0.8 * float(action[1]))))
+            if terminated or truncated:
+                break
+    return collided, steps, changed
+
+
+def test_the_shield_keeps_commands_off_the_walls_the_scan_shows():
+    collided, steps, changed = _collisions_driving_ahead(shield=False)
+    assert collided > 0.2 * steps and changed == 0  # unshielded, the weave hits walls as commanded
+    collided, steps, changed = _collisions_driving_ahead(shield=True)
+    assert collided == 0 and changed > 0
+
+
+def test_the_shield_option_is_a_boolean_of_the_command_types():
+    with pytest.raises(ValueError, match="action.shield"):
+        LocalizeEnv(config={"action": {"type": "discrete", "shield": "yes"}, **LASER_ONLY})
+    env = LocalizeEnv(config={"action": {"shield": True}, **LASER_ONLY})
+    env.reset(seed=0)
+    env.step(3)  # a turn in place passes as it is
+    assert env.last_command == pytest.approx((0.0, 0.8))
+    with pytest.raises(ValueError, match="outside the action space"):
+        env.step(7)  # checked before any tick, shielded or not
+
+
 def test_reset_with_a_given_pose_and_bad_options():
     env = LocalizeEnv(config=LASER_ONLY)
     env.reset(seed=0, options={"pose": [2.0, 6.0, 0.0]})

@@ -363,6 +363,13 @@ def test_env_i_is_the_single_env_seeded_s_plus_i(env_id, n):
     assert ends >= n  # every env went through an autoreset
 
 
+def test_shielded_commands_are_the_single_envs_bit_for_bit():
+    config = {**TEN_STEPS, "action": {"shield": True}}
+    ends = replay_side_by_side("CoopMCL-Localize-v0", 3, config, seed=5, steps=24, mask_at=4,
+                               masked=np.array([False, True, False]))
+    assert ends >= 3
+
+
 @pytest.mark.parametrize("env_id", ["CoopMCL-Localize-Occluded-v0", "CoopMCL-Calibrate-v0"])
 def test_same_step_autoreset_is_the_single_env_reset_at_once(env_id):
     n = 3

@@ -5,6 +5,9 @@ each with ``space()`` and the ticks one action drives.
   ``linear_speed`` and ``angular_speed`` — by default forward, forward-left, forward-right, turn
   left, turn right. A list is data (JSON), so a variant with "stop" or "reverse" is config only.
 * ``"continuous"``: ``Box(-1, 1, (2,), float32)``, (v, ω) scaled by the same two speeds.
+* Either command type with ``shield: true`` drives each tick's command through the robot's laser
+  shield on its latest scans (:class:`CommandAction`), as the goal type always does: the policy
+  chooses where to go, the robot's safety layer keeps it off what the scan shows.
 * ``"goal"``: ``Discrete(len(goals))`` over goals relative to the robot's estimated pose — a
   (heading offset, distance) to drive to, or a turn in place — each driven by the robot's own
   controller until it is reached, blocked or timed out (:class:`RelativeGoalAction`).
@@ -35,7 +38,7 @@ from gymnasium import spaces
 from coopmcl_env.world.robot import RobotConfig
 from filters.geometry import compose, relative
 from filters.navigation.goal import GoalDriver
-from filters.navigation.shield import LaserShield
+from filters.navigation.shield import LaserShield, ShieldedCommands
 from filters.registry import Registered, Registry
 from filters.runtime import RobotRuntime
 
@@ -110,7 +113,35 @@ def _discrete_index(action: Any, n: int) -> int:
     return int(value)
 
 
-class DiscreteAction(ActionType):
+class CommandAction(ActionType):
+    """A type whose action is one (v, ω) command held for ``action_repeat`` ticks.
+
+    With ``shield`` on, each tick's command passes the laser shield on the robot's latest scans
+    (:meth:`ShieldedCommands.guard`): as it is when safe, else the same arc slower, else its turn
+    alone in place. A policy then need not learn to stop at a wall the scan already shows, which
+    a real robot's safety layer would not let it hit either; the observation's last command is
+    the one driven. Off (the default), the command is driven as given.
+    """
+
+    @classmethod
+    def default_config(cls) -> dict[str, Any]:
+        return {**super().default_config(), "shield": False}
+
+    def __init__(self, config: Mapping[str, Any], robot: RobotConfig) -> None:
+        super().__init__(config, robot)
+        if not isinstance(config["shield"], (bool, np.bool_)):
+            raise ValueError(f"config key 'action.shield' must be true or false, got {config['shield']!r}")
+        self.guard = ShieldedCommands(LaserShield(radius=robot.radius)) if config["shield"] else None
+
+    def ticks(self, action: Any, robot: RobotRuntime, repeat: int, episode_over: EpisodeOver | None = None) -> Ticks:
+        command = self.command(action)  # checked before any tick
+        if self.guard is None:
+            return itertools.repeat(command, repeat)
+        guard = self.guard
+        return (guard.guard(command, robot.recent_scans) for _ in range(repeat))
+
+
+class DiscreteAction(CommandAction):
     """``Discrete(len(actions))``: action ``k`` drives ``actions[k]`` × (linear_speed, angular_speed)."""
 
     name = "discrete"
@@ -144,7 +175,7 @@ class DiscreteAction(ActionType):
         return self.commands[_discrete_index(action, self.n)]
 
 
-class ContinuousAction(ActionType):
+class ContinuousAction(CommandAction):
     """``Box(-1, 1, (2,), float32)``: (v, ω) = action × (linear_speed, angular_speed)."""
 
     name = "continuous"

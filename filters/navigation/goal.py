@@ -18,11 +18,7 @@ from filters.maps import OccupancyGrid
 from filters.messages import LaserScan
 from filters.navigation.planner import CostGrid, thin_path
 from filters.navigation.pursuit import PurePursuit
-from filters.navigation.shield import LaserShield
-
-#: Fractions of the wanted (v, ω) tried in turn when the shield refuses it: the same arc, slower
-#: (the shield projects each command over its horizon, so a slower one reaches less far).
-_SLOWER = (1.0, 0.5, 0.25)
+from filters.navigation.shield import LaserShield, ShieldedCommands
 
 
 class GoalDriver:
@@ -65,7 +61,7 @@ class GoalDriver:
         self.planned = False
         self.refused = 0
         self._pursuit: PurePursuit | None = None
-        self._scan_points: dict[int, tuple[LaserScan, NDArray[np.float64]]] = {}
+        self._shielded = ShieldedCommands(shield)
 
     def start(self, pose: ArrayLike, goal: ArrayLike) -> None:
         """Drive from ``pose`` (x, y, θ) to ``goal`` (x, y), both in the map frame."""
@@ -122,25 +118,11 @@ class GoalDriver:
             float(np.hypot(*(self.goal - p[:2]))), self._pursuit.length - self._pursuit.progress
         )
         scale = min(1.0, max(remaining / self.shield.horizon, self.min_speed) / v)
-        candidates = np.array([[v * scale * f, w * scale * f] for f in _SLOWER])
-        ok = self.shield.safe_among(candidates, self._points(scans))
-        if ok.any():
+        slowed = self._shielded.slowed(v * scale, w * scale, scans)
+        if slowed is not None:
             self.refused = 0
-            best = candidates[int(np.argmax(ok))]
-            return float(best[0]), float(best[1])
+            return slowed
         self.refused += 1
         if abs(w) > 0.05 * self.turn_rate:
             return 0.0, math.copysign(0.5 * self.turn_rate, w)
         return 0.0, 0.0
-
-    def _points(self, scans: Sequence[LaserScan | None]) -> NDArray[np.float64]:
-        """The shield's points of ``scans`` together, each scan's computed once (a scan stays
-        among the latest for a few ticks)."""
-        kept: dict[int, tuple[LaserScan, NDArray[np.float64]]] = {}
-        for scan in scans:
-            if scan is None:
-                continue
-            known = self._scan_points.get(id(scan))
-            kept[id(scan)] = known if known is not None and known[0] is scan else (scan, self.shield.points(scan))
-        self._scan_points = kept
-        return np.concatenate([np.zeros((0, 2)), *(pts for _, pts in kept.values())])

@@ -89,6 +89,54 @@ class LaserShield:
         return 1.0 if float(r[a > 0].sum()) >= float(r[a < 0].sum()) else -1.0
 
 
+#: Fractions of a refused (v, ω) tried in turn: the same arc, slower (the shield projects each
+#: command over its horizon, so a slower one reaches less far).
+SLOWER = (1.0, 0.5, 0.25)
+
+
+class ShieldedCommands:
+    """The shield applied tick by tick to the commands of a driver that follows the latest scans.
+
+    :meth:`points` keeps each scan's points while the scan stays among the latest (a scan is one
+    of the few the shield looks at for several ticks); :meth:`slowed` is the first of a
+    command's :data:`SLOWER` versions the shield lets pass.
+    """
+
+    def __init__(self, shield: LaserShield) -> None:
+        self.shield = shield
+        self._scan_points: dict[int, tuple[LaserScan, NDArray[np.float64]]] = {}
+
+    def points(self, scans: Sequence[LaserScan | None]) -> NDArray[np.float64]:
+        """The shield's points of ``scans`` together, each scan's computed once."""
+        kept: dict[int, tuple[LaserScan, NDArray[np.float64]]] = {}
+        for scan in scans:
+            if scan is None:
+                continue
+            known = self._scan_points.get(id(scan))
+            kept[id(scan)] = known if known is not None and known[0] is scan else (scan, self.shield.points(scan))
+        self._scan_points = kept
+        return np.concatenate([np.zeros((0, 2)), *(pts for _, pts in kept.values())])
+
+    def slowed(self, v: float, w: float, scans: Sequence[LaserScan | None]) -> tuple[float, float] | None:
+        """(v, ω) at the first of the :data:`SLOWER` fractions that is safe against ``scans``;
+        None when none is."""
+        candidates = np.array([[v * f, w * f] for f in SLOWER])
+        ok = self.shield.safe_among(candidates, self.points(scans))
+        if not ok.any():
+            return None
+        best = candidates[int(np.argmax(ok))]
+        return float(best[0]), float(best[1])
+
+    def guard(self, command: tuple[float, float], scans: Sequence[LaserScan | None]) -> tuple[float, float]:
+        """A held command made safe: as it is, or the same arc slower, or, when no speed along
+        it is safe, its turn alone in place (standing still for a straight command)."""
+        v, w = command
+        if v == 0.0:  # turning in place: the shield always lets it pass
+            return command
+        slowed = self.slowed(v, w, scans)
+        return (0.0, w) if slowed is None else slowed
+
+
 def denoised_ranges(scan: LaserScan) -> NDArray[np.float64]:
     """The scan's ranges (clipped to ``range_max``) with isolated readings removed: the median of
     each beam and its two neighbours. A laser's random and short readings come one beam at a
