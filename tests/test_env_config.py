@@ -323,7 +323,7 @@ def test_the_shield_keeps_commands_off_the_walls_the_scan_shows():
 
 
 def test_the_shield_option_is_a_boolean_of_the_command_types():
-    with pytest.raises(ValueError, match="action.shield"):
+    with pytest.raises(ValueError, match=r"action\.shield"):
         LocalizeEnv(config={"action": {"type": "discrete", "shield": "yes"}, **LASER_ONLY})
     env = LocalizeEnv(config={"action": {"shield": True}, **LASER_ONLY})
     env.reset(seed=0)

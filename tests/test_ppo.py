@@ -77,7 +77,8 @@ def test_every_recipe_of_every_file_builds_ppo_in_its_interface(path, env_id):
     from stable_baselines3 import PPO
 
     spec = load_hyperparams(env_id, path)
-    env = spec.wrap(gym.make(f"coopmcl_env:{env_id}", config=INTERFACE.get(spec.policy)))
+    # a recipe that names its interface (env_kwargs) trains in it; the others in their policy's
+    env = spec.wrap(gym.make(f"coopmcl_env:{env_id}", config=spec.env_config or INTERFACE.get(spec.policy)))
     model = PPO(spec.policy, env, device="cpu", **spec.ppo_kwargs)
     assert model.n_steps * spec.n_envs % model.batch_size == 0, "batches must tile the rollout"
     env.close()
@@ -91,7 +92,33 @@ def test_the_file_is_rl_zoo3_format():
         # dotted policy path.
         assert isinstance(entry["policy_kwargs"], str)
         assert entry["policy"] in {"MlpPolicy", "MultiInputPolicy"} or "." in entry["policy"]
-        assert set(entry) - {"n_envs", "n_timesteps", "policy", "policy_kwargs", "env_wrapper"} <= ppo_arguments()
+        assert set(entry) - {"n_envs", "n_timesteps", "policy", "policy_kwargs", "env_wrapper", "env_kwargs"} \
+            <= ppo_arguments()
+        # rl-zoo3 passes env_kwargs to gym.make: a coopmcl env takes its config there
+        assert set(entry.get("env_kwargs", {})) <= {"config"}
+
+
+def test_a_recipes_env_config_is_the_runs_with_the_command_lines_over_it(tmp_path):
+    recipe = {**TINY, "policy": "MlpPolicy", "policy_kwargs": "dict(net_arch=[16])",
+              "env_kwargs": {"config": {"observation": {"type": "hypotheses", "hypotheses": 2}, "time_limit": 3.0}}}
+    spec = load_hyperparams("CoopMCL-Localize-v0", _write(tmp_path, {"CoopMCL-Localize-v0": recipe}))
+    assert spec.env_config == recipe["env_kwargs"]["config"]
+    assert spec.config(None) == spec.env_config
+    merged = spec.config({"observation": {"hypotheses": 3}, "action": {"type": "continuous"}})
+    assert merged == {"observation": {"type": "hypotheses", "hypotheses": 3}, "time_limit": 3.0,
+                      "action": {"type": "continuous"}}
+    record = train(hyperparams=tmp_path / "ppo.yml", vec="dummy", out=tmp_path / "run", eval_freq=0, progress=False,
+                   timesteps=128, config={"time_limit": 2.0})
+    assert record["config"] == {"observation": {"type": "hypotheses", "hypotheses": 2}, "time_limit": 2.0}
+    from stable_baselines3 import PPO
+
+    model = PPO.load(tmp_path / "run" / "model.zip", device="cpu")
+    assert model.coopmcl_interface["observation"] == {"type": "hypotheses", "hypotheses": 2}
+    # a bad key of the recipe's config is named with the file
+    recipe["env_kwargs"]["config"]["partcles"] = 10
+    path = _write(tmp_path, {"CoopMCL-Localize-v0": recipe})
+    with pytest.raises(TrainingError, match=rf"{path} \[CoopMCL-Localize-v0\] env_kwargs.config.*'particles'"):
+        train(hyperparams=path, vec="dummy", out=tmp_path / "run2", eval_freq=0, progress=False, timesteps=128)
 
 
 def test_schedule_and_wrapper_are_interpreted(tmp_path):
@@ -120,6 +147,9 @@ def test_schedule_and_wrapper_are_interpreted(tmp_path):
         ({"learning_rate": None}, "learning_rate must be a number or 'lin_<number>', got None"),
         ({"rollout_buffer_kwargs": "big"}, "rollout_buffer_kwargs must be a mapping or null"),
         ({"rollout_buffer_class": "RolloutBuffer"}, "rollout_buffer_class must be a class or null"),
+        ({"env_kwargs": {"config": {}, "render_mode": "human"}}, "env_kwargs may set only 'config'"),
+        ({"env_kwargs": ["config"]}, "env_kwargs must be a mapping"),
+        ({"env_kwargs": {"config": [1]}}, "env_kwargs.config must be a mapping"),
     ],
 )
 def test_bad_hyperparameters_are_refused_by_name(tmp_path, change, message):

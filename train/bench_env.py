@@ -400,6 +400,7 @@ def measure_ppo_throughput(
 
     torch.set_num_threads(1)
     spec = load_hyperparams(env_id)
+    config = spec.config(config)
     kwargs = {**spec.ppo_kwargs, **(ppo_overrides or {})}
     out = []
     for vec, n_envs in paths:

@@ -9,6 +9,9 @@ Of an entry's keys, rl-zoo3's own are interpreted here as rl-zoo3 does —
   run: literals (numbers, strings, booleans, ``None``, lists, tuples, dicts), ``dict(key=value,
   …)`` and the activation classes ``nn.<Name>`` / ``th.nn.<Name>`` of :data:`ACTIVATIONS`;
 * ``env_wrapper``: an import path or a list of them, each optionally ``{path: kwargs}``;
+* ``env_kwargs``: the keyword arguments of ``gym.make``, of which a coopmcl env takes one,
+  ``config`` (the interface a recipe trains through, e.g. the ``"hypotheses"`` observation its
+  MLP is sized for); ``coopmcl train --config`` is merged over it, section by section;
 * ``learning_rate`` / ``clip_range`` as ``"lin_X"``: linear decay from X to 0;
 
 — and every other key must be an argument of ``stable_baselines3.PPO``. Anything else (a typo, a
@@ -32,7 +35,7 @@ from filters.yaml_file import read_yaml
 DEFAULT_HYPERPARAMS = Path(__file__).with_name("hyperparams") / "ppo.yml"
 
 #: rl-zoo3's keys that this project interprets (the others rl-zoo3 knows are refused, by name).
-ZOO_KEYS = frozenset({"n_envs", "n_timesteps", "policy", "policy_kwargs", "env_wrapper"})
+ZOO_KEYS = frozenset({"n_envs", "n_timesteps", "policy", "policy_kwargs", "env_wrapper", "env_kwargs"})
 UNSUPPORTED_ZOO_KEYS = frozenset({"normalize", "frame_stack", "callback", "vec_env_wrapper", "monitor_kwargs"})
 #: PPO arguments the trainer sets itself.
 RESERVED_PPO_ARGS = frozenset({"self", "env", "seed", "verbose", "tensorboard_log", "device", "_init_setup_model"})
@@ -55,6 +58,16 @@ class TrainingSpec:
     ppo_kwargs: dict[str, Any]
     env_wrappers: list[tuple[type, dict[str, Any]]] = field(default_factory=list)
     raw: dict[str, Any] = field(default_factory=dict)
+    #: The env config the recipe trains with (``env_kwargs: {config: ...}``; empty: the variant's own).
+    env_config: dict[str, Any] = field(default_factory=dict)
+
+    def config(self, overlay: dict[str, Any] | None) -> dict[str, Any] | None:
+        """The env config of a run: the recipe's, with ``overlay`` (``--config``) over it."""
+        from coopmcl_env.envs.config import overlay_config
+
+        if not self.env_config:
+            return overlay
+        return overlay_config(self.env_config, overlay)
 
     def wrap(self, env: Any) -> Any:
         """``env`` inside the entry's wrappers, innermost first."""
@@ -138,6 +151,7 @@ def _interpret(env_id: str, source: Path, where: str, entry: dict[str, Any]) -> 
             raise HyperparameterError(f"{where}: policy_kwargs must be a dict, got {policy_kwargs!r}")
         entry["policy_kwargs"] = policy_kwargs
     wrappers = _wrappers(entry.pop("env_wrapper", None), where)
+    env_config = _env_config(entry.pop("env_kwargs", None), where)
     for key in SCHEDULED:
         value = entry.get(key)
         if isinstance(value, str):
@@ -150,7 +164,23 @@ def _interpret(env_id: str, source: Path, where: str, entry: dict[str, Any]) -> 
                 raise HyperparameterError(f"{where}: {key} {value!r} must be a number or 'lin_<number>'")
             entry[key] = linear_schedule(initial)
     _check_types(entry, where)
-    return TrainingSpec(env_id, source, n_envs, int(n_timesteps), policy, entry, wrappers, raw)
+    return TrainingSpec(env_id, source, n_envs, int(n_timesteps), policy, entry, wrappers, raw, env_config)
+
+
+def _env_config(env_kwargs: Any, where: str) -> dict[str, Any]:
+    """The ``config`` of an entry's ``env_kwargs`` (checked against the env when a run builds it)."""
+    if env_kwargs is None:
+        return {}
+    if not isinstance(env_kwargs, dict):
+        raise HyperparameterError(f"{where}: env_kwargs must be a mapping like {{config: {{...}}}}, got {env_kwargs!r}")
+    other = sorted(set(env_kwargs) - {"config"})
+    if other:
+        raise HyperparameterError(f"{where}: env_kwargs may set only 'config' (a coopmcl env's one keyword), "
+                                  f"got {other}")
+    config = env_kwargs.get("config") or {}
+    if not isinstance(config, dict):
+        raise HyperparameterError(f"{where}: env_kwargs.config must be a mapping, got {config!r}")
+    return config
 
 
 def _check_types(ppo_kwargs: dict[str, Any], where: str) -> None:

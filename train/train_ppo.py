@@ -252,7 +252,9 @@ def train(
     if dagger_rounds and expert is None:
         raise TrainingError("--dagger-rounds needs --expert (the policy that labels the learner's states)")
     spec = load_hyperparams(env_id, hyperparams)
-    _check_config(env_id, config)
+    _check_config(env_id, config, "--config")
+    config = spec.config(config)  # the recipe's env config, --config over it
+    _check_config(env_id, config, f"{spec.source} [{spec.env_id}] env_kwargs.config with --config over it")
     total = int(timesteps or spec.n_timesteps)
     n_envs = int(n_envs or spec.n_envs)
     run_dir = Path(out) if out is not None else Path("runs") / env_id
@@ -574,13 +576,13 @@ def _raise_interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
 
 
-def _check_config(env_id: str, config: dict[str, Any] | None) -> None:
+def _check_config(env_id: str, config: dict[str, Any] | None, what: str) -> None:
     from coopmcl_env.registration import check_config
 
     try:
         check_config(env_id, config)
     except ValueError as exc:
-        raise TrainingError(f"--config for {env_id}: {exc}") from exc
+        raise TrainingError(f"{what} for {env_id}: {exc}") from exc
 
 
 def _held_out_eval(eval_env: Any, seed: int, every: int, episodes: int, folder: Path, deterministic: bool) -> Any:
