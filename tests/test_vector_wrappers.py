@@ -152,28 +152,32 @@ def _sb3_info(info: dict) -> dict:
 
 
 @pytest.mark.parametrize(
-    ("env_id", "config"),
+    ("env_id", "config", "workers"),
     [
-        ("CoopMCL-Localize-v0", TEN_STEPS),
+        ("CoopMCL-Localize-v0", TEN_STEPS, 0),
+        # the robots split over two worker processes (of two robots and one)
+        ("CoopMCL-Localize-v0", TEN_STEPS, 2),
         # goal actions last unequally long: the envs' episodes end at different decisions
-        ("CoopMCL-Localize-Goal-v0", {**TEN_STEPS, "time_limit": 6.0}),
+        ("CoopMCL-Localize-Goal-v0", {**TEN_STEPS, "time_limit": 6.0}, 0),
+        ("CoopMCL-Localize-Goal-v0", {**TEN_STEPS, "time_limit": 6.0}, 2),
     ],
 )
-def test_native_training_envs_are_the_subproc_ones(env_id, config):
+def test_native_training_envs_are_the_subproc_ones(env_id, config, workers):
     """``make_vec_env(..., "native")`` against the single envs of ``"dummy"`` (what ``"subproc"``
-    runs in its workers), with the recipe of ``ppo.yml``: observations, rewards, dones, infos,
-    terminal observations, reset infos and episode statistics."""
+    runs in its workers), with the recipe of ``ppo.yml`` in its interface: observations, rewards,
+    dones, infos, terminal observations, reset infos and episode statistics."""
     from stable_baselines3.common.vec_env import VecMonitor
 
-    from train.sb3_vec import SB3VecEnv
+    from train.sb3_vec import SB3VecEnv, ShardedVecEnv
     from train.train_ppo import make_vec_env, resolve_vec
 
     spec = load_hyperparams(env_id)
+    config = spec.config(config)
     assert resolve_vec(spec, "auto", 2) == "native"
     n, seed_base = 3, 1000
-    native = make_vec_env(spec, config, n, seed_base, "native")
+    native = make_vec_env(spec, config, n, seed_base, "native", workers)
     dummy = make_vec_env(spec, config, n, seed_base, "dummy")
-    assert isinstance(native, VecMonitor) and isinstance(native.venv, SB3VecEnv)
+    assert isinstance(native, VecMonitor) and isinstance(native.venv, ShardedVecEnv if workers else SB3VecEnv)
     for venv in (native, dummy):  # what PPO does: seed, then reset
         venv.seed(seed_base)
     assert_same(native.reset(), dummy.reset(), "reset")
@@ -206,3 +210,38 @@ def test_auto_keeps_subproc_for_a_wrapper_without_vector_form(tmp_path):
     assert resolve_vec(spec, "auto", 2) in ("subproc", "dummy")
     with pytest.raises(TrainingError, match="MapCurriculum have no vector form"):
         resolve_vec(spec, "native", 2)
+
+
+def test_a_bad_action_among_the_shards_moves_no_robot_and_names_its_env():
+    """One out-of-space action in the second worker's share: refused in PPO's process, naming
+    its index among all the robots, before any worker steps; the robots go on as a twin's that
+    never got the bad batch."""
+    from train.sb3_vec import ShardedVecEnv
+
+    config = {**TEN_STEPS, "observation": {"type": "hypotheses"}}
+    envs = [ShardedVecEnv("coopmcl_env:CoopMCL-Localize-v0", 4, 2, config=config) for _ in range(2)]
+    for venv in envs:
+        venv.seed(5)
+        venv.reset()
+    bad, twin = envs
+    with pytest.raises(ValueError, match=r"actions\[3\] \(env 3\): action 9 is outside the action space Discrete\(5\)"):
+        bad.step(np.array([0, 1, 2, 9]))
+    with pytest.raises(ValueError, match="one action for each of the 4 envs"):
+        bad.step(np.array([0, 1]))
+    good = np.array([0, 3, 1, 4])
+    got, want = bad.step(good), twin.step(good)
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+    assert bad.env_method("robot_state", indices=[3])[0].time == pytest.approx(0.1)
+    assert bad.get_attr("np_random_seed", [3, 0]) == [8, 5]
+    for venv in envs:
+        venv.close()
+    assert all(p.exitcode == 0 for p in bad.processes)
+
+
+def test_a_worker_that_cannot_build_its_envs_is_an_error_here():
+    from train.sb3_vec import ShardedVecEnv
+
+    with pytest.raises(ValueError, match="partciles"):
+        ShardedVecEnv("coopmcl_env:CoopMCL-Localize-v0", 2, 2, config={"partciles": 10})
+    with pytest.raises(ValueError, match=r"workers must be an integer in \[1, num_envs = 2\]"):
+        ShardedVecEnv("coopmcl_env:CoopMCL-Localize-v0", 2, 3)

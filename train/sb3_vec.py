@@ -176,3 +176,197 @@ def _plain(value: Any) -> Any:
     """A numpy scalar as the Python number the single env gave (SB3's loggers and callbacks
     read ``info["is_success"]`` and the like)."""
     return value.item() if isinstance(value, np.generic) else value
+
+
+class ShardedVecEnv(VecEnv):
+    """SB3's ``VecEnv`` over ``workers`` native vector envs, each of a share of the robots in its
+    own worker process: the batched kernels of each share run on their own core while the other
+    shares step, and PPO's process only dispatches actions and gathers the batches.
+
+    Robot ``i`` is robot ``i - lo`` of the worker whose share starts at ``lo``; it is seeded
+    ``s + i`` after ``seed(s)`` and follows the trajectory it would follow in one
+    :class:`SB3VecEnv` of all the robots (each robot's draws are its own). A batch of actions is
+    checked in this process, against the single env's action type, before any worker steps: a
+    bad action is a ``ValueError`` naming its env, and no robot moves. ``processes`` and
+    ``closed`` are those SB3's ``SubprocVecEnv`` has, so that a dead worker is named and the
+    others stopped as for single envs in worker processes.
+    """
+
+    def __init__(
+        self,
+        env_id: str,
+        num_envs: int,
+        workers: int,
+        config: Mapping[str, Any] | None = None,
+        wrappers: Sequence[tuple[type, dict[str, Any]]] = (),
+    ) -> None:
+        import multiprocessing
+
+        if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= num_envs:
+            raise ValueError(f"workers must be an integer in [1, num_envs = {num_envs}], got {workers!r}")
+        base, extra = divmod(num_envs, workers)
+        sizes = [base + (w < extra) for w in range(workers)]
+        self.bounds = [(sum(sizes[:w]), sum(sizes[: w + 1])) for w in range(workers)]
+        # forkserver: safe with torch's threads in this process, cheaper than spawn.
+        context = multiprocessing.get_context("forkserver")
+        self.remotes, self.processes = [], []
+        for size in sizes:
+            remote, child = context.Pipe()
+            process = context.Process(
+                target=_shard_worker, args=(child, env_id, size, dict(config or {}), list(wrappers)), daemon=True
+            )
+            process.start()
+            child.close()
+            self.remotes.append(remote)
+            self.processes.append(process)
+        self.closed = False
+        try:  # each worker answers first with its envs' spaces and action type, or why it could not build them
+            observation_space, action_space, self._action_type = self._receive()[0]
+        except BaseException:
+            for process in self.processes:
+                process.terminate()
+            self.closed = True
+            raise
+        super().__init__(num_envs, observation_space, action_space)
+
+    # ------------------------------------------------------------------ reset / step
+    def reset(self) -> VecEnvObs:
+        for remote, (lo, hi) in zip(self.remotes, self.bounds, strict=True):
+            remote.send(("reset", (self._seeds[lo:hi], self._options[lo:hi])))
+        shards = self._receive()
+        self.reset_infos = [info for _, infos in shards for info in infos]
+        self._reset_seeds()
+        self._reset_options()
+        return _concatenate(self.observation_space, [obs for obs, _ in shards])
+
+    def step_async(self, actions: np.ndarray) -> None:
+        batch = np.asarray(actions)
+        if batch.ndim == 0 or batch.shape[0] != self.num_envs:
+            raise ValueError(f"actions must hold one action for each of the {self.num_envs} envs, got shape "
+                             f"{batch.shape}")
+        for i in range(self.num_envs):
+            try:
+                self._action_type.check(batch[i])
+            except ValueError as error:
+                raise ValueError(
+                    f"actions[{i}] (env {i}): {error}; expected an element of {self.action_space}"
+                ) from None
+        for remote, (lo, hi) in zip(self.remotes, self.bounds, strict=True):
+            remote.send(("step", batch[lo:hi]))
+
+    def step_wait(self) -> VecEnvStepReturn:
+        shards = self._receive()
+        self.reset_infos = [info for *_, reset_infos in shards for info in reset_infos]
+        obs = _concatenate(self.observation_space, [s[0] for s in shards])
+        rewards = np.concatenate([s[1] for s in shards])
+        dones = np.concatenate([s[2] for s in shards])
+        return obs, rewards, dones, [info for s in shards for info in s[3]]
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        for remote in self.remotes:
+            remote.send(("close", None))
+        for remote in self.remotes:
+            remote.recv()
+        for process in self.processes:
+            process.join()
+        self.closed = True
+
+    # ------------------------------------------------------------------ the single envs
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        return self._per_env("get_attr", indices, attr_name)
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        self._per_env("set_attr", indices, attr_name, value)
+
+    def env_method(
+        self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
+    ) -> list[Any]:
+        return self._per_env("env_method", indices, method_name, method_args, method_kwargs)
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [image for images in self._gather("get_images") for image in images]
+
+    # ------------------------------------------------------------------ messages
+    def _gather(self, command: str) -> list[Any]:
+        for remote in self.remotes:
+            remote.send((command, None))
+        return self._receive()
+
+    def _receive(self) -> list[Any]:
+        """Every worker's answer; a worker's exception is raised here (after all have answered,
+        so that no answer is left in a pipe)."""
+        answers = [remote.recv() for remote in self.remotes]
+        for ok, value in answers:
+            if not ok:
+                raise value
+        return [value for _, value in answers]
+
+    def _per_env(self, command: str, indices: VecEnvIndices, *args: Any) -> list[Any]:
+        """``command`` on the envs ``indices`` (global), asked of the workers that hold them."""
+        wanted = [int(i) for i in self._get_indices(indices)]
+        asked = []
+        for remote, (lo, hi) in zip(self.remotes, self.bounds, strict=True):
+            mine = [i for i in wanted if lo <= i < hi]
+            if mine:
+                remote.send((command, ([i - lo for i in mine], *args)))
+                asked.append((remote, mine))
+        answers = [(mine, remote.recv()) for remote, mine in asked]
+        by_env: dict[int, Any] = {}
+        for mine, (ok, value) in answers:
+            if not ok:
+                raise value
+            by_env.update(zip(mine, value if value is not None else [None] * len(mine), strict=True))
+        return [by_env[i] for i in wanted]
+
+
+def _shard_worker(
+    remote: Any, env_id: str, num_envs: int, config: dict[str, Any], wrappers: list[tuple[type, dict[str, Any]]]
+) -> None:
+    """A worker of :class:`ShardedVecEnv`: one :class:`SB3VecEnv` of its share of the robots,
+    answering each message with ``(True, result)`` or ``(False, exception)``."""
+    try:
+        venv = SB3VecEnv.make(env_id, num_envs, config=config, wrappers=wrappers)
+    except Exception as error:  # handed to the parent, which raises it
+        remote.send((False, error))
+        return
+    remote.send((True, (venv.observation_space, venv.action_space, venv.native.envs[0].action_type)))
+    while True:
+        command, data = remote.recv()
+        try:
+            if command == "step":
+                venv.step_async(data)
+                result: Any = (*venv.step_wait(), list(venv.reset_infos))
+            elif command == "reset":
+                venv._seeds, venv._options = list(data[0]), list(data[1])
+                result = (venv.reset(), list(venv.reset_infos))
+            elif command == "get_attr":
+                result = venv.get_attr(data[1], data[0])
+            elif command == "set_attr":
+                result = venv.set_attr(data[1], data[2], data[0])
+            elif command == "env_method":
+                result = venv.env_method(data[1], *data[2], indices=data[0], **data[3])
+            elif command == "get_images":
+                result = list(venv.get_images())
+            elif command == "close":
+                venv.close()
+                remote.send((True, None))
+                remote.close()
+                return
+            else:
+                raise ValueError(f"ShardedVecEnv worker: unknown command {command!r}")
+        except Exception as error:  # handed to the parent, which raises it
+            remote.send((False, error))
+            continue
+        remote.send((True, result))
+
+
+def _concatenate(space: spaces.Space, parts: Sequence[Any]) -> Any:
+    """The batch of ``parts`` (the workers' batches, in order) as one."""
+    if isinstance(space, spaces.Dict):
+        return {key: _concatenate(sub, [p[key] for p in parts]) for key, sub in space.spaces.items()}
+    return np.concatenate(parts)

@@ -71,18 +71,24 @@ class _EnvFactory:
         return env
 
 
-def make_vec_env(spec: TrainingSpec, config: dict[str, Any] | None, n_envs: int, seed_base: int, vec: str) -> Any:
+def make_vec_env(
+    spec: TrainingSpec, config: dict[str, Any] | None, n_envs: int, seed_base: int, vec: str,
+    workers: int | None = 0,
+) -> Any:
     """The training envs, env ``i`` seeded ``seed_base + i``, with the episode statistics SB3 logs.
 
-    ``vec``: ``"native"``, the native vector env in this process (its robots stepped in batched
-    compiled passes) inside the vector forms of the recipe's wrappers; ``"subproc"``, a
-    ``SubprocVecEnv`` of single wrapped envs; ``"dummy"``, a ``DummyVecEnv`` of them; ``"auto"``,
-    native when every wrapper of the recipe has a vector form, else subproc on more than one core.
+    ``vec``: ``"native"``, native vector envs (their robots stepped in batched compiled passes)
+    inside the vector forms of the recipe's wrappers — one in this process (``workers`` 0), or
+    the robots split over ``workers`` worker processes (:class:`train.sb3_vec.ShardedVecEnv`;
+    None: :func:`auto_workers`); ``"subproc"``, a ``SubprocVecEnv`` of single wrapped envs;
+    ``"dummy"``, a ``DummyVecEnv`` of them; ``"auto"``, native when every wrapper of the recipe
+    has a vector form, else subproc on more than one core.
     """
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     if resolve_vec(spec, vec, n_envs) == "native":
-        return make_native_vec_env(spec, config, n_envs, seed_base)
+        workers = auto_workers(n_envs) if workers is None else workers
+        return make_native_vec_env(spec, config, n_envs, seed_base, workers)
     factories = [make_env_factory(spec, config, seed_base + i) for i in range(n_envs)]
     if resolve_vec(spec, vec, n_envs) == "subproc":
         # forkserver: safe with torch's threads in the parent, cheaper than spawn.
@@ -107,15 +113,34 @@ def resolve_vec(spec: TrainingSpec, vec: str, n_envs: int) -> str:
     return vec
 
 
-def make_native_vec_env(spec: TrainingSpec, config: dict[str, Any] | None, n_envs: int, seed_base: int) -> Any:
-    """The native vector env of ``n_envs`` robots in the vector forms of the recipe's wrappers, as
-    an SB3 ``VecEnv`` with a ``VecMonitor``; reset once with seeds ``seed_base + i`` at
-    construction, as each single env of the other paths is."""
+#: The fewest robots a native worker process is given: below this the batched passes save little
+#: over single envs, and a worker's own overhead per step is not worth a core.
+ROBOTS_PER_WORKER = 8
+
+
+def auto_workers(n_envs: int) -> int:
+    """Worker processes for ``n_envs`` native robots: one per core, each with at least
+    :data:`ROBOTS_PER_WORKER` robots; 0 (the robots in the learner's process) when that leaves
+    fewer than two. While the workers step, the learner's process only waits for them."""
+    workers = min(os.cpu_count() or 1, n_envs // ROBOTS_PER_WORKER)
+    return workers if workers >= 2 else 0
+
+
+def make_native_vec_env(
+    spec: TrainingSpec, config: dict[str, Any] | None, n_envs: int, seed_base: int, workers: int = 0
+) -> Any:
+    """``n_envs`` native robots in the vector forms of the recipe's wrappers, in this process or
+    split over ``workers`` worker processes, as an SB3 ``VecEnv`` with a ``VecMonitor``; reset
+    once with seeds ``seed_base + i`` at construction, as each single env of the other paths is."""
     from stable_baselines3.common.vec_env import VecMonitor
 
-    from train.sb3_vec import SB3VecEnv
+    from train.sb3_vec import SB3VecEnv, ShardedVecEnv
 
-    venv = SB3VecEnv.make(f"coopmcl_env:{spec.env_id}", n_envs, config=config, wrappers=spec.env_wrappers)
+    env_id = f"coopmcl_env:{spec.env_id}"
+    if workers:
+        venv = ShardedVecEnv(env_id, n_envs, workers, config=config, wrappers=spec.env_wrappers)
+    else:
+        venv = SB3VecEnv.make(env_id, n_envs, config=config, wrappers=spec.env_wrappers)
     venv.seed(seed_base)
     venv.reset()
     return VecMonitor(venv, info_keywords=("is_success",))
@@ -165,6 +190,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--vec", choices=VEC_CHOICES, default="auto",
                         help="vector env: native (batched robots in this process), subproc or dummy (single envs); "
                         "auto: native when the recipe's wrappers all have vector forms, else subproc")
+    parser.add_argument("--workers", type=_workers_option, default=None, metavar="N|auto",
+                        help="worker processes the native vector env's robots are split over (0: all in this "
+                        f"process; default auto: one per core, at least {ROBOTS_PER_WORKER} robots each)")
     parser.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
     parser.add_argument("--config", default=None, help="JSON object merged into the env's config")
     parser.add_argument("--out", default=None, help="run folder (default runs/<env id>)")
@@ -188,6 +216,19 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(run=run)
 
 
+def _workers_option(text: str) -> int | None:
+    """``--workers``: ``auto`` (None) or a count of worker processes >= 0."""
+    if text == "auto":
+        return None
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'auto' or an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected 'auto' or an integer >= 0, got {text!r}")
+    return value
+
+
 def _positive(name: str, value: int | None, allow_zero: bool = False) -> None:
     if value is not None and (value < 0 or (value == 0 and not allow_zero)):
         raise TrainingError(f"{name} must be {'>= 0' if allow_zero else '>= 1'}, got {value}")
@@ -195,8 +236,9 @@ def _positive(name: str, value: int | None, allow_zero: bool = False) -> None:
 
 #: The ``coopmcl train`` options that :func:`train` takes under the same names.
 _SAME_NAMED_OPTIONS = (
-    "hyperparams", "timesteps", "n_envs", "vec", "seed", "out", "resume", "save_freq", "eval_freq", "eval_episodes",
-    "threads", "expert", "stochastic", "expert_episodes", "expert_epochs", "dagger_rounds", "dagger_episodes",
+    "hyperparams", "timesteps", "n_envs", "vec", "workers", "seed", "out", "resume", "save_freq", "eval_freq",
+    "eval_episodes", "threads", "expert", "stochastic", "expert_episodes", "expert_epochs", "dagger_rounds",
+    "dagger_episodes",
 )
 
 
@@ -223,6 +265,7 @@ def train(
     timesteps: int | None = None,
     n_envs: int | None = None,
     vec: str = "auto",
+    workers: int | None = None,
     seed: int = 0,
     config: dict[str, Any] | None = None,
     out: str | Path | None = None,
@@ -257,6 +300,7 @@ def train(
     _check_config(env_id, config, f"{spec.source} [{spec.env_id}] env_kwargs.config with --config over it")
     total = int(timesteps or spec.n_timesteps)
     n_envs = int(n_envs or spec.n_envs)
+    workers = _checked_workers(workers, n_envs, resolve_vec(spec, vec, n_envs))
     run_dir = Path(out) if out is not None else Path("runs") / env_id
     record_path = run_dir / "run.json"
     saved = json.loads(record_path.read_text()) if record_path.is_file() else None
@@ -265,7 +309,7 @@ def train(
     # while the env workers hold the cores made it 10x slower on this 2-core machine.
     th.set_num_threads(threads)
 
-    venv = make_vec_env(spec, config, n_envs, TRAIN_SEED_BASE + 1000 * seed, vec)
+    venv = make_vec_env(spec, config, n_envs, TRAIN_SEED_BASE + 1000 * seed, vec, workers)
     eval_env = None
     interrupted = False
     try:
@@ -366,6 +410,20 @@ def _checked_options(
             names = [p for p in available_policies() if p != "ppo"]
             raise TrainingError(f"--expert: unknown scripted policy {expert!r}; choose from {', '.join(names)}")
     return env_id
+
+
+def _checked_workers(workers: int | None, n_envs: int, vec: str) -> int:
+    """The worker processes of the run's native vector env (0 for the other paths)."""
+    if vec != "native":
+        if workers:
+            raise TrainingError(f"--workers {workers}: worker processes split a native vector env's robots, and this "
+                                f"run steps its envs with --vec {vec}")
+        return 0
+    if workers is None:
+        return auto_workers(n_envs)
+    if workers > n_envs:
+        raise TrainingError(f"--workers {workers}: more worker processes than robots (--n-envs {n_envs})")
+    return workers
 
 
 def _checkpoint_to_resume(run_dir: Path, resume: bool) -> Path | None:
