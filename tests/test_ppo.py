@@ -46,7 +46,7 @@ def test_every_env_id_has_an_entry_that_builds_ppo(env_id):
     from stable_baselines3 import PPO
 
     spec = load_hyperparams(env_id)
-    env = spec.wrap(gym.make(f"coopmcl_env:{env_id}"))
+    env = spec.wrap(gym.make(f"coopmcl_env:{env_id}", config=spec.config(None)))
     model = PPO(spec.policy, env, device="cpu", **spec.ppo_kwargs)
     if isinstance(env.observation_space, gym.spaces.Dict):  # the belief raster: its CNN
         assert isinstance(model.policy, BeliefPolicy)
@@ -369,17 +369,19 @@ def test_native_vector_env_training_is_the_single_envs_training(tmp_path):
                 {"coopmcl_env.wrappers.HoldAction": {"steps": 3}}]
     hyper = _write(tmp_path, {"CoopMCL-Localize-v0": {**TINY, "n_envs": 2, "n_steps": 64, "env_wrapper": wrappers}})
     params = []
-    for vec in ("dummy", "native"):
-        record = train(timesteps=128, hyperparams=hyper, vec=vec, out=tmp_path / vec, save_freq=128, eval_freq=0,
-                       progress=False, config={"time_limit": 3.0}, seed=3)
-        assert record["vec"] == {"dummy": "DummyVecEnv", "native": "SB3VecEnv"}[vec]
-        with zipfile.ZipFile(tmp_path / vec / "model.zip") as zf:
+    # the single envs; the robots batched in this process; and split over two worker processes
+    for vec, workers, name in (("dummy", 0, "DummyVecEnv"), ("native", 0, "SB3VecEnv"), ("native", 2, "ShardedVecEnv")):
+        out = tmp_path / f"{vec}{workers}"
+        record = train(timesteps=128, hyperparams=hyper, vec=vec, workers=workers, out=out, save_freq=128,
+                       eval_freq=0, progress=False, config={"time_limit": 3.0}, seed=3)
+        assert record["vec"] == name
+        with zipfile.ZipFile(out / "model.zip") as zf:
             params.append(zf.read("policy.pth"))
-    assert params[0] == params[1]
+    assert params[0] == params[1] == params[2]
     # resumed from its checkpoint, and evaluated on the held-out episodes
-    resumed = train(timesteps=256, hyperparams=hyper, vec="native", out=tmp_path / "native", resume=True,
+    resumed = train(timesteps=256, hyperparams=hyper, vec="native", workers=0, out=tmp_path / "native0", resume=True,
                     save_freq=128, eval_freq=128, eval_episodes=1, progress=False, config={"time_limit": 3.0}, seed=3)
-    assert resumed["timesteps"] == 256 and (tmp_path / "native" / "eval" / "evaluations.npz").is_file()
+    assert resumed["timesteps"] == 256 and (tmp_path / "native0" / "eval" / "evaluations.npz").is_file()
     with pytest.raises(TrainingError, match="unknown vector env 'ray'"):
         train(vec="ray", out=tmp_path / "ray", progress=False)
 
@@ -391,6 +393,10 @@ def test_bad_training_requests(tmp_path):
         train(resume=True, out=tmp_path / "empty", progress=False)
     with pytest.raises(TrainingError, match="unknown config key 'partciles'"):
         train(config={"partciles": 10}, out=tmp_path, progress=False)
+    with pytest.raises(TrainingError, match=r"--workers 2: .* --vec dummy"):
+        train(vec="dummy", workers=2, out=tmp_path / "w", progress=False)
+    with pytest.raises(TrainingError, match=r"--workers 40: more worker processes than robots \(--n-envs 32\)"):
+        train(vec="native", workers=40, out=tmp_path / "w", progress=False)
 
 
 # ---------------------------------------------------------------------- learned policies
@@ -552,7 +558,9 @@ def test_rl_zoo3_trains_from_the_same_file(tmp_path):
         sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "CoopMCL-Localize-v0",
         "--gym-packages", "coopmcl_env", "--conf-file", str(DEFAULT_HYPERPARAMS), "-n", "64",
         "--hyperparams", "n_envs:1", "n_steps:64", "batch_size:64", "n_epochs:1",
-        "--env-kwargs", "config:dict(time_limit=3.0)", "--eval-freq", "-1", "-f", str(tmp_path), "--seed", "1",
+        # rl-zoo3's --env-kwargs replaces the recipe's env_kwargs: the recipe's interface, shortened
+        "--env-kwargs", "config:dict(time_limit=3.0,observation=dict(type='hypotheses'))",
+        "--eval-freq", "-1", "-f", str(tmp_path), "--seed", "1",
     ]
     done = subprocess.run(command, capture_output=True, text=True, timeout=600,
                           env={**os.environ, "OMP_NUM_THREADS": "1"}, cwd=Path(__file__).parents[1])

@@ -23,9 +23,10 @@ Rows (medians of ``repeats`` timed runs, each on one core — numba's threads ar
   the largest N (``--vector-only`` runs these rows alone).
 
 * ``ppo_throughput[<path>]``: PPO's decisions per second with the default recipe (``ppo.yml``'s
-  ``CoopMCL-Localize-v0`` entry: its policy, wrappers, ``n_steps`` and update), over two rollouts,
-  on the training envs of ``coopmcl train --vec subproc`` (two single envs in worker processes)
-  and ``--vec native`` (N robots in this process), in the same run; with where the time goes:
+  ``CoopMCL-Localize-v0`` entry: its interface, policy, wrappers, ``n_steps`` and update), over
+  two rollouts, on the training envs of ``coopmcl train --vec subproc`` (two single envs in worker
+  processes) and ``--vec native`` (N robots in this process, or split over ``--workers`` worker
+  processes), in the same run; with where the time goes:
   waiting for the envs, the rest of the rollouts (the policy's forward passes, the buffer) and
   the PPO update. These run on all the process's cores, as training does (``--ppo-only`` runs
   them alone).
@@ -374,14 +375,18 @@ def measure_ppo_env_share(timesteps: int = 2048, n_steps: int = 256, seed: int =
     }
 
 
-#: The training paths ``ppo_throughput`` compares: (``coopmcl train --vec`` value, number of envs).
-PPO_PATHS: tuple[tuple[str, int], ...] = (("subproc", 2), ("native", 2), ("native", 8), ("native", 16))
+#: The training paths ``ppo_throughput`` compares: (``coopmcl train --vec`` value, number of envs
+#: and, for the native path, ``--workers``: 0 is every robot in PPO's process).
+PPO_PATHS: tuple[tuple[str, int, int], ...] = (("subproc", 2, 0), ("native", 32, 0), ("native", 32, 2))
 PPO_TARGET_DECISIONS_PER_S = 600.0
+#: Decisions each path is timed over at least: several rollouts, so that the first one's resets
+#: (and their global initialisation on the first scan) weigh as they do in a run.
+PPO_TIMED_DECISIONS = 8192
 
 
 def measure_ppo_throughput(
-    paths: tuple[tuple[str, int], ...] = PPO_PATHS,
-    rollouts: int = 2,
+    paths: tuple[tuple[str, int] | tuple[str, int, int], ...] = PPO_PATHS,
+    rollouts: int | None = None,
     env_id: str = "CoopMCL-Localize-v0",
     config: dict[str, Any] | None = None,
     ppo_overrides: dict[str, Any] | None = None,
@@ -389,8 +394,9 @@ def measure_ppo_throughput(
 ) -> list[dict[str, Any]]:
     """PPO's decisions per second on each training path of ``paths`` with the default recipe of
     ``env_id`` (``ppo_overrides`` replaces some of its PPO arguments: tests use tiny rollouts):
-    ``rollouts`` rollouts and their updates, timed after the envs' and the model's builds and a
-    few untimed steps (numba's first calls). The envs are those ``coopmcl train`` makes
+    ``rollouts`` rollouts and their updates (None: as many as make :data:`PPO_TIMED_DECISIONS`,
+    at least two), timed after the envs' and the model's builds and a few untimed steps (numba's
+    first calls). The envs are those ``coopmcl train`` makes
     (:func:`train.train_ppo.make_vec_env`); one torch thread, as there."""
     import torch
     from stable_baselines3 import PPO
@@ -403,9 +409,10 @@ def measure_ppo_throughput(
     config = spec.config(config)
     kwargs = {**spec.ppo_kwargs, **(ppo_overrides or {})}
     out = []
-    for vec, n_envs in paths:
+    for vec, n_envs, *split in paths:
+        workers = split[0] if split else 0
         started = time.perf_counter()
-        venv = _TimedVecEnv(make_vec_env(spec, config, n_envs, TRAIN_SEED_BASE + 1000 * seed, vec))
+        venv = _TimedVecEnv(make_vec_env(spec, config, n_envs, TRAIN_SEED_BASE + 1000 * seed, vec, workers))
         model = PPO(spec.policy, venv, seed=TRAIN_SEED_BASE + 1000 * seed, verbose=0, device="cpu", **kwargs)
         build_s = time.perf_counter() - started
         venv.reset()
@@ -414,7 +421,9 @@ def measure_ppo_throughput(
         clock = _RolloutClock(venv)
         venv.spent = 0.0
         started = time.perf_counter()
-        model.learn(total_timesteps=rollouts * model.n_steps * n_envs, callback=clock)
+        per_rollout = model.n_steps * n_envs
+        timed = rollouts if rollouts is not None else max(2, math.ceil(PPO_TIMED_DECISIONS / per_rollout))
+        model.learn(total_timesteps=timed * per_rollout, callback=clock)
         wall = time.perf_counter() - started
         venv.close()
         decisions = int(model.num_timesteps)
@@ -422,6 +431,7 @@ def measure_ppo_throughput(
         out.append({
             "vec": vec,
             "num_envs": n_envs,
+            "workers": workers,
             "decisions": decisions,
             "wall_s": wall,
             "decisions_per_s": decisions / wall,
@@ -494,7 +504,8 @@ def ppo_throughput_rows(measured: list[dict[str, Any]]) -> tuple[list[dict[str, 
     rows = []
     for r in measured:
         rows.append({
-            "name": f"ppo_throughput[{r['vec']} N={r['num_envs']}]",
+            "name": f"ppo_throughput[{r['vec']} N={r['num_envs']}"
+                    + (f" workers={r['workers']}]" if r.get("workers") else "]"),
             "value": round(r["decisions_per_s"], 1),
             "target": "",
             "met": None,
@@ -567,7 +578,7 @@ def bench_env_report(
     vector_sizes: tuple[int, ...] = VECTOR_SIZES,
     ppo_throughput: bool = True,
     ppo_only: bool = False,
-    ppo_paths: tuple[tuple[str, int], ...] = PPO_PATHS,
+    ppo_paths: tuple[tuple[str, int] | tuple[str, int, int], ...] = PPO_PATHS,
 ) -> dict[str, Any]:
     """The benchmark as a dict: ``rows`` (one per measurement, with its target and whether it
     is met) and ``targets``; ``coopmcl bench env`` prints it and writes it with ``--json``.
