@@ -491,13 +491,15 @@ def test_shipped_policy_loads_and_drives_an_episode(env_id):
     prefix = env_id.rsplit("-", 1)[0]
     assert SHIPPED[prefix].is_file(), f"the shipped policy {SHIPPED[prefix]} is missing"
     assert SHIPPED[prefix].stat().st_size < 5 * 2**20, "shipped policies stay small"
-    # All act through goals and the hypotheses vector (the Localize ones on any Localize floor);
-    # the Calibrate one with an egocentric raster of its pairs and its pose on the office's map.
+    # All see the hypotheses vector (the Localize ones on any Localize floor): the office's
+    # Localize policy commands (v, ω) from it; the others act through goals, the Calibrate one
+    # with an egocentric raster of its pairs and its pose on the office's map beside it.
     interface = policy_interface("ppo", env_id)
     observation = {"type": "hypotheses"}
     if "Calibrate" in env_id:
         observation.update(egocentric_size=36, map_pose=True)
-    assert interface == {"action": {"type": "goal"}, "observation": observation}
+    action = "discrete" if env_id == "CoopMCL-Localize-v0" else "goal"
+    assert interface == {"action": {"type": action}, "observation": observation}
     env = gym.make(f"coopmcl_env:{env_id}", config=overlay_config({"time_limit": 10.0}, interface))
     policy = make_policy("ppo", env)
     obs, _ = env.reset(seed=0)
@@ -627,6 +629,9 @@ def test_a_goal_model_brings_its_interface_to_any_floor(tmp_path):
 
     assert training_interface("CoopMCL-Localize-Goal-v0", {"reward": {"collision": 0.1}}) == goal_interface
     assert training_interface("CoopMCL-Localize-Depth-v0", goal_interface) == goal_interface
-    assert training_interface("CoopMCL-Localize-v0", None) == {}
+    # the action type always named: a command-level model keeps its actions on the Goal variant
+    assert training_interface("CoopMCL-Localize-v0", None) == {"action": {"type": "discrete"}}
+    hypotheses = {"observation": {"type": "hypotheses"}}
+    assert training_interface("CoopMCL-Localize-v0", hypotheses) == {"action": {"type": "discrete"}, **hypotheses}
     record = run_episode("ppo", "CoopMCL-Localize-Depth-v0", 0, {"time_limit": 3.0}, {"path": path})
     assert record["env"] == "CoopMCL-Localize-Depth-v0" and record["steps"] >= 1

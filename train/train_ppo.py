@@ -486,7 +486,10 @@ def _model(
 
 
 def training_interface(env_id: str, config: dict[str, Any] | None) -> dict[str, Any]:
-    """The ``action`` and ``observation`` sections that the variant ``env_id`` and ``config`` set."""
+    """The ``action`` and ``observation`` sections that the variant ``env_id`` and ``config`` set,
+    the action's type always named (the default's too), so that on a variant of other actions
+    (the Goal variant's) the model still gets the actions it was trained on."""
+    from coopmcl_env.envs.actions import action_defaults
     from coopmcl_env.registration import ENV_SPECS
 
     variant = ENV_SPECS[env_id][1]
@@ -495,6 +498,7 @@ def training_interface(env_id: str, config: dict[str, Any] | None) -> dict[str, 
         section = {**variant.get(key, {}), **(config or {}).get(key, {})}
         if section:
             out[key] = section
+    out["action"] = {"type": action_defaults()["type"], **out.get("action", {})}
     return out
 
 
