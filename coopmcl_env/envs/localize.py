@@ -51,6 +51,9 @@ class LocalizeEnv(CoopMCLEnv):
     (``action.actions`` changes the list, e.g. adds ``[0, 0]``, stop.)
     ``action.type = "continuous"``: ``Box(-1, 1, (2,), float32)``, (v, ω) scaled by the same
     speeds (negative v reverses). An action outside the space or a NaN raises ``ValueError``.
+    With ``action.shield = true`` (default false) either command type passes each tick's command
+    through the robot's laser shield on its latest scans: as it is when safe, else the same arc
+    slower, else its turn alone in place.
 
     ``action.type = "goal"`` (``CoopMCL-Localize-Goal-v0``): ``Discrete(17)`` — each action is a
     goal relative to the robot's estimated pose, from ``action.goals`` ([heading offset °,
