@@ -289,11 +289,7 @@ def train(
 
     env_id = _checked_options(env_id, timesteps, n_envs, save_freq, eval_freq, eval_episodes, expert,
                               expert_episodes, threads, vec)
-    _positive("--expert-epochs", expert_epochs)
-    _positive("--dagger-rounds", dagger_rounds, allow_zero=True)
-    _positive("--dagger-episodes", dagger_episodes)
-    if dagger_rounds and expert is None:
-        raise TrainingError("--dagger-rounds needs --expert (the policy that labels the learner's states)")
+    _checked_imitation(expert, expert_epochs, dagger_rounds, dagger_episodes)
     spec = load_hyperparams(env_id, hyperparams)
     _check_config(env_id, config, "--config")
     config = spec.config(config)  # the recipe's env config, --config over it
@@ -410,6 +406,15 @@ def _checked_options(
             names = [p for p in available_policies() if p != "ppo"]
             raise TrainingError(f"--expert: unknown scripted policy {expert!r}; choose from {', '.join(names)}")
     return env_id
+
+
+def _checked_imitation(expert: str | None, epochs: int, dagger_rounds: int, dagger_episodes: int | None) -> None:
+    """The warm start's options: counts >= 1 (rounds >= 0), and DAgger only with an expert."""
+    _positive("--expert-epochs", epochs)
+    _positive("--dagger-rounds", dagger_rounds, allow_zero=True)
+    _positive("--dagger-episodes", dagger_episodes)
+    if dagger_rounds and expert is None:
+        raise TrainingError("--dagger-rounds needs --expert (the policy that labels the learner's states)")
 
 
 def _checked_workers(workers: int | None, n_envs: int, vec: str) -> int:
