@@ -491,14 +491,14 @@ def test_shipped_policy_loads_and_drives_an_episode(env_id):
     prefix = env_id.rsplit("-", 1)[0]
     assert SHIPPED[prefix].is_file(), f"the shipped policy {SHIPPED[prefix]} is missing"
     assert SHIPPED[prefix].stat().st_size < 5 * 2**20, "shipped policies stay small"
-    # All see the hypotheses vector (the Localize ones on any Localize floor): the office's
-    # Localize policy commands (v, ω) from it; the others act through goals, the Calibrate one
-    # with an egocentric raster of its pairs and its pose on the office's map beside it.
+    # All see the hypotheses vector (the Localize ones on any Localize floor): the Localize
+    # policies command (v, ω) from it; the Calibrate one acts through goals, with an egocentric
+    # raster of its pairs and its pose on the office's map beside it.
     interface = policy_interface("ppo", env_id)
     observation = {"type": "hypotheses"}
     if "Calibrate" in env_id:
         observation.update(egocentric_size=36, map_pose=True)
-    action = "discrete" if env_id == "CoopMCL-Localize-v0" else "goal"
+    action = "goal" if "Calibrate" in env_id else "discrete"
     assert interface == {"action": {"type": action}, "observation": observation}
     env = gym.make(f"coopmcl_env:{env_id}", config=overlay_config({"time_limit": 10.0}, interface))
     policy = make_policy("ppo", env)
