@@ -28,16 +28,17 @@ from coopmcl_env.wrappers import HoldAction, ShapedReward, ShapingWeights, check
 StepReturn = tuple[Any, NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]
 
 
-def step_masked(env: VectorEnv, actions: Any, mask: NDArray[np.bool_]) -> StepReturn:
-    """``env.step_masked(actions, mask)``, or a ``TypeError`` naming an env that cannot step some
-    of its envs alone."""
+def step_masked(env: VectorEnv, actions: Any, mask: NDArray[np.bool_], observe: bool = True) -> StepReturn:
+    """``env.step_masked(actions, mask, observe)``, or a ``TypeError`` naming an env that cannot
+    step some of its envs alone. With ``observe=False`` the observation is None (see
+    :meth:`CoopMCLVectorEnv.step_masked`)."""
     method = getattr(env, "step_masked", None)
     if method is None:
         raise TypeError(
             f"{env!r} steps all its envs at once; the coopmcl vector wrappers need a CoopMCLVectorEnv with "
             "AutoresetMode.DISABLED, or one of coopmcl_env.vector_wrappers over it"
         )
-    return method(actions, mask)
+    return method(actions, mask, observe=observe)
 
 
 class _MaskedStepWrapper(VectorWrapper):
@@ -56,7 +57,7 @@ class _MaskedStepWrapper(VectorWrapper):
     def step(self, actions: Any) -> StepReturn:
         return self.step_masked(actions, np.ones(self.num_envs, dtype=np.bool_))
 
-    def step_masked(self, actions: Any, mask: NDArray[np.bool_]) -> StepReturn:
+    def step_masked(self, actions: Any, mask: NDArray[np.bool_], observe: bool = True) -> StepReturn:
         raise NotImplementedError
 
 
@@ -86,8 +87,8 @@ class VectorShapedReward(ShapingWeights, _MaskedStepWrapper):
         self._last_time = np.where(mask, _values(info, "time_s", zeros, mask), self._last_time)
         return observation, info
 
-    def step_masked(self, actions: Any, mask: NDArray[np.bool_]) -> StepReturn:
-        observation, reward, terminated, truncated, info = step_masked(self.env, actions, mask)
+    def step_masked(self, actions: Any, mask: NDArray[np.bool_], observe: bool = True) -> StepReturn:
+        observation, reward, terminated, truncated, info = step_masked(self.env, actions, mask, observe)
         success = _flags(info, "is_success", mask)
         bonus = np.where(terminated & success, self.success_bonus, 0.0)
         error = _values(info, "sample_error_m", self._last_error, mask)
@@ -120,7 +121,7 @@ class VectorHoldAction(_MaskedStepWrapper):
         check_hold_steps("VectorHoldAction", steps)
         self.steps = steps
 
-    def step_masked(self, actions: Any, mask: NDArray[np.bool_]) -> StepReturn:
+    def step_masked(self, actions: Any, mask: NDArray[np.bool_], observe: bool = True) -> StepReturn:
         n = self.num_envs
         active = np.asarray(mask, dtype=np.bool_).copy()
         total = np.zeros(n, dtype=np.float64)
@@ -129,9 +130,10 @@ class VectorHoldAction(_MaskedStepWrapper):
         truncated = np.zeros(n, dtype=np.bool_)
         last_step = np.full(n, -1, dtype=np.intp)
         infos: list[dict[str, Any]] = []
-        observation: Any = None
+        # Only the observation after an env's last held step is returned: the steps before build
+        # none (the native env encodes the rows still stale when the batch is read at the end).
         for step in range(self.steps):
-            observation, reward, step_terminated, step_truncated, info = step_masked(self.env, actions, active)
+            _, reward, step_terminated, step_truncated, info = step_masked(self.env, actions, active, observe=False)
             total[active] += reward[active]
             terms = info.get("reward_terms", {})
             for key in _keys(terms):
@@ -146,6 +148,7 @@ class VectorHoldAction(_MaskedStepWrapper):
             active &= ~(step_terminated | step_truncated)
             if not active.any():
                 break
+        observation = self.env.unwrapped.observations() if observe else None
         out = _last_infos(infos, last_step, n)
         reward_terms: dict[str, Any] = {}
         for key, (acc, has) in sums.items():

@@ -245,3 +245,23 @@ def test_a_worker_that_cannot_build_its_envs_is_an_error_here():
         ShardedVecEnv("coopmcl_env:CoopMCL-Localize-v0", 2, 2, config={"partciles": 10})
     with pytest.raises(ValueError, match=r"workers must be an integer in \[1, num_envs = 2\]"):
         ShardedVecEnv("coopmcl_env:CoopMCL-Localize-v0", 2, 3)
+
+
+def test_steps_without_observations_are_encoded_when_the_batch_is_read():
+    """``step_masked(observe=False)`` builds no observation; the rows it leaves are encoded from
+    the envs' states when the batch is next read, as a step that observed would have written them."""
+    config = {**TEN_STEPS, "observation": {"type": "hypotheses"}}
+
+    def native():
+        env = gym.make_vec("coopmcl_env:CoopMCL-Localize-v0", num_envs=3, vectorization_mode="vector_entry_point",
+                           config=config, autoreset_mode=AutoresetMode.DISABLED).unwrapped
+        env.reset(seed=4)
+        return env
+
+    lazy, eager = native(), native()
+    actions = np.array([0, 3, 1])
+    for mask in (np.array([True, True, False]), np.array([True, False, True])):
+        observation, *_ = lazy.step_masked(actions, mask, observe=False)
+        assert observation is None
+        eager.step_masked(actions, mask)
+    assert np.array_equal(lazy.observations(), eager.observations())

@@ -169,11 +169,17 @@ class CoopMCLVectorEnv(VectorEnv):
         self._truncations = np.zeros(self.num_envs, dtype=np.bool_)
         self._autoreset_envs = np.zeros(self.num_envs, dtype=np.bool_)
         self._was_reset = np.zeros(self.num_envs, dtype=np.bool_)
+        #: Rows stepped without their observation (``step_masked(observe=False)``), encoded when
+        #: the batch is next read: an env's observation depends only on its state, which stays.
+        self._stale = np.zeros(self.num_envs, dtype=np.bool_)
 
     # ------------------------------------------------------------------ the robots
-    def _step_robots(self, indices: NDArray[np.intp], actions: Sequence[Any]) -> list[dict[str, Any]]:
-        """Step the envs ``indices`` with their checked ``actions``; write their observations,
-        rewards and flags into the batch arrays in place and return their infos, in order."""
+    def _step_robots(
+        self, indices: NDArray[np.intp], actions: Sequence[Any], observe: bool = True
+    ) -> list[dict[str, Any]]:
+        """Step the envs ``indices`` with their checked ``actions``; write their rewards and flags
+        into the batch arrays in place and return their infos, in order. Their observations are
+        written too, or with ``observe=False`` left stale until the batch is next read."""
         infos = []
         envs = [self.envs[i] for i in indices]
         results = step_envs(envs, actions, observe=False)
@@ -182,12 +188,21 @@ class CoopMCLVectorEnv(VectorEnv):
             self._terminations[i] = terminated
             self._truncations[i] = truncated
             infos.append(info)
-        if envs:
+        self._stale[indices] = True
+        if observe:
+            self._encode_stale_rows()
+        return infos
+
+    def _encode_stale_rows(self) -> None:
+        """Write the observations of the stale rows from their envs' current beliefs."""
+        rows = np.flatnonzero(self._stale)
+        if rows.size:
+            envs = [self.envs[i] for i in rows]
             type(envs[0].observation_type).observe_rows(
                 [env.observation_type for env in envs], [env.belief_snapshot() for env in envs],
-                self.single_observation_space, self._observations, indices,
+                self.single_observation_space, self._observations, rows,
             )
-        return infos
+            self._stale[rows] = False
 
     def _reset_robots(
         self, indices: NDArray[np.intp], seeds: Sequence[int | None], options: dict[str, Any] | None
@@ -292,11 +307,14 @@ class CoopMCLVectorEnv(VectorEnv):
         )
 
     def step_masked(
-        self, actions: Any, mask: NDArray[np.bool_]
+        self, actions: Any, mask: NDArray[np.bool_], observe: bool = True
     ) -> tuple[Any, NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict]:
         """:meth:`step` for the envs of ``mask`` alone (autoreset disabled); the others are not
         stepped: their observation rows stay, reward 0, flags False, no info. Lets a wrapper hold
-        an action over several steps when some envs' episodes end before the others'."""
+        an action over several steps when some envs' episodes end before the others'.
+        ``observe=False`` returns no observation (None) and leaves the stepped rows' to be encoded
+        when the batch is next read (:meth:`observations`): a wrapper that holds an action needs
+        only its last step's."""
         if self.autoreset_mode is not AutoresetMode.DISABLED:
             raise ValueError(f"step_masked needs AutoresetMode.DISABLED, not {self.autoreset_mode}")
         self._check_open()
@@ -306,10 +324,10 @@ class CoopMCLVectorEnv(VectorEnv):
         if unready.any():
             raise ValueError(f"step_masked: envs {np.flatnonzero(unready).tolist()} need a reset first")
         stepping = np.flatnonzero(mask)
-        infos = self._step_robots(stepping, [singles[i] for i in stepping])
+        infos = self._step_robots(stepping, [singles[i] for i in stepping], observe)
         self._autoreset_envs[stepping] = self._terminations[stepping] | self._truncations[stepping]
         return (
-            self._batch_observations(),
+            self._batch_observations() if observe else None,
             np.where(mask, self._rewards, 0.0),
             self._terminations & mask,
             self._truncations & mask,
@@ -414,12 +432,19 @@ class CoopMCLVectorEnv(VectorEnv):
 
     def _write_observation(self, i: int, obs: Any) -> None:
         write_batch_row(self.single_observation_space, self._observations, int(i), obs)
+        self._stale[int(i)] = False
 
     def _observation_row(self, i: int) -> Any:
         """A copy of env ``i``'s observation in the batch (an element of the single space)."""
+        self._encode_stale_rows()
         return _read_row(self.single_observation_space, self._observations, i)
 
+    def observations(self) -> Any:
+        """The batch observation of every env's current state (stale rows encoded first)."""
+        return self._batch_observations()
+
     def _batch_observations(self) -> Any:
+        self._encode_stale_rows()
         return copy.deepcopy(self._observations) if self.copy else self._observations
 
     def _vector_info(self, entries: Sequence[tuple[int, dict[str, Any]]]) -> dict[str, Any]:
