@@ -24,7 +24,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from coopmcl_env.envs.vector import CoopMCLVectorEnv
+from coopmcl_env.envs.vector import CoopMCLVectorEnv, check_each_action
 from coopmcl_env.vector_wrappers import wrap_vector
 
 
@@ -244,13 +244,7 @@ class ShardedVecEnv(VecEnv):
         if batch.ndim == 0 or batch.shape[0] != self.num_envs:
             raise ValueError(f"actions must hold one action for each of the {self.num_envs} envs, got shape "
                              f"{batch.shape}")
-        for i in range(self.num_envs):
-            try:
-                self._action_type.check(batch[i])
-            except ValueError as error:
-                raise ValueError(
-                    f"actions[{i}] (env {i}): {error}; expected an element of {self.action_space}"
-                ) from None
+        check_each_action([self._action_type] * self.num_envs, list(batch), self.action_space)
         for remote, (lo, hi) in zip(self.remotes, self.bounds, strict=True):
             remote.send(("step", batch[lo:hi]))
 

@@ -233,13 +233,7 @@ class CoopMCLVectorEnv(VectorEnv):
                 f"of the {self.num_envs} envs), got shape {batch.shape}"
             )
         singles = [batch[i] for i in range(self.num_envs)]
-        for i, (env, action) in enumerate(zip(self.envs, singles, strict=True)):
-            try:
-                env.action_type.check(action)
-            except ValueError as error:
-                raise ValueError(
-                    f"actions[{i}] (env {i}): {error}; expected an element of {self.single_action_space}"
-                ) from None
+        check_each_action([env.action_type for env in self.envs], singles, self.single_action_space)
         return singles
 
     # ------------------------------------------------------------------ the API
@@ -454,6 +448,16 @@ class CoopMCLVectorEnv(VectorEnv):
 
 
 # ---------------------------------------------------------------------- entry points
+def check_each_action(action_types: Sequence[Any], actions: Sequence[Any], space: spaces.Space) -> None:
+    """Check action ``i`` with ``action_types[i]`` (an env's :class:`ActionType`), before any env
+    steps: the first refused is a ``ValueError`` naming its index among all the envs."""
+    for i, (action_type, action) in enumerate(zip(action_types, actions, strict=True)):
+        try:
+            action_type.check(action)
+        except ValueError as error:
+            raise ValueError(f"actions[{i}] (env {i}): {error}; expected an element of {space}") from None
+
+
 def make_localize_vector_env(num_envs: int = 1, **kwargs: Any) -> CoopMCLVectorEnv:
     """``vector_entry_point`` of the Localize ids (``gym.make_vec`` passes the variant)."""
     return CoopMCLVectorEnv(LocalizeEnv, num_envs, **kwargs)
