@@ -73,21 +73,20 @@ class _EnvFactory:
 
 def make_vec_env(
     spec: TrainingSpec, config: dict[str, Any] | None, n_envs: int, seed_base: int, vec: str,
-    workers: int | None = 0,
+    workers: int = 0,
 ) -> Any:
     """The training envs, env ``i`` seeded ``seed_base + i``, with the episode statistics SB3 logs.
 
     ``vec``: ``"native"``, native vector envs (their robots stepped in batched compiled passes)
     inside the vector forms of the recipe's wrappers — one in this process (``workers`` 0), or
     the robots split over ``workers`` worker processes (:class:`train.sb3_vec.ShardedVecEnv`;
-    None: :func:`auto_workers`); ``"subproc"``, a ``SubprocVecEnv`` of single wrapped envs;
+    :func:`train` asks :func:`auto_workers` by default); ``"subproc"``, a ``SubprocVecEnv`` of single wrapped envs;
     ``"dummy"``, a ``DummyVecEnv`` of them; ``"auto"``, native when every wrapper of the recipe
     has a vector form, else subproc on more than one core.
     """
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     if resolve_vec(spec, vec, n_envs) == "native":
-        workers = auto_workers(n_envs) if workers is None else workers
         return make_native_vec_env(spec, config, n_envs, seed_base, workers)
     factories = [make_env_factory(spec, config, seed_base + i) for i in range(n_envs)]
     if resolve_vec(spec, vec, n_envs) == "subproc":
