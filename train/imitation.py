@@ -170,11 +170,11 @@ def clone(model: Any, demos: dict[str, Any], epochs: int = 8, batch_size: int = 
     returns = th.as_tensor(demos["returns"])
     # A discrete action is right or wrong; a continuous one is off by so much (mean |mode − action|).
     continuous = actions.is_floating_point()
-    agreement = "action error" if continuous else "action accuracy"
+    key, label = ("action_error", "action error") if continuous else ("accuracy", "action accuracy")
     history = {}
     for epoch in range(epochs):
         order = rng.permutation(n)
-        nll_sum = value_sum = correct = 0.0
+        nll_sum = value_sum = agreement = 0.0
         for start in range(0, n, batch_size):
             idx = th.as_tensor(order[start : start + batch_size])
             batch = observations[ARRAY_KEY][idx] if ARRAY_KEY in observations else {
@@ -192,12 +192,11 @@ def clone(model: Any, demos: dict[str, Any], epochs: int = 8, batch_size: int = 
             with th.no_grad():
                 mode = policy.get_distribution(batch).mode()
                 if continuous:
-                    correct += float((mode - actions[idx]).abs().reshape(len(idx), -1).mean(dim=1).sum())
+                    agreement += float((mode - actions[idx]).abs().reshape(len(idx), -1).mean(dim=1).sum())
                 else:
-                    correct += float((mode == actions[idx]).float().sum())
-        key = "action_error" if continuous else "accuracy"
-        history = {"epoch": epoch + 1, "nll": nll_sum / n, "value_mse": value_sum / n, key: correct / n}
+                    agreement += float((mode == actions[idx]).float().sum())
+        history = {"epoch": epoch + 1, "nll": nll_sum / n, "value_mse": value_sum / n, key: agreement / n}
         print(f"behaviour cloning epoch {epoch + 1}/{epochs}: NLL {history['nll']:.3f}, "
-              f"value MSE {history['value_mse']:.3f}, {agreement} {history[key]:.3f}")
+              f"value MSE {history['value_mse']:.3f}, {label} {history[key]:.3f}")
     policy.set_training_mode(False)
     return history
